@@ -62,8 +62,12 @@ def cmd_run(args) -> int:
     from .pipeline import run_scene
     scene = _scene(args.scene, args.set)
     out = pathlib.Path(args.out or f"out_{scene.name}")
+    from nearshore import mpi
+    comm = mpi.comm()       # under mpiexec -n N every rank runs this; rank 0 alone prints
     summary = run_scene(scene, out, force=args.force, progress=not args.quiet,
-                        from_boundary=args.from_boundary)
+                        from_boundary=args.from_boundary, comm=comm)
+    if comm.rank != 0:
+        return 0
     print(f"wrote {out}/ ; summary:")
     for name, st in summary["stages"].items():
         if st["ran"]:
@@ -82,7 +86,7 @@ def cmd_study(args) -> int:
         from .study import run_fem_study
         rows = run_fem_study(args.vary, pathlib.Path(args.out or "study_fem"), force=args.force)
         return 0 if rows else 1
-    scene = _scene(args.scene)
+    scene = _scene(args.scene, args.set)
     varies = []
     for v in args.vary:
         if "=" not in v:
@@ -147,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--vary", action="append", required=True, help="KEY=V1,V2,...")
     st.add_argument("--out")
     st.add_argument("--force", action="store_true")
+    st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key in every run of the study")
     st.set_defaults(func=cmd_study)
     v = sub.add_parser("validate", help="the bundled analytic and experimental checks")
     v.add_argument("names", nargs="*")
@@ -160,15 +166,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _rank() -> int:
+    """This process's MPI rank (0 without mpiexec, or where mpi4py was never imported)."""
+    mod = sys.modules.get("nearshore.mpi")
+    return int(mod.comm().rank) if mod is not None else 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except SceneError as err:
-        print(f"sojo: error: {err}", file=sys.stderr)
-        return 2
-    except FileExistsError as err:
-        print(f"sojo: error: {err}", file=sys.stderr)
+    except (SceneError, FileExistsError) as err:
+        if _rank() == 0:        # under mpiexec every rank refuses alike: say it once
+            print(f"sojo: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)

@@ -18,3 +18,6 @@ NEARSHORE_CFL = 0.25
 NEARSHORE_DT_PRESSURE_FACTOR = 0.2        # dt <= factor * dp / sqrt(g H), see nearshore.eisph
 SMOOTHING_FACTOR = 1.4                    # h = factor * spacing
 WALL_LAYERS = 3
+
+# the loads stage of `sojo run plant` (scikit-fem, order 2, 12 k dofs, one building; 2026-12-14)
+FEM_WALL_S_PER_BUILDING = 5.4

@@ -176,7 +176,8 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
                                 "saved boundary.nc"}
     elif not (want & OFFSHORE_OUTPUTS) and not coupled:
         p.stages["offshore"] = {"run": False, "reason": "no requested output needs it (outputs = "
-                                f"{sorted(want)})"}
+                                f"{sorted(want)})", "estimated_saving_s":
+                                offshore_estimate(scene)["estimated_wall_s"]}
     else:
         why = sorted(want & OFFSHORE_OUTPUTS) + (["the coupling to nearshore"] if coupled else [])
         p.stages["offshore"] = {"run": True, "reason": "needed for " + ", ".join(why),
@@ -199,7 +200,9 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
     if scene.loads is None:
         p.stages["loads"] = {"run": False, "reason": "the scene has no [loads] section"}
     elif "loads" not in want:
-        p.stages["loads"] = {"run": False, "reason": "'loads' is not among scene.outputs"}
+        p.stages["loads"] = {"run": False, "reason": "'loads' is not among scene.outputs",
+                             "estimated_saving_s": costs.FEM_WALL_S_PER_BUILDING
+                             * len(scene.loads.buildings)}
     elif not p.runs("nearshore"):
         p.stages["loads"] = {"run": False, "reason": "the nearshore stage does not run"}
     else:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from .planner import make_plan
 from .scene import Scene
 
 RUNUP_WET = 1e-3        # run-up counts cells deeper than this fraction of the offshore depth
@@ -85,7 +86,10 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     depth = off.bathymetry.get("depth")
     tracker = MaxTracker(sw, RUNUP_WET * depth if scene.reference == "synolakis" else None)
     hooks = [tracker]
-    if scene.coupling is not None:
+    # the line is sampled only for someone who reads it: boundary.nc asked for, or SPH fed by it
+    sample_line = scene.coupling is not None and ("boundary" in scene.outputs
+                                                  or make_plan(scene).runs("nearshore"))
+    if sample_line:
         from coupling.boundary import BoundarySampler
         sampler = BoundarySampler.from_scene(scene, x, y)
         hooks.append(sampler)
@@ -107,7 +111,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     if gauges is not None and "gauges" in scene.outputs:
         write_gauges(out / "gauges.nc", gauges.names, gauges.times, gauges.eta, gauges.u, gauges.v,
                      attrs=attrs, xs=gauges.xs, ys=gauges.ys)
-    if scene.coupling is not None:
+    if sample_line:
         context["boundary_path"] = context["boundary_sampler"].write(out / "boundary.nc")
     context["offshore"] = {"x": x, "y": y, "z": z.reshape(ny, nx),
                            "max_depth": tracker.max_depth.reshape(ny, nx),

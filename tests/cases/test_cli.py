@@ -89,3 +89,17 @@ def test_fem_study_shows_second_order_elements_beat_locking_first_order(tmp_path
     err = {(int(r["order"]), float(r["size"])): abs(float(r["error"])) for r in rows}
     assert err[(2, 0.125)] < 0.02 < err[(1, 0.125)]     # Hex1 locks in bending
     assert (tmp_path / "fem" / "study.png").exists()
+
+
+def test_study_without_reference_tabulates_gauge_maxima_against_the_finest_run(tmp_path):
+    """A scene with no exact answer is studied by its named quantities; the run with the most
+    work (here the finer grid) is the yardstick, so its own change_vs_finest is 0."""
+    proc = sojo("study", "okada_coast", "--vary", "offshore.grid.dx=8000,4000", "--set",
+                "scene.duration=900", "--out", str(tmp_path / "st"))
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader(open(tmp_path / "st" / "study.csv")))
+    assert [float(r["offshore.grid.dx"]) for r in rows] == [8000, 4000]
+    assert "eta_max_shelf_m" in rows[0]
+    assert float(rows[1]["change_vs_finest"]) == 0.0 and float(rows[0]["change_vs_finest"]) > 0
+    assert float(rows[1]["work"]) > float(rows[0]["work"])
+    assert (tmp_path / "st" / "study.png").stat().st_size > 1000
