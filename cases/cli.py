@@ -62,12 +62,8 @@ def cmd_run(args) -> int:
     from .pipeline import run_scene
     scene = _scene(args.scene, args.set)
     out = pathlib.Path(args.out or f"out_{scene.name}")
-    from nearshore import mpi
-    comm = mpi.comm()       # under mpiexec -n N every rank runs this; rank 0 alone prints
     summary = run_scene(scene, out, force=args.force, progress=not args.quiet,
-                        from_boundary=args.from_boundary, comm=comm)
-    if comm.rank != 0:
-        return 0
+                        from_boundary=args.from_boundary)
     print(f"wrote {out}/ ; summary:")
     for name, st in summary["stages"].items():
         if st["ran"]:
@@ -166,19 +162,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _rank() -> int:
-    """This process's MPI rank (0 without mpiexec, or where mpi4py was never imported)."""
-    mod = sys.modules.get("nearshore.mpi")
-    return int(mod.comm().rank) if mod is not None else 0
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (SceneError, FileExistsError) as err:
-        if _rank() == 0:        # under mpiexec every rank refuses alike: say it once
-            print(f"sojo: error: {err}", file=sys.stderr)
+    except SceneError as err:
+        print(f"sojo: error: {err}", file=sys.stderr)
+        return 2
+    except FileExistsError as err:
+        print(f"sojo: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)
