@@ -16,6 +16,8 @@ NEARSHORE_PARTICLE_STEPS_PER_S = {2: 3.9e5, 3: 1.0e5}
 NEARSHORE_BYTES_PER_PARTICLE = 255
 NEARSHORE_CFL = 0.25
 NEARSHORE_DT_PRESSURE_FACTOR = 0.2        # dt <= factor * dp / sqrt(g H), see nearshore.eisph
+NEARSHORE_PARALLEL_EFFICIENCY = 0.84     # bench_scaling.py, 3D 230 k particles, 1 -> 2 ranks
+RANK_TARGET_WALL_S = 3600.0               # `sojo plan` sizes ranks_for_1h for an hour's run
 SMOOTHING_FACTOR = 1.4                    # h = factor * spacing
 WALL_LAYERS = 3
 

@@ -32,7 +32,7 @@ class Plan:
             mark = "run " if st["run"] else "skip"
             out.append(f"  [{mark}] {name:10s} {st['reason']}")
             for key in ("cells", "particles", "estimated_start_s", "window_s", "steps", "dt",
-                        "memory_mb", "estimated_wall_s"):
+                        "memory_mb", "estimated_wall_s", "ranks_for_1h", "memory_mb_per_rank"):
                 if key in st:
                     v = st[key]
                     out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
@@ -156,10 +156,15 @@ def nearshore_estimate(scene: Scene) -> dict:
     steps = math.ceil(window / dt)
     n = n_fluid + n_wall
     rate = costs.NEARSHORE_PARTICLE_STEPS_PER_S[dim]
+    wall = n * steps / rate
+    # ranks that bring the stage under an hour, one thread each, at the parallel efficiency
+    # measured 1 -> 2 ranks (bench_scaling.py); more ranks lose more, so this is a lower bound
+    ranks = max(1, math.ceil(wall / (costs.RANK_TARGET_WALL_S * costs.NEARSHORE_PARALLEL_EFFICIENCY)))
     return {"particles": int(n), "fluid_particles": int(n_fluid), "wall_particles": int(n_wall),
             "window_s": window, "estimated_start_s": start,
             "dt": dt, "steps": steps, "memory_mb": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6,
-            "estimated_wall_s": n * steps / rate}
+            "estimated_wall_s": wall, "ranks_for_1h": ranks,
+            "memory_mb_per_rank": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6 / ranks}
 
 
 def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
