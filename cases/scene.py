@@ -172,6 +172,7 @@ class Nearshore:
     dt: float | None = None
     shifting: bool = False
     sps: bool = False
+    sps_cs: float = 0.12
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
@@ -590,6 +591,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
     dt = t.number("dt", default=None, gt=0, unit="s")
     shifting = t.boolean("shifting", False)
     sps = t.boolean("sps", False)
+    sps_cs = t.number("sps_cs", default=0.12, gt=0, le=0.5)
     d = t.table("decomposition")
     decomp = Decomposition()
     if d is not None:
@@ -632,7 +634,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
-                     decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
+                     sps_cs=sps_cs, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
 
 

@@ -46,9 +46,13 @@ def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=
     """Tank at rest: pressure within 2% of rho0 g (H - z) below the top two layers (error
     relative to rho0 g H), mean density drift < 0.1%, speeds < 1e-3 sqrt(g H), all measured
     at ``settle_time`` (the lattice start excites a small surface transient, ~1e-3 sqrt(g H),
-    that has decayed by ~0.3 s).  alpha=None: the solver's default."""
+    that has decayed by ~0.3 s).  alpha=None: the solver's default.  Default spacing depth/20
+    (3D: 17 k particles, 1000 steps, ~1 min on one thread)."""
     t0 = time.time()
-    dx = spacing or (depth / 20 if dim == 2 else depth / 10)
+    # 20 layers in 2D and 3D: the mean density drift depends on the layers per depth, not on
+    # the dimension (at depth/10 both drift -0.16% in 1 s, at depth/20 2D +0.04%, 3D +0.06%;
+    # eisph findings), so the 3D check runs at the resolution the 2D one does
+    dx = spacing or depth / 20
     width = 1.5 * depth if dim == 2 else depth
     hi = [width, 1.5 * depth] if dim == 2 else [width, width, 1.5 * depth]
     fl_hi = [width, depth] if dim == 2 else [width, width, depth]

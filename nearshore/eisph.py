@@ -18,6 +18,17 @@ One step (DESIGN.md §1.2):
    < 1% (see the findings) and nothing at rest.
    artificial_viscosity = a (default 0): Monaghan (1992) a h c (u_ij.r_ij)/(r^2+eta^2) on
    approaching pairs, c = 10 sqrt(g H).  Not needed by any check; kept as a knob.
+   SPS eddy viscosity (sps=True, sps_cs = C_s = 0.12): the Smagorinsky sub-particle-scale
+   model (Gotoh et al. 2001, Dalrymple & Rogers 2006) nu_t,i = (C_s dx)^2 |S_i|,
+   |S| = sqrt(2 S_ab S_ab), S = (G + G^T)/2, G_ab,i = sum_j V_j (u_j - u_i)_a (grad_i W_ij)_b / M
+   (walls u_j = 0; exact for a linear field on the lattice: 0 for rigid translation and
+   rotation, |gamma| for the shear u = gamma z), computed from r^n, u^n before the predictor.
+   It enters the Morris term as the pair viscosity nu + (nu_t,i + nu_t,j)/2 (Morris et al.
+   1997's variable-viscosity form, arithmetic mean): symmetric in i, j, so the pair
+   forces stay equal and opposite (momentum conserved) and dissipative; the harmonic mean
+   2 nu_i nu_j/(nu_i + nu_j) is meant for sharp jumps between two fluids and would switch
+   the eddy viscosity off wherever one side is laminar (the top layer, walls: nu_t,w = 0).
+   dt_visc uses nu + max nu_t.
 2. density     <rho_i> = sum_j m_j W(r*_ij) / S (walls included; S the full-lattice kernel
                sum, so water at rest on the initial lattice has rho = rho0 exactly).
    free surface: a fluid particle with <rho_i> < free_surface_threshold * rho0 (0.95: its
@@ -89,6 +100,12 @@ Findings (issue 3; each measured with the scripts' numbers in the report):
    field (the top layer's second ghost row), a steady div u* creeps the surface band up.
    alpha = 1e-3 (= ALPHA_MAX, radius of the linearised step 1 + 1e-8 at h = 1.4 dx) holds
    it below 1e-4 over 1 s.  Dropping alpha in the band made it worse (-0.4%/s).
+ * 3D drifts no more than 2D: the mean density drift is set by the layers per depth, not
+   the dimension (tank of depth 0.2 m, 1 s, alpha = 1e-3; scripts in the issue-3 report):
+   10 layers: 2D -0.160%, 3D -0.161% (a steady expansion of the top five layers, the
+   column rising ~0.02 dx); 20 layers: 2D +0.037%, 3D +0.056% (bounded, oscillating).
+   The surface band (2h = 2.8 dx deep) is 30% of a 10-layer column and 15% of a 20-layer
+   one.  checks.hydrostatic therefore runs 3D at depth/20 like 2D (it ran at depth/10).
  * Dam break (Martin & Moyce 1952, a = 2.25 in): the front is 10-17% ahead at T = 0.8-2.6
    and this is converged, not a defect that can be fixed here: the same within 1% for a
    p = 0 or hydrostatic start, dt/3.5, every gradient form and wall model above, the wall
@@ -98,10 +115,45 @@ Findings (issue 3; each measured with the scripts' numbers in the report):
    lag (gate lift, lab-scale friction and surface tension at a = 5.7 cm) is outside an
    inviscid model at a = 0.2 m; the check keeps its 10% tolerance and is marked xfail.
 
+Performance (issue 3; old and new timed back to back in one script by CPU time -- the
+2-core machine was shared, wall times meaningless -- 1 thread, the benchmark's cases:
+3D dam break of 34 k particles, 2/3 of them walls; 2D of 6.4 k):
+ * Search: the gather loops search a grid of cells of edge h (GRID_REACH = 2 cells either
+   side: 5^3 cells of h^3 = 125 h^3 scanned for the (4/3) pi (2h)^3 = 33.5 h^3 support, against
+   27 x 8 h^3 = 216 h^3 with 2h cells) and scan a row of 2 reach + 1 cells as one range
+   (the counting sort puts consecutive cells of a row side by side).
+ * Kernel values without divisions: W and (dW/dr)/r from q = r/h by kernels.w_q / f_q
+   (sigma, 1/h, sigma/h^2 once per call; Wendland's (dW/dr)/r = -5 sigma/h^2 (1 - q/2)^3
+   needs no 1/r), V_j = m_j/rho0 by a product: one division per pair is left, the
+   1/(r^2 + eta^2) of the Laplacian.  fastmath "contract" only (FMA; no reassociation,
+   so sums keep their order and a run is reproducible).
+ * C_i^-1 (72 bytes a particle in 3D) is computed and stored only for the "corrected"
+   gradient; walls skip it.  Kernels loop over the owned rows only (MPI ghosts skipped).
+ * Neighbour list (neighbour_list; default on in 2D, off in 3D): the density pass (the
+   first on r*) writes each particle's neighbours (for a wall only its fluid neighbours)
+   into a flat int32 list with headroom (neighbours.NeighbourList; a particle that outgrew
+   its room is moved to the tail and refilled by list_refill); the two wall extrapolations,
+   the sweep and the corrector read it in the same order as the search, so the results
+   are bit-identical with and without it (tested).  The predictor (on r^n) and the density
+   pass still search.
+ CPU ms a step, old -> new without list -> new with list (one script, quiet machine):
+   3D: predict 31 -> 21 -> 19, density 66 -> 31 -> 32, 2 x wall 27 -> 20 -> 2.3, sweep
+       32 -> 19 -> 7, correct 33 -> 19 -> 6; step 190 -> 111 (1.7x) -> 67 (2.8x);
+       bytes a particle 255 -> 180 -> 324 (the list: 77 neighbours x 4 bytes x 1.1 a fluid
+       particle), hence off by default in 3D (budget 300).
+   2D: step 10.6 -> 6.0 (1.8x) -> 4.7 ms (2.2x); bytes 178 -> ~190 -> 244.
+   At 2 threads (machine shared) the ratios hold: 2D 2.1x, 3D 1.8x / 2.7x.
+ Results equal to round-off: max |dp| 1e-6 Pa of 2.6 kPa after 8 steps in 3D, 1e-11 Pa in
+ 2D (the lagged sweep's amplification of 1e-16 differences in the kernel arithmetic).
+ Tried and dropped: branch-free compaction of the predictor's candidates into a scratch
+ list before the pair loop (predict 19.5 -> 16.6 ms, 4% of a step, not worth the buffer).
+
 Distributed runs (hooks for nearshore.distributed; nothing changes when halo is None):
-ghosts are rows [n_owned, n) of the Particles; kernels compute garbage for them and
-``halo.sync(names)`` overwrites those rows with the owners' values, names being keys of
-``EISPH.work``.  ``stable_dt`` returns ``halo.reduce_min(dt)``.  Sync points in ``step``:
+ghosts are rows [n_owned, n) of the Particles; they are neighbours, the kernels loop only
+over the owned rows [0, n_owned), and ``halo.sync(names)`` overwrites the ghost rows with
+the owners' values, names being keys of ``EISPH.work`` (with sps the eddy viscosity
+"nut" is synced once per step before the predictor).
+  ``stable_dt`` returns ``halo.reduce_min(dt)``.  Sync points in ``step``:
     after predict            ("xs", "us")    density and the sweep read r*_j, u*_j
     after density            ("rho", "free") the corrector reads rho_j, every band test free_j
     after wall extrapolation ("p", "us")     the sweep reads wall p_w^n and u*_w
@@ -113,7 +165,7 @@ The cell reorder permutes only [0, n_owned).
 
 Time step  dt = min(dt_cfl, dt_visc, dt_pressure):
     dt_cfl      = cfl h / u_max                    (cfl = 0.25)
-    dt_visc     = 0.125 h^2 / nu
+    dt_visc     = 0.125 h^2 / (nu + max nu_t)   (nu_t = 0 without sps)
     dt_pressure = the explicit-pressure limit derived below.
 
 Derivation of the explicit-pressure limit.  Linearise one step about rest on a lattice of
@@ -151,9 +203,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit, prange
 
-from .kernels import SUPPORT, dw_k, kernel_id, w_k
-from .neighbours import CellList, cell_coord, cell_order
+from .kernels import SUPPORT, f_q, kernel_id, kernel_norm, w_q
+from .neighbours import CellList, NeighbourList, cell_coord, cell_order
 from .particles import FLUID, WALL, Particles
+
+
+# contract: let LLVM fuse a*b + c into FMAs (round-off only; no reassociation, so the
+# neighbour sums keep their order and a run is reproducible)
+_FM = {"contract"}
 
 
 # ---------------------------------------------------------------------------------------
@@ -162,22 +219,101 @@ from .particles import FLUID, WALL, Particles
 # races.  Positions are read from x (r^n) or xs (the predicted r*).
 # ---------------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
-def _cells_of(x, i, dim, lo, inv_cs, nc):
+def _cells_of(x, i, dim, lo, inv_cs, nc, nr):
+    """Cell ranges [x0, x1) x [y0, y1) x [z0, z1) within nr cells of particle i's cell."""
     cx = cell_coord(x[i, 0], lo[0], inv_cs, nc[0])
     cy = cell_coord(x[i, 1], lo[1], inv_cs, nc[1])
     zlo, zhi = 0, 1
     if dim == 3:
         cz = cell_coord(x[i, 2], lo[2], inv_cs, nc[2])
-        zlo, zhi = max(cz - 1, 0), min(cz + 2, nc[2])
-    return max(cx - 1, 0), min(cx + 2, nc[0]), max(cy - 1, 0), min(cy + 2, nc[1]), zlo, zhi
+        zlo, zhi = max(cz - nr, 0), min(cz + nr + 1, nc[2])
+    return (max(cx - nr, 0), min(cx + nr + 1, nc[0]), max(cy - nr, 0), min(cy + nr + 1, nc[1]),
+            zlo, zhi)
 
 
-@njit(cache=True, parallel=True)
-def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, nu, eta2,
-            g, dt, nrm, dx, nu_mol, wall_fn, av, xs, us):
+@njit(cache=True, parallel=True, fastmath=_FM)
+def sps_viscosity(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0,
+                  inv_m, cs2dx2, nut):
+    """Smagorinsky sub-particle-scale eddy viscosity (Gotoh et al. 2001, Dalrymple & Rogers
+    2006) of each fluid particle, nu_t,i = (C_s dx)^2 |S_i|, |S| = sqrt(2 S_ab S_ab),
+    S = (G + G^T)/2 from the SPH velocity gradient
+        G_ab,i = (1/M) sum_j V_j (u_j,a - u_i,a) (grad_i W_ij)_b   (walls: u_j = 0, no slip),
+    M the lattice gradient moment (exact for a linear field on the lattice).  nut = 0 for
+    walls and buffers.  cs2dx2 = (C_s dx)^2."""
+    ih = 1.0 / h
+    sf = kernel_norm(h, kid, dim) * ih * ih
+    r2max = 4.0 * h * h
+    irho0 = 1.0 / rho0
+    for i in prange(n):
+        if kind[i] != FLUID:
+            nut[i] = 0.0
+            continue
+        g00 = 0.0
+        g01 = 0.0
+        g02 = 0.0
+        g10 = 0.0
+        g11 = 0.0
+        g12 = 0.0
+        g20 = 0.0
+        g21 = 0.0
+        g22 = 0.0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        ui0 = vel[i, 0]
+        ui1 = vel[i, 1]
+        ui2 = vel[i, 2] if dim == 3 else 0.0
+        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
+        for cz in range(z0, z1):
+            for cy in range(y0, y1):
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
+                    if kind[j] == WALL:
+                        d0 = -ui0
+                        d1 = -ui1
+                        d2 = -ui2
+                    else:
+                        d0 = vel[j, 0] - ui0
+                        d1 = vel[j, 1] - ui1
+                        d2 = vel[j, 2] - ui2 if dim == 3 else 0.0
+                    g00 += f * d0 * e0
+                    g01 += f * d0 * e1
+                    g10 += f * d1 * e0
+                    g11 += f * d1 * e1
+                    if dim == 3:
+                        g02 += f * d0 * e2
+                        g12 += f * d1 * e2
+                        g20 += f * d2 * e0
+                        g21 += f * d2 * e1
+                        g22 += f * d2 * e2
+        s01 = 0.5 * (g01 + g10)
+        s02 = 0.5 * (g02 + g20)
+        s12 = 0.5 * (g12 + g21)
+        ss = g00 * g00 + g11 * g11 + g22 * g22 + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12)
+        nut[i] = cs2dx2 * math.sqrt(2.0 * ss) * inv_m
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, nu, eta2,
+            g, dt, nrm, dx, nu_mol, wall_fn, av, sps, nut, inv_k, xs, us):
     # nu arrives already divided by the lattice Laplacian constant K (eisph.lattice_moments)
     """u* = u + dt (nu lap u + g) (Morris 1997 Laplacian, walls no-slip u_w = 0);
-    r* = r + dt u* for fluid; walls keep r, buffers move with their prescribed u."""
+    r* = r + dt u* for fluid; walls keep r, buffers move with their prescribed u.
+    sps = 1: the pair viscosity is nu + (nu_t,i + nu_t,j)/2 (Morris' variable-viscosity
+    form with the arithmetic mean; nut the SPS eddy viscosity, nut_w = 0 on walls)."""
+    ih = 1.0 / h
+    sf = kernel_norm(h, kid, dim) * ih * ih
+    irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
         k_i = kind[i]
@@ -199,62 +335,66 @@ def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, n
         v0 = 0.0
         v1 = 0.0
         v2 = 0.0
-        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc)
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        ui0 = vel[i, 0]
+        ui1 = vel[i, 1]
+        ui2 = vel[i, 2] if dim == 3 else 0.0
+        nut_i = 0.5 * nut[i] * inv_k if sps else 0.0
+        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
         for cz in range(z0, z1):
             for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                        if r2 >= r2max:
-                            continue
-                        r = math.sqrt(r2)
-                        dwr = dw_k(r, h, kid, dim)
-                        a = 2.0 * mass[j] / rho0 * r * dwr / (r2 + eta2)
-                        if av > 0.0:
-                            # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
-                            uj0 = 0.0
-                            uj1 = 0.0
-                            uj2 = 0.0
-                            if kind[j] != WALL:
-                                uj0 = vel[j, 0]
-                                uj1 = vel[j, 1]
-                                if dim == 3:
-                                    uj2 = vel[j, 2]
-                            e0 = x[i, 0] - x[j, 0]
-                            e1 = x[i, 1] - x[j, 1]
-                            e2 = x[i, 2] - x[j, 2] if dim == 3 else 0.0
-                            ur = (vel[i, 0] - uj0) * e0 + (vel[i, 1] - uj1) * e1
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    fr = f_q(math.sqrt(r2) * ih, kid, sf)       # (dW/dr)/r
+                    vj = mass[j] * irho0
+                    a = 2.0 * vj * fr * r2 / (r2 + eta2)
+                    if sps:
+                        a *= nu + nut_i + 0.5 * nut[j] * inv_k
+                    wall_j = kind[j] == WALL
+                    if av > 0.0:
+                        # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
+                        uj0 = 0.0
+                        uj1 = 0.0
+                        uj2 = 0.0
+                        if not wall_j:
+                            uj0 = vel[j, 0]
+                            uj1 = vel[j, 1]
                             if dim == 3:
-                                ur += (vel[i, 2] - uj2) * e2
-                            if ur < 0.0:
-                                fa = mass[j] / rho0 * av * ur / (r2 + eta2) * dwr / r
-                                v0 += fa * e0
-                                v1 += fa * e1
-                                v2 += fa * e2
-                        if kind[j] == WALL:
-                            if r2 < dmin:
-                                dmin = r2
-                                jw = j
-                            l0 += a * vel[i, 0]
-                            l1 += a * vel[i, 1]
-                            if dim == 3:
-                                l2 += a * vel[i, 2]
-                        else:
-                            l0 += a * (vel[i, 0] - vel[j, 0])
-                            l1 += a * (vel[i, 1] - vel[j, 1])
-                            if dim == 3:
-                                l2 += a * (vel[i, 2] - vel[j, 2])
-        us[i, 0] = vel[i, 0] + dt * (nu * l0 + g[0] + v0)
-        us[i, 1] = vel[i, 1] + dt * (nu * l1 + g[1] + v1)
+                                uj2 = vel[j, 2]
+                        ur = (ui0 - uj0) * e0 + (ui1 - uj1) * e1 + (ui2 - uj2) * e2
+                        if ur < 0.0:
+                            fa = vj * av * ur / (r2 + eta2) * fr
+                            v0 += fa * e0
+                            v1 += fa * e1
+                            v2 += fa * e2
+                    if wall_j:
+                        if r2 < dmin:
+                            dmin = r2
+                            jw = j
+                        l0 += a * ui0
+                        l1 += a * ui1
+                        l2 += a * ui2
+                    else:
+                        l0 += a * (ui0 - vel[j, 0])
+                        l1 += a * (ui1 - vel[j, 1])
+                        if dim == 3:
+                            l2 += a * (ui2 - vel[j, 2])
+        cv = 1.0 if sps else nu     # sps: the pair viscosities are inside l already
+        us[i, 0] = ui0 + dt * (cv * l0 + g[0] + v0)
+        us[i, 1] = ui1 + dt * (cv * l1 + g[1] + v1)
         if dim == 3:
-            us[i, 2] = vel[i, 2] + dt * (nu * l2 + g[2] + v2)
+            us[i, 2] = ui2 + dt * (cv * l2 + g[2] + v2)
         if wall_fn and jw >= 0:
             # wall function: distance y to the wall surface (half a spacing in front of the
             # first wall layer along its normal); only the first fluid layer (y < dx)
@@ -288,16 +428,26 @@ def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, n
             xs[i, d] = x[i, d] + dt * us[i, d]
 
 
-@njit(cache=True, parallel=True)
-def density(x, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, thr, inv_lat, m_lat,
-            free_code, rho, free, cmat):
+@njit(cache=True, parallel=True, fastmath=_FM)
+def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, thr, inv_lat,
+            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list):
     """<rho_i> = sum_j m_j W_ij / S (walls included), S = dx^dim sum_lattice W the kernel sum
     of a full lattice (1.0105 for Wendland C2, h = 1.3 dx, 2D), so that water at rest on the
     initial lattice has rho = rho0 exactly; free[i] = 1 where rho_i < thr rho0.
-    cmat[i] = C_i^-1, C_i = -sum_j m_j/rho0 dW/dr / r  r_ij (x) r_ij (Bonet & Lok 1999 kernel
+    want_c = 1 (only the "corrected" gradient reads it): cmat[i] = C_i^-1 for non-wall i,
+    C_i = -sum_j m_j/rho0 dW/dr / r  r_ij (x) r_ij (Bonet & Lok 1999 kernel
     gradient correction), so that C_i^-1 sum_j V_j (p_j - p_i) grad W_ij is exact for a linear
     p even where the support is cut by the free surface; where C_i is near singular
-    (det < 0.05 M^dim, isolated spray) C_i^-1 = I / M."""
+    (det < 0.05 M^dim, isolated spray) C_i^-1 = I / M.
+    Neighbour list (read by the wall extrapolation, the sweep and the corrector, which see
+    the same r*): the j != i within 2h in search order -- for a wall i only the non-wall j --
+    at nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
+    nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
+    its list: list_refill)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    sf = sg * ih * ih
+    irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
         s = 0.0
@@ -307,35 +457,47 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, thr, i
         c11 = 0.0
         c12 = 0.0
         c22 = 0.0
-        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc)
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        wall_i = kind[i] == WALL
+        wc = want_c and not wall_i
+        k0 = nst[i] if use_list else 0
+        room = nst[i + 1] - k0 if use_list else 0
+        m = 0
+        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
         for cz in range(z0, z1):
             for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                        if r2 < r2max:
-                            r = math.sqrt(r2)
-                            s += mass[j] * w_k(r, h, kid, dim)
-                            if r > 0.0:
-                                f = -mass[j] / rho0 * dw_k(r, h, kid, dim) / r
-                                a0 = x[i, 0] - x[j, 0]
-                                a1 = x[i, 1] - x[j, 1]
-                                c00 += f * a0 * a0
-                                c01 += f * a0 * a1
-                                c11 += f * a1 * a1
-                                if dim == 3:
-                                    a2 = x[i, 2] - x[j, 2]
-                                    c02 += f * a0 * a2
-                                    c12 += f * a1 * a2
-                                    c22 += f * a2 * a2
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max:
+                        if use_list and j != i and not (wall_i and kind[j] == WALL):
+                            if m < room:
+                                nidx[k0 + m] = j
+                            m += 1
+                        q = math.sqrt(r2) * ih
+                        s += mass[j] * w_q(q, kid, sg)
+                        if wc and r2 > 0.0:
+                            f = -mass[j] * irho0 * f_q(q, kid, sf)
+                            c00 += f * a0 * a0
+                            c01 += f * a0 * a1
+                            c11 += f * a1 * a1
+                            if dim == 3:
+                                c02 += f * a0 * a2
+                                c12 += f * a1 * a2
+                                c22 += f * a2 * a2
+        if use_list:
+            ncnt[i] = m
         s *= inv_lat
         rho[i] = s
         free[i] = free_code if (kind[i] != WALL and s < thr * rho0) else 0
+        if not wc:
+            continue
         for k in range(dim * dim):
             cmat[i, k] = 0.0
         if dim == 2:
@@ -370,7 +532,37 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, thr, i
 
 
 @njit(cache=True, parallel=True)
-def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, dt,
+def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx):
+    """The neighbour lists of the particles over[:k] (moved to new rooms by
+    NeighbourList.overflowed), written as the density pass writes them: same search order,
+    same rule (j != i within 2h; a wall keeps only non-wall j)."""
+    r2max = 4.0 * h * h
+    for m in prange(k):
+        i = over[m]
+        wall_i = kind[i] == WALL
+        k0 = nst[i]
+        c_ = 0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
+        for cz in range(z0, z1):
+            for cy in range(y0, y1):
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max and j != i and not (wall_i and kind[j] == WALL):
+                        nidx[k0 + c_] = j
+                        c_ += 1
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
+                     nst, ncnt, nidx, use_list, h, kid, rho0, dt,
                      g, adami, nrm, wall_suction, free, p_out):
     """Wall pressure and velocity from the fluid around each wall particle w
     (Adami et al. 2012 with the required acceleration (u*_f - u_w^{n+1})/dt in place of
@@ -382,7 +574,11 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rh
     normal velocity the wall must remove in the normal direction only (tangential flow
     along a wall must not raise its pressure)
         u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
     r2max = 4.0 * h * h
+    rdt = rho0 / dt
+    g2 = g[2] if dim == 3 else 0.0
     for i in prange(n):
         if kind[i] != WALL:
             continue
@@ -393,39 +589,59 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rh
         u0 = 0.0
         u1 = 0.0
         u2 = 0.0
-        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc)
-        for cz in range(z0, z1):
-            for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        if kind[j] == WALL:
-                            continue
-                        r2 = 0.0
-                        un = 0.0
-                        dn = 0.0
-                        gt = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                            dn += nrm[i, d] * t
-                            gt += g[d] * t
-                            if not adami:
-                                un += (us[j, d] - g[d] * dt) * nrm[i, d]
-                        ud = gt * dt + un * dn
-                        if r2 >= r2max:
-                            continue
-                        wv = w_k(math.sqrt(r2), h, kid, dim)
-                        sw += wv
-                        sp += wv * (p[j] + rho0 / dt * ud)
-                        if free[j] == 1:
-                            sws += wv
-                            sps += wv * p[j]
-                        u0 += wv * us[j, 0]
-                        u1 += wv * us[j, 1]
-                        if dim == 3:
-                            u2 += wv * us[j, 2]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        n0 = nrm[i, 0]
+        n1 = nrm[i, 1]
+        n2 = nrm[i, 2] if dim == 3 else 0.0
+        # neighbours: the density pass's list (one range of nidx), or the cell rows
+        # around i (ranges of srt) when the list is off
+        x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
+        if use_list:
+            nrow = 1
+            ids = nidx
+        else:
+            x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
+            nrow = (z1 - z0) * (y1 - y0)
+            ids = srt
+        for row in range(nrow):
+            if use_list:
+                k_lo = nst[i]
+                k_hi = k_lo + ncnt[i]
+            else:
+                cz = z0 + row // (y1 - y0)
+                c = x0 + nc[0] * (y0 + row % (y1 - y0) + nc[1] * cz)
+                k_lo = cs[c]
+                k_hi = cs[c + x1 - x0]
+            for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if kind[j] == WALL:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    uj0 = us[j, 0]
+                    uj1 = us[j, 1]
+                    uj2 = us[j, 2] if dim == 3 else 0.0
+                    gt = g[0] * e0 + g[1] * e1 + g2 * e2
+                    ud = gt * dt
+                    if not adami:
+                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                              + (uj2 - g2 * dt) * n2)
+                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                    wv = w_q(math.sqrt(r2) * ih, kid, sg)
+                    sw += wv
+                    sp += wv * (p[j] + rdt * ud)
+                    if free[j] == 1:
+                        sws += wv
+                        sps += wv * p[j]
+                    u0 += wv * uj0
+                    u1 += wv * uj1
+                    u2 += wv * uj2
         if sw > 0.0:
             # walls above the water hold the mirror value -p_s of the surface ghosts (a
             # wall next to the top layer must look like the ghosts beside it); elsewhere
@@ -459,8 +675,9 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rh
                 us[i, d] = 0.0
 
 
-@njit(cache=True, parallel=True)
-def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, cs, srt,
+@njit(cache=True, parallel=True, fastmath=_FM)
+def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, nr, cs, srt,
+                   nst, ncnt, nidx, use_list,
                    h, kid, rho0, alpha, eta2, dt, inv_m, inv_k, a_full, free_virtual, omega,
                    p_new):
     """One explicit sweep of the PPE (Ogasawara et al. 2017, eq. 6):
@@ -479,6 +696,10 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
     Negative pressures are cut to 0, walls keep p_old.  omega < 1 under-relaxes the sweep,
     p_new = omega p_sweep + (1 - omega) p_old (damped Jacobi: the checkerboard mode of the
     lagged sweep, eigenvalue 1 - L/D -> -1, becomes 1 - omega L/D >= 1 - 2 omega)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    sf = sg * ih * ih
+    irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
         if kind[i] == WALL:
@@ -493,36 +714,57 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         sws = 0.0
         sps = 0.0
         if free[i] == 1:
-            w0 = w_k(0.0, h, kid, dim)
+            w0 = w_q(0.0, kid, sg)
             sws = w0
             sps = w0 * p_old[i]
-        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc)
-        for cz in range(z0, z1):
-            for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                        if r2 >= r2max:
-                            continue
-                        r = math.sqrt(r2)
-                        dw = dw_k(r, h, kid, dim)
-                        a = 2.0 * mass[j] / rho0 * r * dw / (r2 + eta2)
-                        aii += a
-                        s += a * p_old[j]
-                        if free[j] == 1 and free_virtual == 3:
-                            wv = w_k(r, h, kid, dim)
-                            sws += wv
-                            sps += wv * p_old[j]
-                        f = mass[j] / rho0 * dw / r
-                        for d in range(dim):
-                            div += f * (us[j, d] - us[i, d]) * (x[i, d] - x[j, d])
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        ui0 = us[i, 0]
+        ui1 = us[i, 1]
+        ui2 = us[i, 2] if dim == 3 else 0.0
+        # neighbours: the density pass's list (one range of nidx), or the cell rows
+        # around i (ranges of srt) when the list is off
+        x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
+        if use_list:
+            nrow = 1
+            ids = nidx
+        else:
+            x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
+            nrow = (z1 - z0) * (y1 - y0)
+            ids = srt
+        for row in range(nrow):
+            if use_list:
+                k_lo = nst[i]
+                k_hi = k_lo + ncnt[i]
+            else:
+                cz = z0 + row // (y1 - y0)
+                c = x0 + nc[0] * (y0 + row % (y1 - y0) + nc[1] * cz)
+                k_lo = cs[c]
+                k_hi = cs[c + x1 - x0]
+            for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    q = math.sqrt(r2) * ih
+                    f = mass[j] * irho0 * f_q(q, kid, sf)      # V_j (dW/dr)/r
+                    a = 2.0 * f * r2 / (r2 + eta2)
+                    aii += a
+                    s += a * p_old[j]
+                    if free_virtual == 3 and free[j] == 1:
+                        wv = w_q(q, kid, sg)
+                        sws += wv
+                        sps += wv * p_old[j]
+                    du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
+                    if dim == 3:
+                        du += (us[j, 2] - ui2) * e2
+                    div += f * du
         if free_virtual == 3:
             # surface mirror: the support the free surface cuts off holds p = -p_s, p_s the
             # W-weighted pressure of the flagged (top-layer) particles around i: the
@@ -544,8 +786,9 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         p_new[i] = omega * max(0.0, (b * inv_k + s) / aii) + (1.0 - omega) * p_old[i]
 
 
-@njit(cache=True, parallel=True)
-def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, dt,
+@njit(cache=True, parallel=True, fastmath=_FM)
+def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, nr, cs, srt,
+            nst, ncnt, nidx, use_list, h, kid, rho0, dt,
             symmetric, inv_m, cmat, free, free_form, x, vel):
     """u^{n+1} = u* - dt/rho0 <grad p>_i and r^{n+1} = r^n + dt u^{n+1} (fluid only).
     symmetric = 1: <grad p>_i = rho0 sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij;
@@ -558,6 +801,10 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid,
     sum_j V_j (p_j - p_i) grad W_ij + (p_i + p_s) gamma_i, gamma_i = sum_j V_j grad W_ij;
     elsewhere the chosen form.  Other free forms: a flagged particle (free[i] = 1) uses
     form 3 (ghosts at p = 0) or 4 (ghosts at -p_i)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    sf = sg * ih * ih
+    irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
         if kind[i] != FLUID:
@@ -568,7 +815,8 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid,
         g0 = 0.0
         g1 = 0.0
         g2 = 0.0
-        pi_ = p[i] / (rho[i] * rho[i])
+        p_i = p[i]
+        pi_ = p_i / (rho[i] * rho[i])
         form = symmetric
         sws = 0.0
         sps = 0.0
@@ -578,55 +826,69 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid,
         if free_form == 7:
             form = 7
             if free[i] == 1:
-                w0 = w_k(0.0, h, kid, dim)
+                w0 = w_q(0.0, kid, sg)
                 sws = w0
-                sps = w0 * p[i]
+                sps = w0 * p_i
         elif free[i] == 1 and symmetric != 0:
             form = free_form
-        x0, x1, y0, y1, z0, z1 = _cells_of(xs, i, dim, lo, inv_cs, nc)
-        for cz in range(z0, z1):
-            for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = xs[i, d] - xs[j, d]
-                            r2 += t * t
-                        if r2 >= r2max:
-                            continue
-                        r = math.sqrt(r2)
-                        dw = dw_k(r, h, kid, dim)
-                        if form == 1:
-                            rj = rho[j] if kind[j] != WALL else rho0
-                            f = rho0 * mass[j] * (pi_ + p[j] / (rj * rj)) * dw / r
-                        elif form == 3:
-                            f = mass[j] / rho0 * p[j] * dw / r
-                        elif form == 4:
-                            f = mass[j] / rho0 * (p[j] + p[i]) * dw / r
-                        elif form == 7:
-                            f = mass[j] / rho0 * (p[j] - p[i]) * dw / r
-                            fg = mass[j] / rho0 * dw / r
-                            gam0 += fg * (xs[i, 0] - xs[j, 0])
-                            gam1 += fg * (xs[i, 1] - xs[j, 1])
-                            if dim == 3:
-                                gam2 += fg * (xs[i, 2] - xs[j, 2])
-                            if free[j] == 1:
-                                wv = w_k(r, h, kid, dim)
-                                sws += wv
-                                sps += wv * p[j]
-                        else:
-                            f = mass[j] / rho0 * (p[j] - p[i]) * dw / r
-                        g0 += f * (xs[i, 0] - xs[j, 0])
-                        g1 += f * (xs[i, 1] - xs[j, 1])
-                        if dim == 3:
-                            g2 += f * (xs[i, 2] - xs[j, 2])
+        xi0 = xs[i, 0]
+        xi1 = xs[i, 1]
+        xi2 = xs[i, 2] if dim == 3 else 0.0
+        # neighbours: the density pass's list (one range of nidx), or the cell rows
+        # around i (ranges of srt) when the list is off
+        x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
+        if use_list:
+            nrow = 1
+            ids = nidx
+        else:
+            x0, x1, y0, y1, z0, z1 = _cells_of(xs, i, dim, lo, inv_cs, nc, nr)
+            nrow = (z1 - z0) * (y1 - y0)
+            ids = srt
+        for row in range(nrow):
+            if use_list:
+                k_lo = nst[i]
+                k_hi = k_lo + ncnt[i]
+            else:
+                cz = z0 + row // (y1 - y0)
+                c = x0 + nc[0] * (y0 + row % (y1 - y0) + nc[1] * cz)
+                k_lo = cs[c]
+                k_hi = cs[c + x1 - x0]
+            for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - xs[j, 0]
+                    e1 = xi1 - xs[j, 1]
+                    e2 = xi2 - xs[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    q = math.sqrt(r2) * ih
+                    fg = mass[j] * irho0 * f_q(q, kid, sf)     # V_j (dW/dr)/r
+                    if form == 7:
+                        f = fg * (p[j] - p_i)
+                        gam0 += fg * e0
+                        gam1 += fg * e1
+                        gam2 += fg * e2
+                        if free[j] == 1:
+                            wv = w_q(q, kid, sg)
+                            sws += wv
+                            sps += wv * p[j]
+                    elif form == 1:
+                        rj = rho[j] if kind[j] != WALL else rho0
+                        f = rho0 * rho0 * fg * (pi_ + p[j] / (rj * rj))
+                    elif form == 3:
+                        f = fg * p[j]
+                    elif form == 4:
+                        f = fg * (p[j] + p_i)
+                    else:
+                        f = fg * (p[j] - p_i)
+                    g0 += f * e0
+                    g1 += f * e1
+                    g2 += f * e2
         if form == 7 and sws > 0.0:
             # ghosts at p = -p_s fill the cut support: sum_ghost V grad W = -gamma_i
-            q = p[i] + sps / sws
+            q = p_i + sps / sws
             g0 += q * gam0
             g1 += q * gam1
             g2 += q * gam2
@@ -634,7 +896,7 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid,
             if symmetric == 0:
                 form = 0        # away from the surface: the corrected gradient
             elif symmetric == 4:
-                q = 2.0 * p[i]  # sum (p_i + p_j) grad W = sum (p_j - p_i) grad W + 2 p_i gamma
+                q = 2.0 * p_i   # sum (p_i + p_j) grad W = sum (p_j - p_i) grad W + 2 p_i gamma
                 g0 += q * gam0
                 g1 += q * gam1
                 g2 += q * gam2
@@ -660,12 +922,15 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, cs, srt, h, kid,
             x[i, d] = x[i, d] + dt * vel[i, d]
 
 
-@njit(cache=True, parallel=True)
-def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, cs, srt, h, kid, rho0, coef,
+@njit(cache=True, parallel=True, fastmath=_FM)
+def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, coef,
                   dmax, out):
     """Particle shifting (Lind et al. 2012): dr_i = -coef h^2 sum_j V_j grad_i W_ij for fluid
     particles away from the free surface (walls included, so they push), each component
     capped at dmax.  out[i] holds dr_i (0 for others)."""
+    ih = 1.0 / h
+    sf = kernel_norm(h, kid, dim) * ih * ih
+    irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
         for d in range(dim):
@@ -675,27 +940,27 @@ def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, cs, srt, h, kid, 
         g0 = 0.0
         g1 = 0.0
         g2 = 0.0
-        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc)
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        x0, x1, y0, y1, z0, z1 = _cells_of(x, i, dim, lo, inv_cs, nc, nr)
         for cz in range(z0, z1):
             for cy in range(y0, y1):
-                for cx in range(x0, x1):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for kk in range(cs[c], cs[c + 1]):
-                        j = srt[kk]
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                        if r2 >= r2max:
-                            continue
-                        r = math.sqrt(r2)
-                        f = mass[j] / rho0 * dw_k(r, h, kid, dim) / r
-                        g0 += f * (x[i, 0] - x[j, 0])
-                        g1 += f * (x[i, 1] - x[j, 1])
-                        if dim == 3:
-                            g2 += f * (x[i, 2] - x[j, 2])
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
+                    g0 += f * e0
+                    g1 += f * e1
+                    g2 += f * e2
         c = -coef * h * h
         out[i, 0] = min(dmax, max(-dmax, c * g0))
         out[i, 1] = min(dmax, max(-dmax, c * g1))
@@ -770,6 +1035,14 @@ class EISPHParams:
     pressure gradient (module docstring, findings).  alpha = ALPHA_MAX holds the tank's mean
     density; wall_pressure "kinematic" (alternatives "adami", "adami_div", "projection" are
     the rejected variants, kept for the record); free_surface "surface_mirror".
+    sps: the Smagorinsky SPS eddy viscosity in the predictor, C_s = sps_cs in (0, 0.5]
+    (module docstring).  neighbour_list: the density pass stores each particle's
+    neighbours for the wall, sweep and corrector passes (False: they search the cells
+    again; both give the same numbers bit for bit).  It costs ~1.1 x 4 bytes a neighbour
+    of a fluid particle: ~90 bytes in 2D, ~340 in 3D (77 neighbours), so None (default)
+    means on in 2D (2.2x the old step; 1.3x searching) and off in 3D (1.7x the old step;
+    on: 2.8x, but 324 instead of 180 bytes a particle on the 3D benchmark, over the
+    300-byte budget).
     """
     dim: int
     spacing: float
@@ -782,6 +1055,7 @@ class EISPHParams:
     kernel: str = "wendland"
     cfl: float = 0.25
     sps: bool = False
+    sps_cs: float = 0.12
     shifting: bool = False
     shifting_coef: float = 0.5
     free_surface_threshold: float = 0.95
@@ -794,6 +1068,7 @@ class EISPHParams:
     side_wall_mirror: bool = True
     artificial_viscosity: float = 0.0
     reorder_every: int = 20
+    neighbour_list: bool | None = None
     max_speed: float | None = None
     dt_max: float | None = None
 
@@ -821,12 +1096,16 @@ class EISPHParams:
              "layer), 'virtual' (missing support holds p = 0) or 'dirichlet' (p_i = 0)")
         need("omega", 0 < self.omega <= 1, "0 < omega <= 1 (sweep under-relaxation)")
         need("reorder_every", self.reorder_every >= 0, ">= 0 (0: never)")
-        if self.sps:
-            raise ValueError("sps=True is not implemented yet; use sps=False")
+        need("sps_cs", 0 < self.sps_cs <= 0.5, "0 < sps_cs <= 0.5 (Smagorinsky constant, "
+             "typically 0.12)")
 
     @property
     def h(self):
         return self.h_factor * self.spacing
+
+    @property
+    def use_neighbour_list(self) -> bool:
+        return self.dim == 2 if self.neighbour_list is None else bool(self.neighbour_list)
 
     @property
     def eta(self):
@@ -834,6 +1113,9 @@ class EISPHParams:
 
 
 ALPHA_MAX = 1.0e-3
+# search grid: cells of edge 2h / GRID_REACH, GRID_REACH cells either side (measured in 3D:
+# reach 1 (2h cells) 209 ms, 2: 189 ms, 3: 188 ms a step before the other changes)
+GRID_REACH = 2
 C_PRESSURE = 0.1
 # free-surface treatment -> (flag in density, mode in the sweep, gradient form in corrector)
 _FREE = {"mirror": (1, 2, 4), "virtual": (1, 1, 3), "dirichlet": (2, 0, 1),
@@ -882,7 +1164,14 @@ class EISPH:
         self.eta2 = params.eta ** 2
         self.gvec = np.zeros(params.dim)
         self.gvec[-1] = -params.g
+        # cells of edge 2h: never built here; its cell_size is the support the distributed
+        # halo reads (nearshore.distributed.Halo)
         self.cells = CellList(params.dim, SUPPORT * self.h)
+        # the gather loops search a finer grid: cells of edge 2h/reach, reach cells either
+        # side (fewer candidates per neighbour: (2 reach + 1)^3 / (8 reach^3) of a (4h)^3 cube)
+        self.reach = GRID_REACH
+        self.grid = CellList(params.dim, SUPPORT * self.h / GRID_REACH)
+        self.nlist = NeighbourList()
         self.lattice_sum, self.lattice_m, self.lattice_k, self.lattice_a = lattice_moments(
             params.dim, params.spacing, self.h, self.kid, self.eta2)
         self.time = 0.0
@@ -910,7 +1199,11 @@ class EISPH:
         self.us = np.zeros((cap, d))
         self.p_old = np.zeros(cap)
         self.free = np.zeros(cap, dtype=np.int8)
-        self.cmat = np.zeros((cap, d * d))
+        # C_i^-1 only for the "corrected" gradient, nu_t only with sps (a 1-row placeholder
+        # keeps the kernels' argument types otherwise)
+        self.cmat = np.zeros((cap if self.prm.pressure_gradient == "corrected" else 1, d * d))
+        self.nut = np.zeros(cap if self.prm.sps else 1)
+        self._nut_step = None
         self._cap = cap
 
     @property
@@ -921,15 +1214,15 @@ class EISPH:
         P = self.p
         return {"x": P.position, "vel": P.velocity, "p": P.pressure, "rho": P.density,
                 "xs": self.xs, "us": self.us, "p_old": self.p_old, "free": self.free,
-                "cmat": self.cmat, "p_new": P.pressure}
+                "cmat": self.cmat, "p_new": P.pressure, "nut": self.nut}
 
     def _sync(self, names):
         if self.halo is not None:
             self.halo.sync(names)
 
     def _cell_args(self):
-        c = self.cells
-        return c.lo, c.inv_cs, c.nc, c.cell_start, c.sorted_idx
+        c = self.grid
+        return c.lo, c.inv_cs, c.nc, self.reach, c.cell_start, c.sorted_idx
 
     # time step limits -----------------------------------------------------------------
     def dt_pressure_limit(self) -> float:
@@ -958,7 +1251,33 @@ class EISPH:
         return self.prm.artificial_viscosity * self.h * 10.0 * math.sqrt(self.prm.g * H)
 
     def dt_viscous_limit(self) -> float:
-        return math.inf if self.prm.nu == 0 else 0.125 * self.h ** 2 / self.prm.nu
+        """0.125 h^2 / (nu + max nu_t), nu_t the SPS eddy viscosity of the current state
+        (0 without sps)."""
+        nu = self.prm.nu
+        if self.prm.sps:
+            self._sps_update()
+            nu += self._nut_max
+        return math.inf if nu == 0 else 0.125 * self.h ** 2 / nu
+
+    def _sps_update(self) -> int:
+        """With sps: nu_t of the state at the start of this step (computed once per step,
+        ghost rows synced), self._nut_max its maximum; the grid is left built on r^n.
+        Returns 1 with sps, else 0."""
+        if not self.prm.sps:
+            return 0
+        P = self.p
+        self._grow()
+        self.grid.build(P.position, P.n)
+        if self._nut_step == self.step_count:
+            return 1
+        sps_viscosity(P.position, P.velocity, P.kind, P.mass, P.n_owned, self.prm.dim,
+                      *self._cell_args(), self.h, self.kid, self.prm.rho0,
+                      1.0 / self.lattice_m, (self.prm.sps_cs * self.prm.spacing) ** 2, self.nut)
+        self._sync(("nut",))
+        no = P.n_owned
+        self._nut_max = float(self.nut[:no].max()) if no else 0.0
+        self._nut_step = self.step_count
+        return 1
 
     def dt_cfl_limit(self) -> float:
         vmax, _, _ = speed_check(self.p.velocity, self.p.position, self.p.kind, self.p.n,
@@ -987,7 +1306,7 @@ class EISPH:
             if not (dt > 0 and math.isfinite(dt)):
                 raise ValueError(f"dt={dt!r} is not allowed: a finite dt > 0 (s)")
             for name, lim in (("explicit-pressure stability limit", self.dt_pressure_limit()),
-                              ("viscous limit 0.125 h^2/nu", self.dt_viscous_limit())):
+                              ("viscous limit 0.125 h^2/(nu + nu_t)", self.dt_viscous_limit())):
                 if dt > lim * (1.0 + 1e-12):
                     raise ValueError(f"dt={dt:.6g} s exceeds the {name} {lim:.6g} s")
         P, prm = self.p, self.prm
@@ -995,43 +1314,65 @@ class EISPH:
         n, dim = P.n, prm.dim
         if prm.reorder_every and self.step_count % prm.reorder_every == 0 and n > 0:
             no = P.n_owned      # ghosts (rows [n_owned, n)) keep their rows
-            self.cells.build(P.position, no)
-            P.reorder(cell_order(self.cells))
+            self.grid.build(P.position, no)
+            perm = cell_order(self.grid)
+            P.reorder(perm)
+            self.nlist.permute(perm)    # the planned room follows its particle
+            self._nut_step = None       # nu_t rows follow the old order
         h, kid, rho0 = self.h, self.kid, prm.rho0
-        self.cells.build(P.position, n)
-        predict(P.position, P.velocity, P.kind, P.mass, n, dim, *self._cell_args(), h, kid,
-                  rho0, prm.nu / self.lattice_k, self.eta2, self.gvec, dt, P.normal, prm.spacing,
-                  max(prm.nu, 1e-12), 1 if prm.wall_function else 0, self._av(), self.xs, self.us)
+        # the kernels loop over the owned rows [0, no) only: ghost rows [no, n) are
+        # neighbours, and every phase's ghost results are overwritten by the halo's sync
+        no = P.n_owned
+        sps = self._sps_update()          # builds the grid on r^n
+        if not sps:
+            self.grid.build(P.position, n)
+        predict(P.position, P.velocity, P.kind, P.mass, no, dim, *self._cell_args(), h, kid,
+                rho0, prm.nu / self.lattice_k, self.eta2, self.gvec, dt, P.normal, prm.spacing,
+                max(prm.nu, 1e-12), 1 if prm.wall_function else 0, self._av(), sps, self.nut,
+                1.0 / self.lattice_k, self.xs, self.us)
         self._sync(("xs", "us"))
-        self.cells.build(self.xs, n)
+        self.grid.build(self.xs, n)
         ca = self._cell_args()
-        density(self.xs, P.kind, P.mass, n, dim, *ca, h, kid, rho0,
-                  prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
-                  _FREE[prm.free_surface][0], P.density,
-                  self.free, self.cmat)
+        want_c = 1 if _GRAD_FORMS[prm.pressure_gradient] == 0 else 0
+        nl = self.nlist
+        ul = 1 if prm.use_neighbour_list else 0
+        for _ in range(2):
+            if ul:
+                nl.plan(no)
+            density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
+                    prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
+                    _FREE[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
+                    nl.start, nl.count, nl.index, ul)
+            over = nl.overflowed(no) if ul else nl.index[:0]
+            if over is not None:
+                break           # else many outgrew their rooms: plan from the true counts
+        if over.size:           # a few particles with more neighbours than planned
+            list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index)
+        la = ca + (nl.start, nl.count, nl.index, ul)
         self._sync(("rho", "free"))
-        wall_extrapolate(self.xs, self.us, P.pressure, P.kind, n, dim, *ca, h, kid, rho0, dt,
-                           self.gvec, _WALLP[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0, self.free, P.pressure)
+        wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid, rho0, dt,
+                         self.gvec, _WALLP[prm.wall_pressure], P.normal,
+                         1 if prm.side_wall_mirror else 0, self.free, P.pressure)
         self._sync(("p", "us"))
         self.p_old[:n] = P.pressure[:n]
-        pressure_sweep(self.xs, self.us, self.p_old, P.kind, P.mass, P.density, self.free, n,
-                         dim, *ca, h, kid, rho0, prm.alpha, self.eta2, dt, 1.0 / self.lattice_m,
-                         1.0 / self.lattice_k, self.lattice_a * self.lattice_k,
-                         _FREE[prm.free_surface][1], prm.omega, P.pressure)
+        pressure_sweep(self.xs, self.us, self.p_old, P.kind, P.mass, P.density, self.free, no,
+                       dim, *la, h, kid, rho0, prm.alpha, self.eta2, dt, 1.0 / self.lattice_m,
+                       1.0 / self.lattice_k, self.lattice_a * self.lattice_k,
+                       _FREE[prm.free_surface][1], prm.omega, P.pressure)
         self._sync(("p_new",))
         if prm.wall_after_sweep:
-            wall_extrapolate(self.xs, self.us, P.pressure, P.kind, n, dim, *ca, h, kid, rho0, dt,
-                           self.gvec, _WALLP[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0, self.free, P.pressure)
+            wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid, rho0,
+                             dt, self.gvec, _WALLP[prm.wall_pressure], P.normal,
+                             1 if prm.side_wall_mirror else 0, self.free, P.pressure)
             self._sync(("p", "us"))
-        correct(self.xs, self.us, P.pressure, P.kind, P.mass, P.density, n, dim, *ca, h, kid,
-                  rho0, dt, _GRAD_FORMS[prm.pressure_gradient], 1.0 / self.lattice_m, self.cmat, self.free,
-                  _FREE[prm.free_surface][2], P.position,
-                  P.velocity)
+        correct(self.xs, self.us, P.pressure, P.kind, P.mass, P.density, no, dim, *la, h, kid,
+                rho0, dt, _GRAD_FORMS[prm.pressure_gradient], 1.0 / self.lattice_m, self.cmat,
+                self.free, _FREE[prm.free_surface][2], P.position, P.velocity)
         self._sync(("x", "vel"))
         if prm.shifting:
-            shift_compute(P.position, P.kind, P.mass, self.free, n, dim, *ca, h, kid, rho0,
+            shift_compute(P.position, P.kind, P.mass, self.free, no, dim, *ca, h, kid, rho0,
                           prm.shifting_coef, 0.05 * prm.spacing, self.us)
-            P.position[:n] += self.us[:n]
+            P.position[:no] += self.us[:no]
             self._sync(("x",))
         self.time += dt
         self.step_count += 1
@@ -1106,3 +1447,4 @@ class EISPH:
         self.last_dt = d.get("last_dt")
         self._cap = 0
         self._grow()
+        self._nut_step = None

@@ -67,6 +67,43 @@ def dw_k(r, h, kid, dim):
     return -0.75 * s * t * t / h
 
 
+@njit(cache=True, inline="always")
+def kernel_norm(h, kid, dim):
+    """sigma, the normalisation of W (W = sigma f(q)); the hot loops take it, 1/h and
+    sigma/h^2 once per call and evaluate W and (dW/dr)/r from q = r/h by ``w_q``/``f_q``."""
+    return _sigma(h, kid, dim)
+
+
+@njit(cache=True, inline="always")
+def w_q(q, kid, s):
+    """W at q = r/h, s = sigma (the same as ``w_k`` without its divisions)."""
+    if q >= 2.0:
+        return 0.0
+    if kid == WENDLAND:
+        t = 1.0 - 0.5 * q
+        t2 = t * t
+        return s * t2 * t2 * (2.0 * q + 1.0)
+    if q < 1.0:
+        return s * (1.0 - q * q * (1.5 - 0.75 * q))
+    t = 2.0 - q
+    return s * 0.25 * t * t * t
+
+
+@njit(cache=True, inline="always")
+def f_q(q, kid, s2):
+    """(dW/dr) / r at q = r/h, s2 = sigma / h^2.  Wendland C2: -5 s2 (1 - q/2)^3, finite at
+    r = 0 and free of divisions; cubic: s2 (-3 + 9/4 q) for q < 1, -3/4 s2 (2 - q)^2 / q."""
+    if q >= 2.0:
+        return 0.0
+    if kid == WENDLAND:
+        t = 1.0 - 0.5 * q
+        return -5.0 * s2 * t * t * t
+    if q < 1.0:
+        return s2 * (-3.0 + 2.25 * q)
+    t = 2.0 - q
+    return -0.75 * s2 * t * t / q
+
+
 def kernel_id(name: str) -> int:
     key = str(name).lower()
     if key not in _NAMES:

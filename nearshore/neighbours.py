@@ -87,16 +87,18 @@ class CellList:
         self.lo = np.zeros(3)
         self.nc = np.ones(3, dtype=np.int64)
         self._bb = np.zeros((2, dim))
-        self.cell_of = np.zeros(0, dtype=np.int64)
-        self.sorted_idx = np.zeros(0, dtype=np.int64)
+        # int32: particle and cell indices of one process stay far below 2^31 (a grid of
+        # 2^31 cells would need a 17 GB cell_start); 8 bytes a particle less than int64
+        self.cell_of = np.zeros(0, dtype=np.int32)
+        self.sorted_idx = np.zeros(0, dtype=np.int32)
         self.cell_start = np.zeros(1, dtype=np.int64)
         self.n = 0
 
     def build(self, pos: np.ndarray, n: int) -> None:
         if n > self.cell_of.size:
             cap = max(n, 2 * self.cell_of.size)
-            self.cell_of = np.zeros(cap, dtype=np.int64)
-            self.sorted_idx = np.zeros(cap, dtype=np.int64)
+            self.cell_of = np.zeros(cap, dtype=np.int32)
+            self.sorted_idx = np.zeros(cap, dtype=np.int32)
         _bounds(pos, n, self.dim, self._bb)
         for d in range(self.dim):
             lo, hi = (self._bb[0, d], self._bb[1, d]) if n else (0.0, 0.0)
@@ -146,3 +148,102 @@ def count_neighbours(pos, n, dim, lo, inv_cs, nc, cell_start, sorted_idx, radius
                         if r2 < r2max:
                             cnt += 1
         out[i] = cnt
+
+
+@njit(cache=True)
+def _plan(count, n, start):
+    """start[i+1] = start[i] + count[i] + count[i]/16 + 2: each particle's room in the
+    flat list, its last count with 6% + 2 slots of headroom; returns the total."""
+    start[0] = 0
+    for i in range(n):
+        c = count[i]
+        start[i + 1] = start[i] + c + (c >> 4) + 2
+    return start[n]
+
+
+@njit(cache=True)
+def _overflow(start, count, n, over, fill):
+    """Number of particles whose count exceeds their room; with fill, over[:k] = them."""
+    k = 0
+    for i in range(n):
+        if count[i] > start[i + 1] - start[i]:
+            if fill:
+                over[k] = i
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _relocate(start, count, n, over, k):
+    """Give each overflowing particle a room at the tail (after start[n]); returns the new
+    end.  start[i] then is particle i's list start (the readers use start[i] and count[i]
+    only; the next plan lays everything out afresh)."""
+    tail = start[n]
+    for m in range(k):
+        i = over[m]
+        start[i] = tail
+        tail += count[i]
+    return tail
+
+
+class NeighbourList:
+    """Per-particle neighbour lists in one flat int32 array (CSR with headroom): the
+    neighbours of particle i are ``index[start[i] : start[i] + count[i]]``.  The pass that
+    searches the cells (EISPH's density) writes it; later passes over the same positions read
+    it instead of searching 3^dim (or (2 reach + 1)^dim) cells again.
+
+    ``plan(n)`` lays the rooms out from the previous counts (headroom 6% + 2 slots, so
+    the list is rebuilt in place without a counting pass); the writer still counts every
+    neighbour, and ``overflowed(n)`` returns the particles that outgrew their room, now
+    moved to rooms of their true size at the tail -- the caller refills just their lists.
+    New particles start at count 0; ``permute(perm)`` carries the counts through a
+    reorder.  Arrays grow only (x1.1 headroom), never per step; ``refilled`` counts the
+    particles refilled so far."""
+
+    def __init__(self):
+        self.start = np.zeros(1, dtype=np.int64)
+        self.count = np.zeros(0, dtype=np.int32)
+        self.index = np.zeros(0, dtype=np.int32)
+        self._over = np.zeros(0, dtype=np.int32)
+        self.refilled = 0
+
+    def plan(self, n: int) -> None:
+        if n + 1 > self.start.size:
+            cap = max(n + 1, int(1.1 * self.start.size))
+            start = np.zeros(cap, dtype=np.int64)
+            count = np.zeros(cap - 1, dtype=np.int32)
+            count[: self.count.size] = self.count
+            self.start, self.count = start, count
+        total = _plan(self.count, n, self.start)
+        if total > self.index.size or total < 0.6 * self.index.size:
+            # grown (x1.1 headroom), or shrunk after the first step's overestimate
+            self.index = np.zeros(int(1.1 * total) + 16, dtype=np.int32)
+
+    def overflowed(self, n: int):
+        """The particles that outgrew their rooms, moved to rooms of their size at the
+        tail (empty: none), or None when more than n/8 did (first step, after a reorder
+        the counts did not follow): then plan again and repeat the pass."""
+        k = _overflow(self.start, self.count, n, self._over, False)
+        if k == 0:
+            return self._over[:0]
+        if k > n // 8:
+            return None
+        if k > self._over.size:
+            self._over = np.zeros(max(2 * self._over.size, k, 64), dtype=np.int32)
+        _overflow(self.start, self.count, n, self._over, True)
+        end = _relocate(self.start, self.count, n, self._over, k)
+        if end > self.index.size:
+            grown = np.zeros(int(1.1 * end) + 16, dtype=np.int32)
+            grown[: self.index.size] = self.index
+            self.index = grown
+        self.refilled += k
+        return self._over[:k]
+
+    def permute(self, perm: np.ndarray) -> None:
+        """new[i] = old[perm[i]] for the first len(perm) rows (Particles.reorder)."""
+        m = len(perm)
+        if m <= self.count.size:
+            self.count[:m] = self.count[perm]
+
+    def nbytes(self) -> int:
+        return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes

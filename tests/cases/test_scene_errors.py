@@ -121,6 +121,7 @@ BAD = [
     ({"nearshore.probes": [{"name": "p", "kind": "pressure", "at": [50.0, 0.5, 0.0]}]},
      ["[nearshore.probes[0]] at", "outside the nearshore domain"]),
     ({"nearshore.alpha": -1e-4}, ["[nearshore] alpha = -0.0001", "must be >= 0"]),
+    ({"nearshore.sps_cs": 0.8}, ["[nearshore] sps_cs = 0.8", "must be <= 0.5"]),
     ({"nearshore.decomposition.nx": 0}, ["[nearshore.decomposition] nx = 0", "must be >= 1"]),
     ({"nearshore.open": ["sky"]}, ["[nearshore] open", "'sky' is unknown", "west, east"]),
     ({"loads.buildings": ["B7"]}, ["[loads] buildings", "'B7' is not a nearshore building"]),

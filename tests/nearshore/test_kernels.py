@@ -68,3 +68,17 @@ def test_partition_of_unity_on_lattice(name, dim):
 def test_unknown_kernel_is_refused():
     with pytest.raises(ValueError, match="kernel"):
         kernel_by_name("gauss", 2)
+
+
+@pytest.mark.parametrize("name", ["wendland", "cubic"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_division_free_forms_match_w_and_dw(name, dim):
+    """The hot loops' w_q(q) and f_q(q) = (dW/dr)/r equal w_k and dw_k / r to round-off."""
+    from nearshore.kernels import dw_k, f_q, kernel_id, kernel_norm, w_k, w_q
+    kid, h = kernel_id(name), 0.028
+    s = kernel_norm(h, kid, dim)
+    for r in np.linspace(1e-4, 2.1 * h, 57):
+        q = r / h
+        assert w_q(q, kid, s) == pytest.approx(w_k(r, h, kid, dim), rel=1e-13, abs=1e-300)
+        assert f_q(q, kid, s / h ** 2) * r == pytest.approx(dw_k(r, h, kid, dim), rel=1e-13,
+                                                            abs=1e-300)

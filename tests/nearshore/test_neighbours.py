@@ -48,3 +48,51 @@ def test_cell_reorder_permutes_only_the_owned_particles():
     EISPH(P, EISPHParams(2, 0.02)).step()
     assert np.array_equal(P.id[P.n_owned:P.n], ghost_ids)
     assert sorted(P.id[:P.n_owned].tolist()) == sorted(set(range(P.n)) - set(ghost_ids.tolist()))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_neighbour_list_with_and_without_gives_the_same_step_bit_for_bit(dim):
+    """The density pass's list (with its overflow refills and a cell reorder on the way)
+    holds the neighbours in search order, so the list and the search agree exactly."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.setup import build_particles
+    dx = 0.02 if dim == 2 else 0.04
+    hi = [0.6, 0.4] if dim == 2 else [0.6, 0.24, 0.4]
+    fl = [0.2, 0.3] if dim == 2 else [0.2, 0.24, 0.3]
+    runs = []
+    for use in (True, False):
+        P = build_particles(dim, dx, [0] * dim, hi, fluid=[{"min": [0] * dim, "max": fl}],
+                            hydrostatic=False)
+        s = EISPH(P, EISPHParams(dim, dx, neighbour_list=use, reorder_every=7))
+        for k in range(25):             # the column collapses: neighbourhoods change
+            if use and k in (10, 17):
+                s.nlist.count[:9] = 0   # rooms too small for a few: the refill path
+            s.step()
+        o = np.argsort(P.id[: P.n])
+        runs.append((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
+                     P.density[: P.n][o], s.nlist.refilled))
+    for a, b in zip(runs[0][:4], runs[1][:4]):
+        assert np.array_equal(a, b)
+    assert runs[0][4] > 0               # the refill path was taken
+
+
+def test_density_pass_writes_the_brute_force_neighbour_sets():
+    """Fluid particles list every j != i within 2h, walls only their non-wall neighbours."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.particles import WALL
+    from nearshore.setup import build_particles
+    dx = 0.02
+    P = build_particles(2, dx, [0, 0], [0.3, 0.3], fluid=[{"min": [0, 0], "max": [0.3, 0.15]}],
+                        hydrostatic=False)
+    rng = np.random.default_rng(5)
+    f = P.kind[: P.n] != WALL
+    P.position[: P.n][f] += rng.uniform(-0.2, 0.2, (f.sum(), 2)) * dx
+    s = EISPH(P, EISPHParams(2, dx, g=0.0, nu=0.0, alpha=0.0, neighbour_list=True))
+    s.step(1e-3)                        # at rest, p = 0: r* = r
+    n, x, kind, nl = P.n, s.xs[: P.n], P.kind[: P.n], s.nlist
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    near = (d < 2 * s.h) & ~np.eye(n, dtype=bool)
+    near[kind == WALL] &= (kind != WALL)[None, :]
+    for i in range(n):
+        got = nl.index[nl.start[i]: nl.start[i] + nl.count[i]]
+        assert sorted(got.tolist()) == np.flatnonzero(near[i]).tolist()
