@@ -1,6 +1,7 @@
 """Slice-grid scaling: strong scaling 1 -> 2 ranks, and time per step against a growing count.
 
     .venv/bin/python benchmarks/bench_scaling.py [--quick] [--out DIR] [--strong-only | --inflow-only]
+    .venv/bin/python benchmarks/bench_scaling.py --front [--still] [--modes time:cpu,time:model] [--out DIR]
 
 1. Strong scaling on a 3D dam break (column a x 2a x 2a in a 4a x 2a x 3a tank, a / dx = 30:
    about 240 k particles, walls included): the same steps on 1 and on 2 ranks
@@ -16,6 +17,16 @@
    (the ghosts are dropped first and the halo rebuilds). Run on 2 ranks with
    ``balance="time"`` and ``balance="off"``; the plot goes to DIR/scaling_inflow.png and the
    numbers to DIR/scaling.json.
+
+3. ``--front [--still] [--dim 3 --ratio 10 --steps 300 --every 20 --ranks 2 --modes M,...]``:
+   the balancer on a moving front. The dam break (column a x 2a x 2a at the west wall of a
+   4a x 2a x 3a tank) on 2 ranks, once per mode ``BALANCE:CLOCK[:DAMPING[:LEAD]]`` (default
+   off:cpu, count:cpu, time:wall, time:cpu, time:model); per balancing round it prints the
+   imbalance max(T)/mean(T) - 1 of the step kernels' CPU time, their wall time, the work
+   (per-particle costs fitted to all rounds' CPU times, :func:`nearshore.distributed.fit_step_costs`)
+   and the particle count. ``--still`` puts a layer at rest over the whole floor instead:
+   every cut is balanced, so what the clocks show there is their noise floor. Numbers go to
+   DIR/balance_front.json.
 
 Each run is a fresh ``mpiexec`` of this file in worker mode, which prints one JSON line.
 The machine may be shared: times are what this run saw, not a clean-room figure.
@@ -149,6 +160,99 @@ def worker_inflow(ratio, steps, balance):
         print("RESULT " + json.dumps(out), flush=True)
 
 
+def worker_front(dim, ratio, steps, balance, clock, every, damping=0.0, lead=0.0):
+    """The dam break (column a x 2a [x 2a] at the west wall of a 4a x 3a [x 2a] tank) on the
+    ranks: per balancing round every rank's kernel time by both clocks and its count."""
+    from nearshore import mpi
+    from nearshore import balance as bal
+    from nearshore.eisph import EISPHParams
+    from nearshore.model import run_nearshore
+    from nearshore.setup import build_particles
+    c = mpi.comm()
+    a = 0.1
+    dx = a / ratio
+    if dim == 2:
+        P = build_particles(2, dx, [0, 0], [4 * a, 3 * a], fluid=[{"min": [0, 0], "max": [a, 2 * a]}])
+    elif STILL:
+        # the noise floor: a layer at rest over the whole floor, every cut gives the same load
+        P = build_particles(3, dx, [0, 0, 0], [4 * a, 2 * a, 3 * a],
+                            fluid=[{"min": [0, 0, 0], "max": [4 * a, 2 * a, 0.5 * a]}])
+    else:
+        P = build_particles(3, dx, [0, 0, 0], [4 * a, 2 * a, 3 * a],
+                            fluid=[{"min": [0, 0, 0], "max": [a, 2 * a, 2 * a]}])
+    n = P.n
+    opts = {}
+    if balance == "time" and damping > 0:
+        opts["damping"] = damping
+    if balance == "time" and lead > 0:
+        opts["lead"] = lead
+    with mpi.abort_on_error(c):
+        res = run_nearshore(P, EISPHParams(dim=dim, spacing=dx), 1e3, max_steps=steps, progress=False,
+                            comm=c, decomposition=(c.size, 1), balance=balance, balance_every=every,
+                            balance_clock=clock, balancer_options=opts)
+    imb = lambda rows: [bal.imbalance(r) for r in rows]
+    from nearshore.distributed import fit_step_costs
+    # the work imbalance: per-piece times from per-particle costs (fluid, wall, ghost) fitted
+    # to every round's measured CPU times of this run, noise-free where the clocks are not
+    feats = np.asarray(res.round_feats)
+    costs = fit_step_costs(feats, res.round_cpu)
+    model = feats @ costs
+    out = {"ranks": c.size, "n": n, "dim": dim, "balance": balance, "clock": clock, "every": every,
+           "options": opts,
+           "time": res.time, "imbalance_cpu": imb(res.round_cpu), "imbalance_work": imb(model),
+           "costs_fluid_wall_ghost": costs.tolist(), "fit_rel_rms": _ratio_misfit(model, res.round_cpu),
+           "imbalance_wall": imb(res.round_wall), "imbalance_count": imb(res.round_counts),
+           "round_times": res.round_times.tolist(), "round_counts": res.round_counts.tolist(),
+           "round_cpu": res.round_cpu.tolist(), "round_feats": res.round_feats.tolist(),
+           "median_step_s": float(np.median(np.asarray(res.time_per_step)[steps // 2:]))}
+    if c.rank == 0:
+        print("RESULT " + json.dumps(out), flush=True)
+
+
+def _ratio_misfit(model, measured):
+    """rms of (T_model,r / mean T_model) / (T_r / mean T) - 1 over ranks and rounds: how well
+    the cost model gives each round's split (the machine's drift between rounds left out)."""
+    m, t = np.asarray(model, float), np.asarray(measured, float)
+    rel = (m / m.mean(axis=1, keepdims=True)) / (t / t.mean(axis=1, keepdims=True)) - 1
+    return float(np.sqrt(np.mean(rel ** 2)))
+
+
+def _front(argv):
+    """Moving-front balancing: the imbalance history of a real dam break with each option."""
+    dim = int(argv[argv.index("--dim") + 1]) if "--dim" in argv else 3
+    ratio = int(argv[argv.index("--ratio") + 1]) if "--ratio" in argv else 12
+    steps = int(argv[argv.index("--steps") + 1]) if "--steps" in argv else 400
+    ranks = int(argv[argv.index("--ranks") + 1]) if "--ranks" in argv else 2
+    every = int(argv[argv.index("--every") + 1]) if "--every" in argv else 20
+    damping = float(argv[argv.index("--damping") + 1]) if "--damping" in argv else 0.0
+    runs = []
+    # BALANCE:CLOCK[:DAMPING[:LEAD]]
+    modes = argv[argv.index("--modes") + 1].split(",") if "--modes" in argv else \
+        ["off:cpu", "count:cpu", "time:wall", "time:cpu", "time:model"]
+    for mode in modes:
+        parts = mode.split(":")
+        parts += [str(damping), "0"][len(parts) - 2:]
+        balance, clock, d_, lead = parts[0], parts[1], float(parts[2]), float(parts[3])
+        r = _launch(ranks, "--worker-front", dim, ratio, steps, balance, clock, every, d_, lead)
+        runs.append(r)
+        warm = len(r["imbalance_cpu"]) // 4
+        tail = lambda v: (float(np.mean(v[warm:])), float(np.max(v[warm:]))) if v else (np.nan, np.nan)
+        print(f"{dim}D dam break n = {r['n']}, {ranks} ranks, balance={balance} on the {clock} clock "
+              f"{r['options'] or ''}, "
+              f"t_end = {r['time']:.3f} s, median {1e3 * r['median_step_s']:.1f} ms/step", flush=True)
+        print(f"  per-particle costs fitted to the measured CPU times (fluid, wall, ghost): "
+              + ", ".join(f"{1e6 * c:.2f}" for c in r["costs_fluid_wall_ghost"])
+              + f" us/step; rms misfit of the per-rank split {100 * r['fit_rel_rms']:.1f} %", flush=True)
+        for key in ("imbalance_cpu", "imbalance_wall", "imbalance_work", "imbalance_count"):
+            m, x = tail(r[key])
+            print(f"  {key:16s} after round {warm}: mean {100 * m:5.1f} %, max {100 * x:5.1f} %  | "
+                  + " ".join(f"{100 * v:.0f}" for v in r[key]), flush=True)
+    return runs
+
+
+STILL = os.environ.get("SOJO_BENCH_STILL") == "1"
+
+
 def _launch(ranks, *args, timeout=1800):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     mpiexec = str(pathlib.Path(sys.executable).parent / "mpiexec")
@@ -193,6 +297,17 @@ def main():
     argv = sys.argv[1:]
     if argv and argv[0] == "--worker-strong":
         return worker_strong(int(argv[1]), int(argv[2]))
+    if argv and argv[0] == "--worker-front":
+        return worker_front(int(argv[1]), int(argv[2]), int(argv[3]), argv[4], argv[5], int(argv[6]),
+                            float(argv[7]), float(argv[8]))
+    if "--still" in argv:       # the same rounds on a layer at rest: the clocks' noise floor
+        os.environ["SOJO_BENCH_STILL"] = "1"
+    if "--front" in argv:
+        runs = _front(argv)
+        out = pathlib.Path(argv[argv.index("--out") + 1]) if "--out" in argv else pathlib.Path("bench_out")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "balance_front.json").write_text(json.dumps(runs, indent=1))
+        return
     if argv and argv[0] == "--worker-inflow":
         return worker_inflow(int(argv[1]), int(argv[2]), argv[3])
     quick = "--quick" in argv

@@ -62,8 +62,12 @@ def cmd_run(args) -> int:
     from .pipeline import run_scene
     scene = _scene(args.scene, args.set)
     out = pathlib.Path(args.out or f"out_{scene.name}")
+    # under mpiexec -n N every rank runs this (run_scene takes the world communicator);
+    # rank 0 alone prints
     summary = run_scene(scene, out, force=args.force, progress=not args.quiet,
                         from_boundary=args.from_boundary)
+    if _rank() != 0:
+        return 0
     print(f"wrote {out}/ ; summary:")
     for name, st in summary["stages"].items():
         if st["ran"]:
@@ -162,15 +166,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _rank() -> int:
+    """This process's MPI rank: 0 without mpiexec. Read from the launcher's environment when
+    MPI was not initialised yet (a scene refused before the run started)."""
+    mod = sys.modules.get("nearshore.mpi")
+    if mod is not None:
+        return int(mod.comm().rank)
+    import os
+    for key in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        if os.environ.get(key, "").isdigit():
+            return int(os.environ[key])
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except SceneError as err:
-        print(f"sojo: error: {err}", file=sys.stderr)
-        return 2
-    except FileExistsError as err:
-        print(f"sojo: error: {err}", file=sys.stderr)
+    except (SceneError, FileExistsError) as err:
+        if _rank() == 0:        # under mpiexec every rank refuses alike: say it once
+            print(f"sojo: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)

@@ -5,6 +5,14 @@
 Every file is written atomically (to ``NAME.part``, then renamed), so a killed run never
 leaves a half-written file that looks complete; summary.json is written last, and also when
 a stage fails, with the failure recorded.
+
+Under ``mpiexec -n N sojo run SCENE`` (N > 1) every rank runs this module: rank 0 alone
+prepares the folder, writes summary.json, the report and the other serial outputs; all ranks
+run the nearshore stage over the slice grid (one HDF5 file per rank and step under
+particles/, one particles.xdmf). Only nearshore-only scenes qualify: an offshore stage,
+coupling (inflow buffers) or a loads stage is refused before anything runs
+(:func:`mpi_refusal`), as is a ``[nearshore.decomposition]`` whose nx * ny is not N. A
+rank that raises ends every rank (``MPI_Abort``, :class:`nearshore.mpi.abort_on_error`).
 """
 from __future__ import annotations
 
@@ -45,17 +53,98 @@ def _jsonable(v):
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
+def mpi_refusal(scene: Scene, plan, from_boundary, ranks: int) -> str | None:
+    """Why this scene cannot run on ``ranks`` > 1 MPI ranks (None when it can).
+
+    Only the nearshore stage is distributed (DESIGN.md §1.3). The offshore grid, the
+    coupling's inflow buffers (they create particles at the handover line on one process,
+    with ids and buffer books of their own) and the loads stage (its wall-pressure recorder
+    keeps per-particle histories of one particle set) are single-process, so a scene that
+    needs any of them is refused before anything runs, rather than run wrongly."""
+    if ranks <= 1:
+        return None
+    why = []
+    if plan.runs("offshore"):
+        why.append("the offshore stage runs on one process")
+    if scene.coupling is not None or from_boundary:
+        why.append("the coupling's inflow buffers ([coupling] / --from) create particles on one process")
+    if plan.runs("loads"):
+        why.append("the loads stage records wall pressures of one particle set "
+                   "(drop 'loads' from scene.outputs to run the flow alone)")
+    if not plan.runs("nearshore"):
+        why.append("there is no nearshore stage to distribute")
+    if not why:
+        return None
+    return (f"scene {scene.name!r} cannot run on {ranks} MPI ranks: " + "; ".join(why)
+            + ". Only nearshore-only scenes (e.g. dam_break_2d, dam_break_3d) run under "
+            "mpiexec -n N > 1; run this one without mpiexec (or with -n 1).")
+
+
+def launched_ranks() -> int:
+    """The number of ranks the MPI launcher started this process among (1 without one):
+    read from its environment, so a serial run never initialises MPI."""
+    for key in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE"):
+        v = os.environ.get(key, "")
+        if v.isdigit():
+            return int(v)
+    return 1
+
+
+def world_comm():
+    """``COMM_WORLD`` when ``mpiexec`` started more than one rank, else None (serial)."""
+    if launched_ranks() <= 1:
+        return None
+    from nearshore import mpi as _mpi
+    c = _mpi.comm()
+    return c if c.size > 1 else None
+
+
 def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bool = True,
-              from_boundary: str | None = None) -> dict:
+              from_boundary: str | None = None, comm=None) -> dict:
+    """Run the scene's stages into ``out``; returns the summary (summary.json's content).
+
+    MPI (``comm`` of N > 1 ranks; default :func:`world_comm`, the world communicator
+    when ``mpiexec`` started N > 1 ranks, None otherwise): rank 0
+    alone prepares the folder and writes the report, summary.json and the other serial
+    outputs; every rank runs the nearshore stage on its piece of the slice grid (the
+    scene's ``[nearshore.decomposition]``, default (N, 1)). Scenes with an offshore,
+    coupling or loads stage are refused (:func:`mpi_refusal`). With one rank nothing
+    changes."""
     out = pathlib.Path(out)
+    comm = world_comm() if comm is None else comm
     plan = make_plan(scene, from_boundary=bool(from_boundary))
+    if comm is not None and comm.size > 1:
+        from nearshore import mpi as _mpi
+        from .validation import SceneError
+        why = mpi_refusal(scene, plan, from_boundary, comm.size)
+        if why:
+            raise SceneError(why)
+        from .stage_nearshore import mpi_layout
+        mpi_layout(scene, comm.size)        # a decomposition that does not fit N is refused here too
+        # rank 0 alone touches the folder; every rank learns whether it could
+        err = None
+        if comm.rank == 0:
+            try:
+                prepare_out(out, force)
+            except FileExistsError as e:
+                err = str(e)
+        err = comm.bcast(err, root=0)
+        if err is not None:
+            raise FileExistsError(err)
+        with _mpi.abort_on_error(comm):
+            return _run_stages(scene, out, progress, from_boundary, plan, comm)
     prepare_out(out, force)
+    return _run_stages(scene, out, progress, from_boundary, plan, None)
+
+
+def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
+    root = comm is None or comm.rank == 0
     summary: dict[str, Any] = {
         "scene": scene.name, "scene_file": str(scene.path) if scene.path else None,
         "duration": scene.duration, "outputs": list(scene.outputs), "stages": {},
         "effects": plan.effects, "checks": {},
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                    "numba_threads": _numba_threads()},
+                    "numba_threads": _numba_threads(), "mpi_ranks": 1 if comm is None else comm.size},
     }
     for name, st in plan.stages.items():
         if not st["run"]:
@@ -71,18 +160,20 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
                                                                summary)
         if plan.runs("nearshore"):
             from .stage_nearshore import run_nearshore_stage
-            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress, context,
-                                                                 summary, from_boundary)
-        if "inundation" in scene.outputs and (plan.runs("offshore") or plan.runs("nearshore")):
+            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress and root, context,
+                                                                 summary, from_boundary, comm=comm)
+        if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
             from .inundation import write_inundation
             write_inundation(scene, out, context)
         if plan.runs("loads"):
             from .stage_loads import run_loads_stage
             summary["stages"]["loads"] = run_loads_stage(scene, out, context, summary)
-        if "report" in scene.outputs:
+        if "report" in scene.outputs and root:
             from .report import write_report
             write_report(scene, out, summary)
     except BaseException as err:
+        if not root:
+            raise
         summary["failed"] = {"error": type(err).__name__, "message": str(err)}
         for name, st in plan.stages.items():
             if st["run"] and name not in summary["stages"]:
@@ -94,7 +185,8 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     summary["wall_s"] = time.perf_counter() - t_all
     summary["stages"] = {k: summary["stages"][k] for k in ("offshore", "nearshore", "loads")
                          if k in summary["stages"]}
-    write_json(out / "summary.json", summary)
+    if root:
+        write_json(out / "summary.json", summary)
     return summary
 
 

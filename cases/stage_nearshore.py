@@ -44,29 +44,61 @@ def particle_setup(scene: Scene):
 
 
 class FrontTracker:
-    """on_step callback: the surge front x_front(t) = max x of fluid particles (+ dx/2)."""
+    """on_step callback: the surge front x_front(t) = max x of fluid particles (+ dx/2).
 
-    def __init__(self, spacing: float):
+    With ``comm`` of several ranks each rank takes the max over its owned particles (rows
+    [0, n_owned); the ghosts after them are copies) and one ``allreduce_max`` gives every
+    rank the global front."""
+
+    def __init__(self, spacing: float, comm=None):
         self.half = 0.5 * spacing
+        self.comm = comm if comm is not None and comm.size > 1 else None
         self.t: list[float] = []
         self.x: list[float] = []
 
     def __call__(self, t, particles, solver):
-        n = particles.n
+        n = particles.n if self.comm is None else particles.n_owned
         fluid = particles.kind[:n] == 0
+        x = float(particles.position[:n, 0][fluid].max()) if fluid.any() else -math.inf
+        if self.comm is not None:
+            from nearshore.mpi import allreduce_max
+            x = allreduce_max(x, self.comm)
         self.t.append(t)
-        self.x.append(float(particles.position[:n, 0][fluid].max()) + self.half)
+        self.x.append(x + self.half)
+
+
+def mpi_layout(scene: Scene, ranks: int) -> tuple[int, int]:
+    """The slice grid (nx, ny) for ``ranks``: the scene's decomposition where it names one
+    with nx * ny == ranks, (ranks, 1) where it names none (nx = ny = 1)."""
+    d = scene.nearshore.decomposition
+    if d.nx * d.ny == ranks:
+        return d.nx, d.ny
+    if d.nx * d.ny == 1:
+        return ranks, 1
+    from .validation import SceneError
+    raise SceneError(f"nearshore.decomposition: nx * ny = {d.nx} * {d.ny} = {d.nx * d.ny} pieces, "
+                     f"but mpiexec started {ranks} ranks; one piece per rank is needed")
 
 
 def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: dict,
-                        summary: dict, from_boundary: str | None = None) -> dict:
+                        summary: dict, from_boundary: str | None = None, comm=None) -> dict:
+    """The nearshore stage; with ``comm`` of N > 1 ranks every rank calls it and runs its
+    piece of the slice grid (every rank builds the same particles, deterministically, and
+    keeps those it owns); the returned block is the same on every rank (global counts)."""
     from nearshore.model import run_nearshore
 
     near = scene.nearshore
+    ranks = 1 if comm is None else comm.size
+    mpi_kw = {}
+    if ranks > 1:
+        d = near.decomposition
+        mpi_kw = dict(comm=comm, decomposition=mpi_layout(scene, ranks), balance=d.balance,
+                      balance_every=d.balance_every)
     t0 = time.perf_counter()
     particles, params = particle_setup(scene)
+    particles_start = int(particles.n)
     hooks, stateful = [], {}
-    front = FrontTracker(near.spacing)
+    front = FrontTracker(near.spacing, comm)
     hooks.append(front)
     start_time = 0.0
     duration = scene.duration
@@ -93,15 +125,29 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                         snapshot_every=near.snapshot_every,
                         probes=probes,
                         fields=near.fields, progress=progress, on_step=hooks,
-                        start_time=start_time, stateful=stateful)
-    if not write_particles:
+                        start_time=start_time, stateful=stateful, **mpi_kw)
+    if ranks > 1:
+        comm.Barrier()      # every rank has written its last step file
+    if not write_particles and (comm is None or comm.rank == 0):
         for p in (out / "particles").glob("*.h5") if (out / "particles").is_dir() else []:
             p.unlink()
     st = res.summary()
-    st.update({"setup_s": setup_s, "wall_s": time.perf_counter() - t0, "ranks": 1,
+    wall_s = time.perf_counter() - t0
+    if ranks > 1:
+        from nearshore.mpi import allreduce_max
+        wall_s = allreduce_max(wall_s, comm)
+        setup_s = allreduce_max(setup_s, comm)
+    st.update({"setup_s": setup_s, "wall_s": wall_s, "ranks": ranks,
                "dimension": near.dimension, "spacing": near.spacing,
-               "particles_start": int(particles.n), "time_per_step": res.time_per_step.tolist(),
-               "particles": res.particles_per_step.tolist()})
+               "particles_start": particles_start, "time_per_step": res.time_per_step.tolist(),
+               "particles": res.particles_per_step.tolist(),
+               "particles_end": int(res.particles.n) if ranks == 1 else _global_n(res, comm),
+               "fluid_mass_end": float(res.mass_end)})
+    if ranks > 1:
+        st["decomposition"] = list(mpi_kw["decomposition"])
+        st["balance"] = mpi_kw["balance"]
+        st["balance_every"] = mpi_kw["balance_every"]
+        st["imbalance_particles"] = [float(v) for v in _count_imbalance(res)]
     context["nearshore"] = {"result": res, "front": front, "load_hooks": load_hooks}
     if coupling_books is not None:
         books = coupling_books()
@@ -109,7 +155,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         # with inflow the fluid mass grows by design: the error is what the books don't explain
         st["mass_error"] = ((res.mass_end - res.mass_start - books["mass_created"]
                              + books["mass_removed"]) / res.mass_start) if res.mass_start else 0.0
-    check = nearshore_check(scene, front, res, out)
+    check = nearshore_check(scene, front, res, out, plot=comm is None or comm.rank == 0)
     if check:
         summary["checks"][check["name"]] = check
     return st
@@ -142,7 +188,21 @@ def martin_moyce_error(t, x_front, a: float, height: float, t_max: float = 3.3) 
             "error": float(rel.max()), "ahead_of_ritter_m": ahead}
 
 
-def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path) -> dict | None:
+def _global_n(res, comm) -> int:
+    from nearshore.distributed import global_counts
+    return global_counts(comm, res.particles)["n"]
+
+
+def _count_imbalance(res):
+    """max(n)/mean(n) - 1 of the owned particle counts at each balancing round (beside the
+    time imbalance, the particle-count option's measure)."""
+    from nearshore.balance import imbalance
+    counts = getattr(res, "round_counts", None)
+    return [] if counts is None else [imbalance(c) for c in counts]
+
+
+def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path,
+                    plot: bool = True) -> dict | None:
     near = scene.nearshore
     if scene.reference == "martin_moyce" and near.fluid:
         lo, hi = near.fluid[0]
@@ -150,7 +210,8 @@ def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path) -
         t = np.array(front.t) - res.start_time
         x = np.array(front.x) - lo[0]
         m = martin_moyce_error(t, x, a, height)
-        plot_front(out / "front.png", t, x, a, scene.name)
+        if plot:
+            plot_front(out / "front.png", t, x, a, scene.name)
         ok = m["error"] <= 0.10 and m["ahead_of_ritter_m"] <= 0.5 * near.spacing
         return {"name": "martin_moyce_front", "quantity": "max relative error of Z(T), T <= 3.3",
                 "reference": "Martin & Moyce (1952), a = 2.25 in; Ritter's 2 sqrt(gH) bound",

@@ -23,6 +23,12 @@ alone, so each boundary is a 1D root find:
   (:func:`nearshore.slicegrid.enforce_min_width`): pieces at least ``min_width`` (the halo)
   wide and boundaries in order, so none crosses another.
 
+Optionally (``lead`` > 0) the target is extrapolated ahead along the last change of the
+balanced estimate b*, for a load that moves between the window it was measured over and the
+window the bounds act on. Measured on the 3D dam break (benchmarks/bench_scaling.py
+--front) it overshoots and oscillates (imbalance mean 12 % against 8-10 % without), so
+it is off by default.
+
 The measure of balance is ``imbalance(T) = max(T) / mean(T) - 1``; :class:`TimeBalancer`
 keeps its history (one value per round, for summary.json). :class:`CountBalancer` runs the
 same update on the particle count per piece instead of the time: the option to compare.
@@ -45,17 +51,23 @@ def imbalance(times) -> float:
     return float(t.max() / m - 1.0) if m > 0 else 0.0
 
 
-def secant_bounds(bounds, loads, prev, damping: float, min_width: float):
+def secant_bounds(bounds, loads, prev, damping: float, min_width: float, lead: float = 0.0,
+                  prev_star=None, return_star: bool = False):
     """One damped secant update of 1D boundaries so that every piece gets an equal load.
 
     ``bounds`` (m+1,), ``loads`` (m,) measured with those bounds, ``prev`` = (bounds,
-    fractions) of the previous round or None. Returns (new bounds, fractions F_k now)."""
+    fractions) of the previous round or None. Returns (new bounds, fractions F_k now), and
+    the balanced estimate b* with ``return_star``. With ``lead`` > 0 and the previous
+    round's estimate ``prev_star`` the target is extrapolated ``lead`` rounds ahead,
+    b* + lead (b* - b*_prev): the loads were measured over the last window, the bounds act
+    over the next one, and a moving load (a front) is one window further on by then."""
     b = np.asarray(bounds, dtype=np.float64)
     t = np.maximum(np.asarray(loads, dtype=np.float64), 0.0)
     m = t.shape[0]
     total = t.sum()
     if m == 1 or total <= 0.0:
-        return b.copy(), np.linspace(0.0, 1.0, m + 1)
+        same = (b.copy(), np.linspace(0.0, 1.0, m + 1))
+        return same + (b.copy(),) if return_star else same
     # a tiny floor keeps F strictly increasing, so F^-1 is defined on empty pieces too
     t = t + 1e-12 * total
     F = np.concatenate([[0.0], np.cumsum(t)]) / t.sum()
@@ -78,9 +90,13 @@ def secant_bounds(bounds, loads, prev, damping: float, min_width: float):
                 # a secant step that leaves the pieces around b_k is not trusted
                 if b[k - 1] < cand < b[k + 1]:
                     star[k] = cand
-    new = b + damping * (star - b)
+    target_b = star
+    if lead > 0.0 and prev_star is not None and np.shape(prev_star) == star.shape:
+        target_b = star + lead * (star - np.asarray(prev_star))
+    new = b + damping * (target_b - b)
     new[0], new[-1] = b[0], b[-1]
-    return enforce_min_width(new, min_width), F
+    new = enforce_min_width(new, min_width)
+    return (new, F, star) if return_star else (new, F)
 
 
 class TimeBalancer:
@@ -92,12 +108,14 @@ class TimeBalancer:
     damping : fraction of the quasi-Newton step taken per round, in (0, 1].
     min_width : narrowest allowed piece (m), default and minimum the grid's halo.
     balance_every : steps between rounds (see :meth:`due`).
+    lead : rounds ahead the balanced boundaries are extrapolated (0: off; 1 for a load that
+        moves steadily, e.g. a front), see :func:`secant_bounds`.
     """
 
     measure = "time"
 
     def __init__(self, grid: SliceGrid, damping: float = 0.5, min_width: float | None = None,
-                 balance_every: int = 50):
+                 balance_every: int = 50, lead: float = 0.0):
         if not isinstance(grid, SliceGrid):
             raise ValueError(f"grid: expected a SliceGrid, got {type(grid).__name__}")
         if not (0.0 < damping <= 1.0):
@@ -107,10 +125,15 @@ class TimeBalancer:
             raise ValueError(f"min_width={min_width!r}: must be at least the halo {grid.halo}")
         if int(balance_every) != balance_every or balance_every < 1:
             raise ValueError(f"balance_every={balance_every!r}: must be an integer >= 1")
+        if not (np.isfinite(lead) and 0.0 <= lead <= 2.0):
+            raise ValueError(f"lead={lead!r}: must be in [0, 2] (rounds)")
         self.grid, self.damping, self.min_width = grid, float(damping), w
         self.balance_every = int(balance_every)
+        self.lead = float(lead)
         self._prev_x = None
         self._prev_y = [None] * grid.nx
+        self._star_x = None
+        self._star_y = [None] * grid.nx
         self.history: list[float] = []
 
     def due(self, step: int) -> bool:
@@ -136,8 +159,9 @@ class TimeBalancer:
             raise ValueError(f"values: must be finite and >= 0, got {v.tolist()}")
         self.history.append(imbalance(v))
         per = v.reshape(g.nx, g.ny)
-        xb, Fx = secant_bounds(g.x_bounds, per.sum(axis=1), self._prev_x,
-                               self.damping, self.min_width)
+        xb, Fx, sx = secant_bounds(g.x_bounds, per.sum(axis=1), self._prev_x, self.damping,
+                                   self.min_width, self.lead, self._star_x, return_star=True)
+        self._star_x = sx
         yb = g.y_bounds.copy()
         if g.ny > 1:
             # the piece times describe the column as it was; where the column moves, what
@@ -147,10 +171,13 @@ class TimeBalancer:
             union = np.maximum(xb[1:], g.x_bounds[1:]) - np.minimum(xb[:-1], g.x_bounds[:-1])
             overlap = np.clip(hi - lo, 0.0, None) / union
             for c in range(g.nx):
-                prev = self._prev_y[c] if overlap[c] > 0.9 else None  # stale secant slope
-                yb[c], F = secant_bounds(g.y_bounds[c], per[c], prev,
-                                         self.damping * overlap[c], self.min_width)
+                fresh = overlap[c] > 0.9       # else a stale secant slope and a stale b*
+                prev = self._prev_y[c] if fresh else None
+                yb[c], F, sy = secant_bounds(g.y_bounds[c], per[c], prev, self.damping * overlap[c],
+                                             self.min_width, self.lead * fresh,
+                                             self._star_y[c] if fresh else None, return_star=True)
                 self._prev_y[c] = (g.y_bounds[c].copy(), F)
+                self._star_y[c] = sy
         self._prev_x = (g.x_bounds.copy(), Fx)
         g.set_bounds(xb, yb, min_width=g.halo)
         return g
@@ -160,8 +187,11 @@ class TimeBalancer:
         """Grid, secant history and imbalance history: a restarted run continues exactly."""
         def pair(p):
             return None if p is None else [p[0].tolist(), p[1].tolist()]
+        def arr(a):
+            return None if a is None else np.asarray(a).tolist()
         return {"measure": self.measure, "damping": self.damping, "min_width": self.min_width,
-                "balance_every": self.balance_every, "grid": self.grid.state(),
+                "balance_every": self.balance_every, "grid": self.grid.state(), "lead": self.lead,
+                "star_x": arr(self._star_x), "star_y": [arr(a) for a in self._star_y],
                 "prev_x": pair(self._prev_x), "prev_y": [pair(p) for p in self._prev_y],
                 "history": list(self.history)}
 
@@ -176,6 +206,11 @@ class TimeBalancer:
         self._prev_x = pair(state["prev_x"])
         self._prev_y = [pair(p) for p in state["prev_y"]]
         self.history = list(state["history"])
+        self.lead = float(state.get("lead", 0.0))
+        sx = state.get("star_x")
+        self._star_x = None if sx is None else np.asarray(sx, float)
+        sy = state.get("star_y") or [None] * self.grid.nx
+        self._star_y = [None if a is None else np.asarray(a, float) for a in sy]
 
 
 class CountBalancer(TimeBalancer):
@@ -186,8 +221,8 @@ class CountBalancer(TimeBalancer):
     measure = "count"
 
     def __init__(self, grid: SliceGrid, damping: float = 1.0, min_width: float | None = None,
-                 balance_every: int = 50):
-        super().__init__(grid, damping, min_width, balance_every)
+                 balance_every: int = 50, lead: float = 0.0):
+        super().__init__(grid, damping, min_width, balance_every, lead)
 
 
 class StepClock:

@@ -180,7 +180,7 @@ class Halo:
 
     def rebuild(self):
         """Drop ghosts, migrate owned particles to their owners, cell-sort, make new ghosts."""
-        t0 = _time.perf_counter()
+        t0, c0 = _time.perf_counter(), _time.process_time()
         P, comm = self.p, self.comm
         no = P.n_owned
         P.n = no
@@ -202,6 +202,7 @@ class Halo:
         self.steps_since = 0
         self.rebuilds += 1
         self.sync_s += _time.perf_counter() - t0
+        self.sync_cpu += _time.process_time() - c0
 
     @property
     def n_ghost(self) -> int:
@@ -321,6 +322,8 @@ class owned_only:
 
 # ---------------------------------------------------------------------- run loop
 BALANCE_MODES = ("time", "count", "off")
+BALANCE_CLOCKS = ("cpu", "wall", "model")
+MODEL_ROUNDS = 6        # rounds of (counts, CPU time) the cost fit of balance_clock="model" uses
 
 
 def rank_path(path, rank: int):
@@ -338,6 +341,9 @@ class _Books:
         self.steps = 0
         self.wall, self.count, self.dts, self.loads = [], [], [], []
         self.imbalance, self.limits = [], {}
+        self.round_times, self.round_counts, self.round_wall, self.round_cpu = [], [], [], []
+        self.win = []             # per step of the window: load, wall, cpu, fluid, wall, ghosts
+        self.round_feats, self.round_model, self.costs = [], [], []
         self.snapshot_times, self.snapshot_files = [], []
         self.k_next = 1
         self.t_load, self.n_load = 0.0, 0
@@ -348,7 +354,11 @@ class _Books:
                 "loads": np.array(self.loads), "imbalance": np.array(self.imbalance),
                 "limits": dict(self.limits), "snapshot_times": np.array(self.snapshot_times),
                 "snapshot_files": [str(f) for f in self.snapshot_files], "k_next": self.k_next,
-                "t_load": self.t_load, "n_load": self.n_load}
+                "t_load": self.t_load, "n_load": self.n_load,
+                "round_times": np.array(self.round_times), "round_counts": np.array(self.round_counts),
+                "win": np.array(self.win, dtype=np.float64).reshape(-1, 6),
+                "round_feats": np.array(self.round_feats, dtype=np.float64).reshape(-1, 3),
+                "round_cpu": np.array(self.round_cpu, dtype=np.float64), "costs": np.array(self.costs)}
 
     def load_state(self, d):
         self.mass_start, self.steps = float(d["mass_start"]), int(d["steps"])
@@ -361,13 +371,64 @@ class _Books:
         self.snapshot_times = [float(v) for v in np.atleast_1d(d["snapshot_times"])]
         self.snapshot_files = list(d["snapshot_files"])
         self.k_next, self.t_load, self.n_load = int(d["k_next"]), float(d["t_load"]), int(d["n_load"])
+        self.round_times = np.asarray(d.get("round_times", []), dtype=np.float64).tolist()
+        self.round_counts = np.asarray(d.get("round_counts", []), dtype=np.int64).tolist()
+        win = np.asarray(d.get("win", np.zeros((0, 6))), dtype=np.float64).reshape(-1, 6)
+        self.win = [tuple(r) for r in win]
+        nr = len(self.round_times)
+        feats = np.asarray(d.get("round_feats", np.zeros((0, 3))), dtype=np.float64)
+        self.round_feats = feats.reshape(nr, -1, 3).tolist() if nr else []
+        self.round_cpu = np.asarray(d.get("round_cpu", []), dtype=np.float64).tolist()
+        self.costs = np.asarray(d.get("costs", []), dtype=np.float64).tolist()
+
+
+@njit(cache=True)
+def _count_kind(kind, n, k):
+    c = 0
+    for i in range(n):
+        if kind[i] == k:
+            c += 1
+    return c
+
+
+def fit_step_costs(features, times):
+    """Per-particle step costs c >= 0 (s per particle and step) from measured kernel times.
+
+    ``features`` (rounds, ranks, k): per round and rank the mean counts the step's work is
+    proportional to (owned fluid, owned wall, ghost particles); ``times`` (rounds, ranks)
+    the measured times. The machine's speed may drift between rounds (a shared machine, a
+    clock change), so only each round's *ratios* are fitted: with the round means
+    T_m = mean_r T_r and f_m = mean_r f_r, the model T_r = s f_r . c gives, for every rank,
+
+        sum_j c_j (T_m f_rj - T_r f_mj) = 0,
+
+    solved with c_0 (fluid) = 1 by non-negative least squares (``scipy.optimize.nnls``, rows
+    scaled by T_m f_m0, so every round weighs alike); the scale s = sum T / sum f . c
+    then gives seconds. Returns c (k,)."""
+    from scipy.optimize import nnls
+    f = np.asarray(features, dtype=np.float64)
+    t = np.asarray(times, dtype=np.float64)
+    if f.ndim != 3 or t.shape != f.shape[:2]:
+        raise ValueError(f"features, times: need shapes (rounds, ranks, k) and (rounds, ranks), "
+                         f"got {f.shape} and {t.shape}")
+    tm = t.mean(axis=1, keepdims=True)
+    fm = f.mean(axis=1, keepdims=True)
+    ok = (tm[:, 0] > 0) & (fm[:, 0, 0] > 0)
+    if not ok.any():
+        return np.r_[1.0, np.zeros(f.shape[2] - 1)] * (t.sum() / max(f[..., 0].sum(), 1.0))
+    A = (tm[ok, :, None] * f[ok] - t[ok, :, None] * fm[ok]) / (tm[ok, :, None] * fm[ok, :, :1])
+    A = A.reshape(-1, f.shape[2])
+    rest, _ = nnls(A[:, 1:], -A[:, 0]) if f.shape[2] > 1 else (np.zeros(0), 0.0)
+    c = np.r_[1.0, rest]
+    return c * (t[ok].sum() / (f[ok] @ c).sum())
 
 
 def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot_every=None,
                     probes=(), fields=None, progress=True, on_step=(), start_time=0.0,
                     solver=None, probe_every=1, max_steps=None, dtype="float32",
                     decomposition=None, balance="time", balance_every=50, skin=None,
-                    rebuild_every=None, domain=None, checkpoint_every=None, restart=None):
+                    rebuild_every=None, domain=None, checkpoint_every=None, restart=None,
+                    balance_clock="model", balancer_options=None):
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
@@ -375,9 +436,27 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     :func:`distribute`). ``decomposition = (nx, ny)`` (default (size, 1)); ``balance``:
     ``"time"`` (TimeBalancer on the measured time per step), ``"count"`` (CountBalancer on
     the owned count) or ``"off"`` (bounds stay; the imbalance is still measured), every
-    ``balance_every`` steps. The measured time of a rank is its step's wall time minus the
-    time spent inside the halo's collectives (mostly waiting for slower ranks, which would
-    otherwise make every rank look equally loaded). ``skin`` defaults to one spacing.
+    ``balance_every`` steps. The measured time of a rank is the time of its step kernels:
+    from the start of the step (sleeve rebuild check) to the end of ``solver.step``, less the
+    time inside the halo's collectives and rebuilds (mostly waiting for slower ranks, which
+    would otherwise make every rank look equally loaded) and without the ``on_step``
+    callbacks (their reductions wait too). ``balance_clock="cpu"`` takes it as process CPU
+    time, which a rank that shares its core with other processes does not inflate by the
+    time it waits descheduled (wall time does); ``"wall"`` as wall time. Per window the balancer gets the *median* step of the
+    ``balance_every`` steps, so a step that compiles, a rebuild spike or an OS hiccup does
+    not move the boundaries. The result carries ``round_times`` (what the balancer got,
+    rounds x ranks), ``round_cpu``, ``round_wall`` (both clocks) and ``round_counts``
+    (owned particles). ``balance_clock="model"`` (default) balances T_r = f_r . c, the
+    counts f_r (owned fluid, owned wall, ghosts) times per-particle costs c fitted to the
+    last ``MODEL_ROUNDS`` rounds' measured CPU times (:func:`fit_step_costs`; ``step_costs``
+    in the result). Why: the CPU time of a rank on a shared core is inflated too (SMT and
+    cache contention), by 20-30 % in single windows on this project's 2-core machine, and
+    a balancer fed those times moves bounds on a load that is balanced (a still layer:
+    work imbalance 8 % mean, 20 % max, against 0 with the model; benchmarks/bench_scaling.py
+    --front --still). The fitted costs follow a change of the machine's speed, but one
+    rank's noise no longer moves a boundary. The recorded ``imbalance`` is always the
+    measured one (CPU clock, or wall for ``"wall"``). ``balancer_options`` go to the
+    balancer (``damping``, ``lead``, ``min_width``). ``skin`` defaults to one spacing.
 
     Checkpoints: every ``checkpoint_every`` steps (with ``out_dir``) each rank writes
     ``out_dir/checkpoint_rRRRR.h5`` (its owned particles, solver, grid and balancer, the
@@ -397,6 +476,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
 
     fields = DEFAULT_FIELDS if fields is None else fields
     _check("balance", balance, balance in BALANCE_MODES, f"allowed are {BALANCE_MODES}")
+    _check("balance_clock", balance_clock, balance_clock in BALANCE_CLOCKS,
+           f"allowed are {BALANCE_CLOCKS}")
     _check("balance_every", balance_every,
            isinstance(balance_every, (int, np.integer)) and balance_every > 0, "must be an integer > 0 (steps)")
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
@@ -428,10 +509,11 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         if snap is not None:
             ckpt.restore(snap, solver)
         halo = Halo(comm, grid, P, solver, skin, rebuild_every)
+        opts = dict(balancer_options or {})
         if balance == "time":
-            balancer = TimeBalancer(grid, balance_every=balance_every)
+            balancer = TimeBalancer(grid, balance_every=balance_every, **opts)
         elif balance == "count":
-            balancer = CountBalancer(grid, balance_every=balance_every)
+            balancer = CountBalancer(grid, balance_every=balance_every, **opts)
         else:
             balancer = None
         dim = P.dim
@@ -493,7 +575,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         wall0 = _time.perf_counter()
         while end_time - t > tol and (max_steps is None or steps_here < max_steps):
             tic = _time.perf_counter()
-            s0 = halo.sync_s
+            c0, s0, sc0 = _time.process_time(), halo.sync_s, halo.sync_cpu
             halo.before_step()
             dt_stable, which = solver.stable_dt()
             if not (np.isfinite(dt_stable) and dt_stable > 0):
@@ -502,13 +584,19 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             dt, lands = _next_dt(t, dt_stable, target)
             no = P.n_owned
             solver.step(dt)
+            # the load is the step kernels' own time: the rebuild and the halo's collectives
+            # (waiting for slower ranks) and the callbacks after the step are left out
+            load_wall = (_time.perf_counter() - tic) - (halo.sync_s - s0)
+            load_cpu = (_time.process_time() - c0) - (halo.sync_cpu - sc0)
+            load = load_wall if balance_clock == "wall" else load_cpu   # "model" fits to CPU
+            nf = _count_kind(P.kind, no, FLUID)
+            books.win.append((load, load_wall, load_cpu, nf, no - nf, P.n - no))
             t = target if lands else t + dt
             for cb in on_step:
                 cb(t, P, solver)
             books.steps += 1
             steps_here += 1
             toc = _time.perf_counter()
-            load = (toc - tic) - (halo.sync_s - s0)
             books.t_load += load
             books.n_load += 1
             books.wall.append(toc - tic)
@@ -524,17 +612,39 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 books.k_next += 1
             if books.steps % balance_every == 0:
                 grow_outer_bounds(grid, P, support + skin, comm)
-                per = books.t_load / max(books.n_load, 1)
-                times = np.empty(comm.size)
-                comm.Allgather(np.array([per]), times)
-                if balancer is None:
-                    books.imbalance.append(imbalance(times))
-                else:
-                    balancer.rebalance(comm, per if balance == "time" else float(P.n_owned))
-                    # the time imbalance is the measure that matters, also for count balancing
-                    books.imbalance.append(imbalance(times))
+                # the median step of the window: one step's compile, rebuild spike or a
+                # descheduled slice of a shared core would shift the mean, not the median;
+                # the counts are means over the window (the times were measured on them)
+                win = np.asarray(books.win).reshape(-1, 6) if books.win else np.zeros((1, 6))
+                mine = np.r_[np.median(win[:, :3], axis=0), win[:, 3:].mean(axis=0), P.n_owned]
+                got = np.empty(7 * comm.size)
+                comm.Allgather(np.ascontiguousarray(mine), got)       # one collective per round
+                got = got.reshape(comm.size, 7)
+                times = np.ascontiguousarray(got[:, 0])
+                books.round_times.append(times.tolist())
+                books.round_wall.append(got[:, 1].tolist())
+                books.round_cpu.append(got[:, 2].tolist())
+                books.round_feats.append(got[:, 3:6].tolist())
+                books.round_counts.append(got[:, 6].round().astype(np.int64).tolist())
+                if balance_clock == "model":
+                    # the balancer gets T_r = f_r . c, with the per-particle costs c fitted to the
+                    # measured CPU times of the last rounds (the same data on every rank, so
+                    # the same c and the same bounds); a rank's noise (a shared core, a
+                    # cache-thrashing neighbour) then moves c for all ranks alike, and not
+                    # the boundaries
+                    books.costs = fit_step_costs(books.round_feats[-MODEL_ROUNDS:],
+                                                 books.round_cpu[-MODEL_ROUNDS:]).tolist()
+                    model = got[:, 3:6] @ np.asarray(books.costs)
+                    books.round_model.append(model.tolist())
+                if balancer is not None:
+                    if balance == "count":
+                        balancer.update(got[:, 6].copy())
+                    else:
+                        balancer.update(model if balance_clock == "model" else times)
                     halo.rebuild()
-                books.t_load, books.n_load = 0.0, 0
+                # the measured time imbalance is the measure that matters, whatever is balanced
+                books.imbalance.append(imbalance(times))
+                books.t_load, books.n_load, books.win = 0.0, 0, []
             if checkpoint_every is not None and out is not None and books.steps % checkpoint_every == 0:
                 write_checkpoint(t)
             if bar is not None:
@@ -563,6 +673,13 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             ranks=comm.size, imbalance=list(books.imbalance))
         res.halo, res.grid, res.balancer = halo, grid, balancer
         res.load_per_step = np.asarray(books.loads)
+        res.round_times = np.asarray(books.round_times)     # (rounds, ranks): the balancer's input
+        res.round_counts = np.asarray(books.round_counts)   # (rounds, ranks): owned particles
+        res.round_wall = np.asarray(books.round_wall)       # (rounds, ranks): wall-clock kernel time
+        res.round_cpu = np.asarray(books.round_cpu)         # (rounds, ranks): CPU kernel time
+        res.round_feats = np.asarray(books.round_feats)     # (rounds, ranks, 3): fluid, wall, ghosts
+        res.round_model = np.asarray(books.round_model)     # (rounds, ranks): modelled time (clock "model")
+        res.step_costs = list(books.costs)                  # last fitted s/particle: fluid, wall, ghost
         return res
 
 

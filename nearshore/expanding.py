@@ -3,14 +3,22 @@ reaches them, so memory and work follow the flooded area, not the site.
 
 The wall lattice of the whole site (terrain, buildings, obstacles, domain faces) is made
 once by :class:`nearshore.walls.Lattice`, but only as candidate positions, face tags and
-normals. Space is cut into tiles of ``tile`` spacings along every axis, T = tile dx (a tile
-column in plan is cut in z as well, so a tall building's roof is not made when water runs
-along its foot). A tile is *activated* -- its candidates become wall particles in
-:class:`Particles` -- when a fluid particle comes within the margin
+normals. A candidate is *made* -- it becomes a wall particle in :class:`Particles` -- when a
+fluid particle comes within the margin
 
-    m = support + skin,      support = 2 h,  skin >= 2 (one step's travel, max |u| dt)
+    m = support + skin,      support = 2 h,  skin > one step's travel (max |u| dt)
 
-of the tile's box; a tile is never made before. Activation runs after every step
+of the candidate itself; it is never made before. Space is cut into tiles of ``tile``
+spacings along every axis, T = tile dx (in z as well, so a tall building's roof is not
+searched when water runs along its foot), only to find the candidates near a fluid
+particle quickly: a fluid particle tests the candidates not yet made of the tiles within m
+of it, and skips the tiles whose candidates are all made. (Making whole tiles whose box
+comes within m, the first form of this, made 1.7 times the walls within the support of
+the water at the end with 8 dx tiles, 1.53 with 1 dx tiles; per candidate it is 1.48 with
+the default skin of one spacing: the lattice gives a wetted bed ceil(2h/dx) = 3 wall
+layers 1, 2 and 3 dx from the nearest fluid lattice point, and only the first two lie
+within 2h = 2.8 dx, so 1.5 is the floor for any margin that reaches the third layer, which
+m = 2.8 dx + skin does for skin > 0.2 dx.) Activation runs after every step
 (``on_step`` callback), so at the start of the next step every fluid particle is at
 least ``m`` from every missing wall particle, and within the step it moves less than
 ``skin / 2``: no fluid particle ever has a missing wall particle within its support. That
@@ -18,8 +26,9 @@ is what makes the run identical to the run with all walls built up front (up to 
 of the sums, since the wall particles sit at other indices): :meth:`ExpandingWalls.missing_distance`
 measures the invariant (the nearest missing wall particle to any fluid particle).
 
-With MPI (``comm``, ``grid``) the tile marks are OR-ed over the ranks (one
-``allreduce_max`` of the tile mask) and each rank makes the candidates it owns; the ghosts
+With MPI (``comm``, ``grid``) the candidates each rank's owned fluid marks are gathered
+(``allgather_rows`` of their indices, the union taken on every rank) and each rank makes
+the candidates it owns; the ghosts
 are dropped first so the new particles go to the owned range, and the halo rebuilds
 before the next step (its owned count changed).
 
@@ -39,10 +48,13 @@ from .walls import site_lattice
 
 
 @njit(cache=True)
-def _mark_tiles(x, kind, n, dim, origin, inv_t, nt, margin, marks):
-    """marks[t] = 1 for every tile t whose box grown by ``margin`` holds a fluid particle."""
+def _mark_candidates(x, kind, n, dim, origin, inv_t, nt, margin, start, cpos, done, full, marks):
+    """marks[j] = 1 for every candidate j not yet made within ``margin`` of a fluid particle;
+    returns how many were marked. Tiles with all candidates made (``full``) are skipped."""
     lo = np.zeros(3, np.int64)
     hi = np.zeros(3, np.int64)
+    m2 = margin * margin
+    count = 0
     for i in range(n):
         if kind[i] != FLUID:
             continue
@@ -58,7 +70,20 @@ def _mark_tiles(x, kind, n, dim, origin, inv_t, nt, margin, marks):
         for c in range(lo[2], hi[2] + 1):
             for bb in range(lo[1], hi[1] + 1):
                 for a in range(lo[0], hi[0] + 1):
-                    marks[a + nt[0] * (bb + nt[1] * c)] = 1
+                    t = a + nt[0] * (bb + nt[1] * c)
+                    if full[t]:
+                        continue
+                    for j in range(start[t], start[t + 1]):
+                        if done[j] or marks[j]:
+                            continue
+                        s = 0.0
+                        for d in range(dim):
+                            e = x[i, d] - cpos[j, d]
+                            s += e * e
+                        if s < m2:
+                            marks[j] = 1
+                            count += 1
+    return count
 
 
 class ExpandingWalls:
@@ -114,8 +139,9 @@ class ExpandingWalls:
         ntile = int(self.nt.prod())
         self.start = np.zeros(ntile + 1, dtype=np.int64)
         np.cumsum(np.bincount(tid, minlength=ntile), out=self.start[1:])
-        self.active = np.zeros(ntile, dtype=bool)
-        self._marks = np.zeros(ntile, dtype=np.uint8)
+        self.active = np.diff(self.start) == 0      # tiles whose candidates are all made
+        self.done = np.zeros(k, dtype=bool)         # candidates made
+        self._marks = np.zeros(k, dtype=np.uint8)
         self.created = 0          # wall particles made (on this rank)
         self.history = []         # (time, particles made so far), one entry per activation
         self._tree = None
@@ -137,26 +163,34 @@ class ExpandingWalls:
 
     @property
     def tiles_active(self) -> int:
+        """Tiles whose candidates are all made."""
         return int(self.active.sum())
 
     # ------------------------------------------------------------------ activation
     def activate(self, particles, time=0.0) -> int:
-        """Make the wall particles of every tile the water has come near; returns how many."""
+        """Make every candidate the water has come within the margin of; returns how many
+        this rank made."""
         P = particles
         if not P.faces and self.faces:
             P.faces = [dict(f) for f in self.faces]
         m = self._marks
         m[:] = 0
-        _mark_tiles(P.position, P.kind, P.n_owned, self.dim, self.origin, 1.0 / self.T,
-                    self.nt, self.margin, m)
+        k = _mark_candidates(P.position, P.kind, P.n_owned, self.dim, self.origin, 1.0 / self.T,
+                             self.nt, self.margin, self.start, self.pos, self.done, self.active, m)
         c = self.comm
         if c is not None and c.size > 1:
-            m[:] = np.asarray(_mpi.allreduce_max(m.astype(np.float64), c)) > 0
-        new = np.flatnonzero((m > 0) & ~self.active)
-        if new.size == 0:
+            from .exchange import allgather_rows
+            idx = np.unique(allgather_rows(c, np.flatnonzero(m).astype(np.int64)))
+        elif k == 0:
             return 0
-        self.active[new] = True
-        idx = np.concatenate([np.arange(self.start[t], self.start[t + 1]) for t in new])
+        else:
+            idx = np.flatnonzero(m)
+        if idx.size == 0:
+            return 0
+        self.done[idx] = True
+        tiles = np.unique(np.searchsorted(self.start, idx, side="right") - 1)
+        for t in tiles:
+            self.active[t] = bool(self.done[self.start[t]:self.start[t + 1]].all())
         if c is not None and c.size > 1 and self.grid is not None:
             idx = idx[self.grid.owner(self.pos[idx]) == c.rank]
             P.n = P.n_owned        # drop the ghosts: new particles join the owned range
@@ -184,7 +218,7 @@ class ExpandingWalls:
         The invariant of the method: >= support at every step (in fact >= support + skin/2
         at the start of a step), so no fluid particle sees a missing wall particle."""
         from scipy.spatial import cKDTree
-        inactive = np.repeat(~self.active, np.diff(self.start))
+        inactive = ~self.done
         if not inactive.any():
             return math.inf
         if self._tree is None:
@@ -232,7 +266,7 @@ def validate_expanding(spacing=0.01, steps=450, tile=8):
     1:5 slope onto a building) with walls made tile by tile against all walls up front.
     Passes when no fluid particle ever came within the support of a missing wall particle,
     the flow equals the full-wall run to 1e-10 m / 1e-8 m/s (order of sums only) and the
-    walls made are <= 1.5 x those within layers dx + dx/2 of the water at the end."""
+    walls made are <= 1.5 x those within the kernel support 2h of the water at the end."""
     from .eisph import EISPHParams
     from .model import run_nearshore
     from .setup import build_particles
@@ -262,9 +296,9 @@ def validate_expanding(spacing=0.01, steps=450, tile=8):
         return Q.position[:Q.n][f][o], Q.velocity[:Q.n][f][o]
     xa, va = fluid_by_id(full.particles)
     xb, vb = fluid_by_id(grown.particles)
-    needed = walls_near_water(grown.particles, 3.5 * spacing)
+    needed = walls_near_water(grown.particles, 2 * prm.h)
     out = {"steps": k, "walls_site": int(full.particles.count(WALL)), "walls_made": walls.created,
-           "walls_needed": needed, "walls_within_2h": walls_near_water(grown.particles, 2 * prm.h),
+           "walls_needed": needed, "walls_within_3_5dx": walls_near_water(grown.particles, 3.5 * spacing),
            "ratio": walls.created / max(needed, 1), "min_gap": float(min(gaps)), "support": 2 * prm.h,
            "max_dx": float(np.abs(xa - xb).max()), "max_du": float(np.abs(va - vb).max())}
     out["passed"] = bool(out["min_gap"] > out["support"] and out["max_dx"] <= 1e-10

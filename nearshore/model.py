@@ -202,7 +202,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                   fields=DEFAULT_FIELDS, progress=True, checkpoint_every=None, on_step=(),
                   start_time=0.0, restart=None, *, solver=None, stateful=None, probe_every=1,
                   keep_every=10, max_steps=None, dtype="float32", rng=None, comm=None,
-                  decomposition=None, balance="time", balance_every=50, skin=None):
+                  decomposition=None, balance="time", balance_every=50, skin=None,
+                  balance_clock="model", balancer_options=None):
     """Run EISPH from ``start_time`` to ``start_time + duration``; returns NearshoreResult.
 
     ``params`` is an ``EISPHParams`` (a solver ``EISPH(particles, params)`` is built) unless
@@ -216,7 +217,9 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     MPI: with ``comm`` of more than one rank the run goes over the slice grid
     (:func:`nearshore.distributed.run_distributed`): ``decomposition = (nx, ny)`` pieces
     (default (ranks, 1)), ``balance`` = "time" | "count" | "off" every ``balance_every``
-    steps, sleeve ``skin`` (m, default one spacing); ``particles`` the full set on rank 0
+    steps on the step kernels' time by ``balance_clock`` = "model" (default: per-particle
+    costs fitted to the measured CPU times; see ``run_distributed``), "cpu" or "wall", ``balancer_options`` (``damping``,
+    ``lead``) for the balancer, sleeve ``skin`` (m, default one spacing); ``particles`` the full set on rank 0
     (others None) or on every rank; checkpoints are per rank (``checkpoint_rRRRR.h5``) and
     ``restart=out_dir/checkpoint.h5`` resumes on the same number of ranks. With ``comm``
     None or of one rank nothing changes.
@@ -229,8 +232,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                                progress=progress, on_step=on_step, start_time=start_time,
                                solver=solver, probe_every=probe_every, max_steps=max_steps,
                                dtype=dtype, decomposition=decomposition, balance=balance,
-                               balance_every=balance_every, skin=skin,
-                               checkpoint_every=checkpoint_every, restart=restart)
+                               balance_every=balance_every, skin=skin, balance_clock=balance_clock,
+                               balancer_options=balancer_options, checkpoint_every=checkpoint_every, restart=restart)
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
     _check("start_time", start_time, np.isfinite(start_time), "must be finite")
     _check("snapshot_every", snapshot_every,

@@ -116,3 +116,45 @@ def test_step_clock_adds_compute_and_communication_time():
         c.end_step()
     assert c.steps == 2 and c.compute_s >= 0.02 and c.comm_s >= 0.01
     assert c.per_step() == pytest.approx((c.compute_s + c.comm_s) / 2)
+
+
+def test_step_cost_fit_recovers_the_cost_ratio_of_a_drifting_machine():
+    """fit_step_costs fits each round's split only: a machine whose speed drifts by 2x between
+    rounds (a shared machine) and 3 % noise per rank still gives the per-particle cost ratio
+    of wall to fluid (1 : 8) to 10 % and every rank's share of the round to 3 %."""
+    from nearshore.distributed import fit_step_costs
+    rng = np.random.default_rng(3)
+    c_true = np.array([8e-6, 1e-6, 0.5e-6])
+    rounds, ranks = 8, 4
+    f = rng.uniform([500, 200, 50], [5000, 3000, 800], size=(rounds, ranks, 3))
+    speed = rng.uniform(0.5, 1.0, size=(rounds, 1))
+    t = (f @ c_true) / speed * (1 + 0.03 * rng.standard_normal((rounds, ranks)))
+    c = fit_step_costs(f, t)
+    assert np.all(c >= 0)
+    assert c[1] / c[0] == pytest.approx(c_true[1] / c_true[0], rel=0.1)
+    # the ghost term (1 % of the work here) is not identifiable under 3 % noise, but the
+    # split the balancer needs -- each rank's share of the round -- is right to ~1 %
+    share = lambda T: T / T.sum(axis=1, keepdims=True)
+    assert np.abs(share(f @ c) / share(f @ c_true) - 1).max() < 0.03
+    assert (f @ c).sum() == pytest.approx(t.sum(), rel=1e-9)
+    with pytest.raises(ValueError, match="features"):
+        fit_step_costs(f[0], t[0])
+
+
+def test_lead_extrapolates_the_balanced_bound_and_survives_a_restart():
+    """lead = 1 moves the target one round ahead along the last change of the balanced
+    estimate b*; measured on the real dam break it oscillates (see bench_scaling --front),
+    so it is off by default. Its estimate is part of the state."""
+    g = SliceGrid.from_domain(2, 1, [0, 0, 0], [4.0, 1.0, 1.0], halo=0.1)
+    b = TimeBalancer(g, damping=1.0, lead=1.0)
+    # balanced first (b* = 2), then the load moves west: the west piece is heavier
+    b.update([1.0, 1.0])
+    assert g.x_bounds[1] == pytest.approx(2.0)
+    b.update([1.2, 0.8])       # linear model: F(2) = 0.6, so b* = 2 * 0.5 / 0.6 = 5/3
+    assert g.x_bounds[1] == pytest.approx(5 / 3 + 1.0 * (5 / 3 - 2.0))
+    saved = b.state()
+    c = TimeBalancer(SliceGrid.from_state(saved["grid"]))
+    c.load_state(saved)
+    assert c.lead == 1.0 and np.allclose(c._star_x, b._star_x)
+    with pytest.raises(ValueError, match="lead"):
+        TimeBalancer(g, lead=-1.0)

@@ -6,22 +6,25 @@ building (x 0.55-0.70 m, wall 0.03 m) standing on it; spacing 0.01 m, 450 steps 
 
 Measured with the solver of this writing (h = 1.4 dx; numbers move a little as it changes):
 1. The invariant: after every step the nearest wall candidate not yet made is farther than
-   the kernel support 2h from every fluid particle (measured >= 0.046 m, support 0.028 m),
+   the kernel support 2h from every fluid particle (measured >= 0.038 m after the step's
+   activation, >= 0.037 m just before it; support 0.028 m),
    so no fluid particle ever sees a missing wall particle.
 2. Hence the flow equals the run with all walls built up front, except for the order of
    the kernel sums (the wall particles sit at other indices): fluid matched by id, measured
-   max |dx| = 7e-14 m and max |du| = 2.5e-12 m/s after 450 steps (2e-13 / 8e-12 with
-   h = 1.3 dx); asserted 1e-10 m and 1e-8 m/s (a missing wall particle changes the flow at
+   max |dx| = 9e-13 m and max |du| = 3e-11 m/s after 450 steps (7e-14 / 2.5e-12 with the
+   tile-wise activation of before); asserted 1e-10 m and 1e-8 m/s (a missing wall particle changes the flow at
    1e-4 m within a few steps).
-3. Memory follows the water: 273 of 729 site wall particles made (309 with h = 1.3 dx).
-   Against the walls within the support 2h of the water at the end (161) the ratio is 1.7:
-   the deepest of the ceil(2h/dx) = 3 wall layers lies 3 dx from the nearest fluid lattice
-   point, outside 2h < 3 dx by construction, so even a perfectly wetted bed gives 1.5
-   against that count. The test counts the walls the water needs as those within
-   layers dx + dx/2 = 3.5 dx (the wall thickness the lattice gives a wetted point, plus half
-   a spacing of off-lattice motion): 227, ratio 1.20 <= 1.5 (1.36 with h = 1.3 dx). Most of
-   the remainder is the east wall the column wetted at the start and the building wall
-   the splash ran up, both dry at the end.
+3. Memory follows the water: a candidate is made when a fluid particle comes within
+   2h + skin (skin = dx) of it: 239 of 729 site wall particles made, against 161 within the
+   kernel support 2h of the water at the end: ratio 1.48 <= 1.5. (Making whole 8 dx tiles
+   whose box came within the margin, the first form, made 273: 1.70; 1 dx tiles 246: 1.53.)
+   The floor is near 1.5: the lattice gives a wetted bed ceil(2h/dx) = 3 wall layers at
+   1, 2 and 3 dx from the nearest fluid lattice point; only the first two lie within
+   2h = 2.8 dx, but the margin reaches the third for any skin > 0.2 dx. Measured with
+   smaller skins (not safe in general: the skin must exceed one step's travel, which the
+   CFL limit bounds by about cfl h = 0.35 dx): 0.35 dx 1.43, 0.2 dx 1.34, 0.1 dx 1.14 (all
+   with the flow identical); 0.05 dx 1.11 but a fluid particle came within 2.74 dx < 2h of a
+   missing candidate and the flow differed by 3e-5 m -- which the flow check catches.
 """
 import numpy as np
 import pytest
@@ -88,8 +91,10 @@ def test_run_up_with_walls_made_on_demand_equals_the_run_with_all_walls(runs):
 def test_wall_particles_made_follow_the_wetted_area(runs):
     prm, full, grown, walls, _ = runs
     assert grown.particles.count(WALL) == walls.created
-    needed = walls_near_water(grown.particles, 3.5 * DX)
-    assert needed == walls_near_water(full.particles, 3.5 * DX)
+    needed = walls_near_water(grown.particles, 2.0 * prm.h)      # within the kernel support
+    assert needed == walls_near_water(full.particles, 2.0 * prm.h)
+    print(f"walls made {walls.created} of {walls.candidates}, within 2h of the water at the end "
+          f"{needed}: ratio {walls.created / needed:.3f}")
     assert walls.created <= 1.5 * needed
     lo, hi = covered_box(grown.particles, walls.margin)
     assert lo[0] < 0.71 and hi[0] > 1.2
