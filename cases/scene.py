@@ -26,6 +26,7 @@ SOURCES = ("okada", "solitary", "gaussian", "dam_break", "file", "none")
 FACES_3D = ("west", "east", "south", "north", "bottom", "top")
 FACES_2D = ("west", "east", "bottom", "top")
 BUILDING_FACES = ("west", "east", "south", "north", "roof")
+WALL_MODES = ("expanding", "up_front")
 PROBE_KINDS = ("pressure", "water_level", "force")
 KERNELS = ("wendland", "cubic")
 SECTIONS = ("scene", "offshore", "coupling", "nearshore", "loads")
@@ -173,6 +174,7 @@ class Nearshore:
     shifting: bool = False
     sps: bool = False
     sps_cs: float = 0.12
+    walls: str = "up_front"
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
@@ -592,6 +594,9 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
     shifting = t.boolean("shifting", False)
     sps = t.boolean("sps", False)
     sps_cs = t.number("sps_cs", default=0.12, gt=0, le=0.5)
+    # walls made as the water comes near pay off where there is terrain or a building to skip
+    walls = t.choice("walls", WALL_MODES,
+                     default="expanding" if (terrain or buildings) else "up_front")
     d = t.table("decomposition")
     decomp = Decomposition()
     if d is not None:
@@ -634,7 +639,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
-                     sps_cs=sps_cs, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
+                     sps_cs=sps_cs, walls=walls, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
 
 

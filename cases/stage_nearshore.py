@@ -14,12 +14,8 @@ from .scene import Scene
 G = 9.81
 
 
-def particle_setup(scene: Scene):
-    """Particles and solver parameters for the scene's [nearshore] section."""
-    from nearshore.eisph import EISPHParams
-    from nearshore.setup import build_particles
-
-    near = scene.nearshore
+def site_terrain(near) -> dict | None:
+    """The [nearshore] terrain as nearshore.walls reads it: {slope, shore_x} or DEM arrays."""
     terrain = dict(near.terrain) if near.terrain else None
     if terrain and "file" in terrain:
         import xarray as xr
@@ -27,20 +23,61 @@ def particle_setup(scene: Scene):
             terrain = {"x": ds["x"].values, "z": ds[terrain["variable"]].values}
             if near.dimension == 3:
                 terrain["y"] = ds["y"].values
+    return terrain
+
+
+def _geometry(near) -> dict:
+    return dict(dim=near.dimension, spacing=near.spacing, domain_min=near.domain_min,
+                domain_max=near.domain_max,
+                obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
+                buildings=[b.as_dict() for b in near.buildings], terrain=site_terrain(near),
+                open=near.open)
+
+
+def particle_setup(scene: Scene):
+    """Particles and solver parameters for the scene's [nearshore] section."""
+    from nearshore.eisph import EISPHParams
+    from nearshore.setup import build_particles
+
+    near = scene.nearshore
     level = 0.0 if not near.fluid else None
     particles = build_particles(
-        near.dimension, near.spacing, near.domain_min, near.domain_max,
-        fluid=[{"min": list(lo), "max": list(hi)} for lo, hi in near.fluid],
-        obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
-        buildings=[b.as_dict() for b in near.buildings], terrain=terrain, open=near.open,
+        **_geometry(near), fluid=[{"min": list(lo), "max": list(hi)} for lo, hi in near.fluid],
         still_water_level=level)
     kw = dict(dim=near.dimension, spacing=near.spacing, nu=near.nu, alpha=near.alpha,
-              kernel=near.kernel, sps=near.sps, shifting=near.shifting)
+              kernel=near.kernel, sps=near.sps, sps_cs=near.sps_cs, shifting=near.shifting)
     if near.cfl:
         kw["cfl"] = near.cfl
     if near.dt:
         kw["dt_max"] = near.dt
     return particles, EISPHParams(**kw)
+
+
+def expanding_walls(scene: Scene, particles, params):
+    """nearshore.walls = "expanding": drop the site's wall particles and make them as the
+    water comes within a kernel support + skin (nearshore.expanding), so terrain, buildings
+    and inner walls the water never reaches never exist. Walls whose pressures are read from
+    the first step -- buildings named by [loads] or by a force probe -- are made up front."""
+    from nearshore.expanding import ExpandingWalls
+    from nearshore.particles import WALL
+
+    near = scene.nearshore
+    particles.remove(particles.kind[:particles.n] == WALL)
+    walls = ExpandingWalls.from_geometry(**_geometry(near), h_factor=params.h_factor)
+    named = {p.building for p in near.probes if p.kind == "force"}
+    if scene.loads is not None and "loads" in scene.outputs:
+        named |= set(scene.loads.buildings)
+    walls.make_buildings(particles, sorted(named))
+    walls.activate(particles)
+    return walls
+
+
+def walls_summary(walls, buildings) -> dict:
+    """summary.json's account of the walls made, and the buildings the water never reached."""
+    per = walls.by_building()
+    return {"mode": "expanding", "made": int(walls.created), "candidates": walls.candidates,
+            "by_building": {b: {"made": m, "candidates": c} for b, (m, c) in per.items()},
+            "not_reached": [b.name for b in buildings if per.get(b.name, (0, 0))[0] == 0]}
 
 
 class FrontTracker:
@@ -96,8 +133,13 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                       balance_every=d.balance_every)
     t0 = time.perf_counter()
     particles, params = particle_setup(scene)
+    walls = expanding_walls(scene, particles, params) if near.walls == "expanding" else None
     particles_start = int(particles.n)
     hooks, stateful = [], {}
+    if walls is not None:
+        hooks.append(walls)
+        if ranks == 1:          # the run loop's checkpoints hold stateful parts on one rank
+            stateful["walls"] = walls
     front = FrontTracker(near.spacing, comm)
     hooks.append(front)
     start_time = 0.0
@@ -143,6 +185,8 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                "particles": res.particles_per_step.tolist(),
                "particles_end": int(res.particles.n) if ranks == 1 else _global_n(res, comm),
                "fluid_mass_end": float(res.mass_end)})
+    if walls is not None:
+        st["walls"] = walls_summary(walls, near.buildings)
     if ranks > 1:
         st["decomposition"] = list(mpi_kw["decomposition"])
         st["balance"] = mpi_kw["balance"]

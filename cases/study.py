@@ -118,13 +118,9 @@ def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
 def ground_height(scene: Scene):
     """z_ground(xy) of the nearshore site: its terrain, else the domain's floor."""
     from nearshore.walls import terrain_height
+    from .stage_nearshore import site_terrain
     near = scene.nearshore
-    terrain = dict(near.terrain) if near.terrain else None
-    if terrain and "file" in terrain:
-        import xarray as xr
-        with xr.open_dataset(terrain["file"]) as ds:
-            terrain = {"x": ds["x"].values, "z": ds[terrain["variable"]].values,
-                       **({"y": ds["y"].values} if near.dimension == 3 else {})}
+    terrain = site_terrain(near)
     if terrain is None:
         floor = near.domain_min[-1]
         return lambda xy: [floor] * len(xy)

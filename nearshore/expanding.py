@@ -203,6 +203,49 @@ class ExpandingWalls:
         self._tree = None
         return int(idx.size)
 
+    def make_buildings(self, particles, names) -> int:
+        """Make every candidate of the named buildings now (walls whose pressures a loads
+        stage records from the first step); returns how many were made."""
+        want = {i for i, f in enumerate(self.faces) if f.get("building") in set(names)}
+        idx = np.flatnonzero(np.isin(self.face, list(want)) & ~self.done) if want else \
+            np.zeros(0, np.int64)
+        if idx.size == 0:
+            return 0
+        P = particles
+        if not P.faces and self.faces:
+            P.faces = [dict(f) for f in self.faces]
+        self.done[idx] = True
+        for t in np.unique(np.searchsorted(self.start, idx, side="right") - 1):
+            self.active[t] = bool(self.done[self.start[t]:self.start[t + 1]].all())
+        P.add(self.pos[idx], kind=WALL, mass=P.rho0 * self.dx ** self.dim,
+              face=self.face[idx], normal=self.normal[idx])
+        self.created += int(idx.size)
+        self._tree = None
+        return int(idx.size)
+
+    def by_building(self) -> dict:
+        """{building: (wall particles made, candidates)} for every building of the site."""
+        out = {}
+        for i, f in enumerate(self.faces):
+            b = f.get("building")
+            if b is None:
+                continue
+            sel = self.face == i
+            made, cand = out.get(b, (0, 0))
+            out[b] = (made + int(self.done[sel].sum()), cand + int(sel.sum()))
+        return out
+
+    def state(self) -> dict:
+        return {"done": self.done.copy(), "active": self.active.copy(), "created": self.created,
+                "history": np.array(self.history, dtype=float).reshape(-1, 2)}
+
+    def load_state(self, d) -> None:
+        self.done[:] = np.asarray(d["done"], dtype=bool)
+        self.active[:] = np.asarray(d["active"], dtype=bool)
+        self.created = int(d["created"])
+        self.history = [tuple(r) for r in np.asarray(d["history"]).tolist()]
+        self._tree = None
+
     def __call__(self, t, particles, solver=None):
         """``on_step`` form: activate after each step (in a distributed run the communicator
         and the slice grid are taken from the solver's halo)."""

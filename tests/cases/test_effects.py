@@ -84,3 +84,39 @@ def test_friction_switch_slows_the_dam_break(tmp_path):
     assert moving.any()
     assert np.all(np.abs(ub[moving]) <= np.abs(ua[moving]) + 1e-6)
     assert np.abs(ub[moving]).mean() < 0.95 * np.abs(ua[moving]).mean()
+
+
+def _far_building_scene(walls):
+    b1 = {"name": "B1", "min": [0.4, 0.2, 0.0], "max": [0.85, 0.6, 0.3], "wall": 0.075,
+          "openings": [{"face": "east", "min": [0.85, 0.34, 0.0], "max": [0.85, 0.46, 0.2]}]}
+    far = {"name": "far", "min": [0.02, 0.05, 0.0], "max": [0.3, 0.35, 0.3], "wall": 0.075}
+    probes = [{"name": "front_face", "kind": "force", "building": "B1", "face": "east"},
+              {"name": "column_base", "kind": "pressure", "at": [1.8, 0.4, 0.05]},
+              {"name": "bore", "kind": "water_level", "at": [1.1, 0.4]}]
+    return scene("flood_building", **{"scene.outputs": ["probes"], "nearshore.spacing": 0.05,
+                                      "scene.duration": 0.3, "nearshore.buildings": [b1, far],
+                                      "nearshore.probes": probes, "nearshore.walls": walls})
+
+
+def test_walls_of_a_building_the_water_never_reaches_are_never_made(tmp_path):
+    """nearshore.walls = "expanding" (the default with buildings): wall particles exist only
+    where the water came within a kernel support; the far building gets none, and the flow
+    (probe series) equals the run with every wall built up front (order of sums only)."""
+    lazy = run_scene(_far_building_scene("expanding"), tmp_path / "lazy", progress=False)
+    full = run_scene(_far_building_scene("up_front"), tmp_path / "full", progress=False)
+    w = lazy["stages"]["nearshore"]["walls"]
+    assert w["not_reached"] == ["far"]
+    assert w["by_building"]["far"]["made"] == 0 and w["by_building"]["far"]["candidates"] > 0
+    # B1 carries a force probe, so its walls are made up front
+    assert w["by_building"]["B1"]["made"] == w["by_building"]["B1"]["candidates"]
+    assert "walls" not in full["stages"]["nearshore"]
+    assert lazy["stages"]["nearshore"]["particles_start"] < full["stages"]["nearshore"]["particles_start"]
+    with xr.open_dataset(tmp_path / "lazy" / "probes.nc") as a, \
+            xr.open_dataset(tmp_path / "full" / "probes.nc") as b:
+        assert a.sizes["time"] == b.sizes["time"]
+        assert np.nanmax(a["pressure"].values) > 1e3 and np.nanmax(a["force"].values) > 1.0
+        assert np.isfinite(a["water_level"].values).any()
+        np.testing.assert_allclose(a["water_level"].values, b["water_level"].values, rtol=1e-7,
+                                   atol=1e-9)
+        np.testing.assert_allclose(a["pressure"].values, b["pressure"].values, rtol=1e-7, atol=1e-6)
+        np.testing.assert_allclose(a["force"].values, b["force"].values, rtol=1e-7, atol=1e-6)
