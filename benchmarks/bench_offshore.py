@@ -1,17 +1,20 @@
 """Throughput of the offshore shallow-water schemes, and wall time against dam-break error.
 
-    python benchmarks/bench_offshore.py [--n 1000] [--steps 10] [--threads 1 2] [--no-ritter]
+    python benchmarks/bench_offshore.py [--n 1000] [--steps 10] [--repeat 3] [--threads 1 2]
+                                        [--no-ritter]
 
 Cell-updates per second = cells x time steps / wall time of ``run_one_step`` (one update of
 every cell by a full time step: two RK stages for fv2), on an n x n grid of 1 m cells, 50 m deep,
 with a Gaussian hump (every cell wet and moving), walls around; numba compiled and warmed up
-first, threads set with ``numba.set_num_threads``.  The Ritter table gives each scheme's L1
+first, threads set with ``numba.set_num_threads``; the best of ``--repeat`` runs of ``--steps``
+steps (the least disturbed by other work on the machine).  The Ritter table gives each scheme's L1
 relative depth error and the wall time of the run (1 thread) along dx.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numba
@@ -31,7 +34,7 @@ def _model(n, scheme):
     return ShallowWater(grid, scheme=scheme)
 
 
-def throughput(scheme, n, steps, threads):
+def throughput(scheme, n, steps, threads, repeat=1):
     numba.set_num_threads(threads)
     warm = _model(16, scheme)
     for _ in range(3):
@@ -39,10 +42,12 @@ def throughput(scheme, n, steps, threads):
     sw = _model(n, scheme)
     dt = 0.9 * sw.calc_time_step()  # fixed dt, safely below the limit as the hump spreads
     sw.run_one_step(dt)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sw.run_one_step(dt)
-    wall = time.perf_counter() - t0
+    wall = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sw.run_one_step(dt)
+        wall = min(wall, time.perf_counter() - t0)
     return n * n * steps / wall
 
 
@@ -50,15 +55,16 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=1000)
     p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--no-ritter", action="store_true")
     a = p.parse_args(argv)
     threads = [t for t in a.threads if t <= numba.config.NUMBA_NUM_THREADS]
-    print(f"cell-updates per second, {a.n} x {a.n} grid, {a.steps} steps "
+    print(f"cell-updates per second, {a.n} x {a.n} grid, best of {a.repeat} x {a.steps} steps "
           f"(numba max threads {numba.config.NUMBA_NUM_THREADS})")
     print(f"{'scheme':<10}" + "".join(f"{f'{t} thread(s)':>16}" for t in threads))
     for scheme in SCHEMES:
-        rates = [throughput(scheme, a.n, a.steps, t) for t in threads]
+        rates = [throughput(scheme, a.n, a.steps, t, a.repeat) for t in threads]
         print(f"{scheme:<10}" + "".join(f"{r / 1e6:>14.1f} M" for r in rates))
     if a.no_ritter:
         return

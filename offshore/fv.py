@@ -27,10 +27,15 @@ Time: SSP-RK2 (Heun), U1 = U0 + dt L(U0), U2 = (U0 + U1 + dt L(U1))/2, then semi
 friction q <- q / (1 + dt g n^2 |u| / h^(4/3)).
 
 Arrays: the state is held in padded (ny + 4, nx + 4) C-contiguous float64 arrays, two ghost layers
-per side (``G = 2``), filled by ``fill_ghosts`` each stage (wall: mirror, normal velocity negated;
-open: zero-gradient copy; series: prescribed h, u, v over the bed of the edge cell).  Face arrays
-are (ny, nx + 1) for x-faces and (ny + 1, nx) for y-faces, all allocated once by the caller.
-Every prange loop writes only to its own row, so the loops are race-free.
+per side (``G = 2``); the bed is padded once by ``pad_bed``.  ``stage`` does a whole RK stage in
+one sweep per chunk of rows: the primitives eta, u, v of each row with its ghost cells (wall:
+mirror, normal velocity negated; open: zero-gradient copy; series: prescribed h, u, v over the bed
+of the edge cell), the x- and y-face fluxes, the draining factors and the update, the faces kept
+in a few rows of per-chunk ring buffers (``work_space``, allocated once by the caller).  The row
+loops are plain loops over whole rows, with selects instead of branches, so that LLVM vectorises
+them; no ``fastmath`` (no reassociation, no FMA contraction), so every result is the same
+IEEE-754 arithmetic as the pass-by-pass formulation, to the bit (tests/offshore/test_fv_kernels.py).
+Each chunk writes only its own rows, so the prange loop is race-free.
 """
 
 from __future__ import annotations
@@ -60,10 +65,9 @@ def _slope(a_m, a_0, a_p, theta):
 @njit(inline="always", cache=True)
 def _velocity(h, q, h_dry):
     """Desingularised velocity q/h (Kurganov & Petrova 2007 form), 0 in dry cells."""
-    if h <= h_dry:
-        return 0.0
     h2 = h * h
-    return 2.0 * h * q / (h2 + max(h2, h_dry * h_dry))
+    vel = 2.0 * h * q / (h2 + max(h2, h_dry * h_dry))  # a select, not a branch: vectorises
+    return 0.0 if h <= h_dry else vel
 
 
 @njit(inline="always", cache=True)
@@ -111,63 +115,6 @@ def _face_flux(hL, eL, unL, utL, hR, eR, unR, utR, g):
     return fh, fu + corrL, fu + corrR, ft
 
 
-@njit(cache=True)
-def fill_ghosts(h, eta, u, v, z, kinds, bh, bu, bv):
-    """Fill the two ghost layers of h, eta, u, v (and not z, filled once by ``pad_bed``).
-
-    ``kinds[side]`` for side 0 west, 1 east, 2 south, 3 north; ``bh, bu, bv`` (4, max(nx, ny)) the
-    prescribed series values along each side (used where the side is SERIES).
-    """
-    ny = h.shape[0] - 2 * G
-    nx = h.shape[1] - 2 * G
-    for side in range(4):
-        kind = kinds[side]
-        n = ny if side < 2 else nx
-        for k in range(n):
-            for layer in range(G):
-                # (jg, ig): ghost cell; (jm, im): its mirror; (je, ie): edge cell
-                if side == 0:
-                    jg = jm = je = G + k
-                    ig = G - 1 - layer
-                    im = G + layer
-                    ie = G
-                elif side == 1:
-                    jg = jm = je = G + k
-                    ig = G + nx + layer
-                    im = G + nx - 1 - layer
-                    ie = G + nx - 1
-                elif side == 2:
-                    ig = im = ie = G + k
-                    jg = G - 1 - layer
-                    jm = G + layer
-                    je = G
-                else:
-                    ig = im = ie = G + k
-                    jg = G + ny + layer
-                    jm = G + ny - 1 - layer
-                    je = G + ny - 1
-                if kind == WALL:
-                    h[jg, ig] = h[jm, im]
-                    eta[jg, ig] = eta[jm, im]
-                    if side < 2:
-                        u[jg, ig] = -u[jm, im]
-                        v[jg, ig] = v[jm, im]
-                    else:
-                        u[jg, ig] = u[jm, im]
-                        v[jg, ig] = -v[jm, im]
-                elif kind == OPEN:
-                    h[jg, ig] = h[je, ie]
-                    eta[jg, ig] = eta[je, ie]
-                    u[jg, ig] = u[je, ie]
-                    v[jg, ig] = v[je, ie]
-                else:
-                    hb = max(bh[side, k], 0.0)
-                    h[jg, ig] = hb
-                    eta[jg, ig] = hb + z[jg, ig]
-                    u[jg, ig] = bu[side, k]
-                    v[jg, ig] = bv[side, k]
-
-
 def pad_bed(z2d: np.ndarray, kinds: np.ndarray) -> np.ndarray:
     """Padded bed: mirrored across walls, copied from the edge cell elsewhere (numpy, once)."""
     mode_x = ["symmetric" if kinds[s] == WALL else "edge" for s in (0, 1)]
@@ -179,97 +126,195 @@ def pad_bed(z2d: np.ndarray, kinds: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(zp, dtype=np.float64)
 
 
-@njit(parallel=True, cache=True)
-def fluxes(h, eta, u, v, g, theta, fxh, fxuL, fxuR, fxv, fyh, fyvL, fyvR, fyu, buf):
-    """Face fluxes of one stage (see the module docstring).
 
-    x-faces (ny, nx + 1): face f lies between interior cells f - 1 and f; y-faces likewise.
-    Each cell's centred bed source is folded into the normal-momentum flux of one of its own
-    faces (west face as seen from the cell for x, north face for y), written by the same loop
-    iteration, so the update needs no source arrays.  ``buf`` (nchunks, 5, nx) is work space
-    of the y-sweep (nchunks >= the thread count keeps every thread busy).
-    """
+# Rows of a chunk's work space ``wk[c]``, each nx + 2G long (see ``stage``).  The row loops read
+# and write whole rows of it, simple enough for LLVM to vectorise them.
+_P = 0            # primitives ring: row 4 * slot + (0 h, 1 eta, 2 u, 3 v), 4 slots (rows p mod 4)
+_XR = 16          # x-reconstruction of a row: hW, hE, eW, eE, uW, uE, vW, vE (padded columns)
+_X = 24           # x-face ring: row 4 * slot + (0 fxh, 1 fxuL, 2 fxuR, 3 fxv), 2 slots
+_S = 32           # south-face state of the row above the y-faces being computed: h, eta, v, u
+_NS = 36          # north-face state ring: row 5 * slot + (h, eta, v, u, centred y-source), 2 slots
+_Y = 46           # y-face ring: row 4 * slot + (0 fyh, 1 fyvL, 2 fyvR, 3 fyu), 3 slots
+_R = 58           # draining-factor ring, 3 slots, entry i + 1 for cell i, ones at both ends
+_ONES = 61        # draining factors of the rows outside the domain
+_RATE = 62        # CFL rate of each cell of the row just stored
+WORK_ROWS = 63
+
+
+def work_space(nchunks: int, nx: int) -> np.ndarray:
+    """Work space of ``stage`` for ``nchunks`` row chunks (allocated once by the caller)."""
+    return np.zeros((nchunks, WORK_ROWS, nx + 2 * G))
+
+
+@njit(inline="always", cache=True)
+def _prims_cells(nx, h, qx, qy, z, h_dry, ph, pe, pu, pv):
+    """Primitives of the interior cells of one padded row (row views of the states)."""
+    for I in range(G, G + nx):
+        hh = h[I]
+        ph[I] = hh
+        pe[I] = hh + z[I]
+        pu[I] = _velocity(hh, qx[I], h_dry)
+        pv[I] = _velocity(hh, qy[I], h_dry)
+
+
+@njit(inline="always", cache=True)
+def _prims_row(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, ph, pe, pu, pv):
+    """Primitives h, eta = h + z, u, v of padded row p + G (p in [-2, ny + 1]) into row buffers,
+    ghost cells included (wall: mirror, normal velocity negated; open: copy of the edge cell;
+    series: prescribed h, u, v over the ghost's bed).  Corner ghosts are never read: left out."""
     ny = h.shape[0] - 2 * G
     nx = h.shape[1] - 2 * G
-    # x-direction, one row per iteration; the east-face state of the previous cell is carried.
-    for j in prange(ny):
-        J = j + G
-        I = G - 1
-        s = _slope(h[J, I - 1], h[J, I], h[J, I + 1], theta)
-        hE_p = h[J, I] + 0.5 * s
-        s = _slope(eta[J, I - 1], eta[J, I], eta[J, I + 1], theta)
-        eE_p = eta[J, I] + 0.5 * s
-        s = _slope(u[J, I - 1], u[J, I], u[J, I + 1], theta)
-        uE_p = u[J, I] + 0.5 * s
-        s = _slope(v[J, I - 1], v[J, I], v[J, I + 1], theta)
-        vE_p = v[J, I] + 0.5 * s
-        for f in range(nx + 1):
-            I = G + f
-            sh = _slope(h[J, I - 1], h[J, I], h[J, I + 1], theta)
-            se = _slope(eta[J, I - 1], eta[J, I], eta[J, I + 1], theta)
-            su = _slope(u[J, I - 1], u[J, I], u[J, I + 1], theta)
-            sv = _slope(v[J, I - 1], v[J, I], v[J, I + 1], theta)
-            hW = h[J, I] - 0.5 * sh
-            eW = eta[J, I] - 0.5 * se
-            fh, fuL, fuR, ft = _face_flux(hE_p, eE_p, uE_p, vE_p, hW, eW,
-                                          u[J, I] - 0.5 * su, v[J, I] - 0.5 * sv, g)
-            fxh[j, f] = fh
-            fxuL[j, f] = fuL
-            fxuR[j, f] = fuR
-            fxv[j, f] = ft
-            hE_p = h[J, I] + 0.5 * sh
-            eE_p = eta[J, I] + 0.5 * se
-            uE_p = u[J, I] + 0.5 * su
-            vE_p = v[J, I] + 0.5 * sv
-            if f < nx:
-                # plus the centred source of cell f: z_W - z_E = (eW - hW) - (eE - hE)
-                fxuR[j, f] = fuR + 0.5 * g * (hW + hE_p) * ((eW - hW) - (eE_p - hE_p))
-    # y-direction: chunks of face rows in parallel, rows in sequence inside a chunk so that each
-    # cell is reconstructed once; ``buf[c]`` carries the north-face state (h, eta, v, u) and the
-    # centred y-source of the cell below the current face row.  The cell below a face owns its
-    # source, folded into that face's fyvL.
-    nchunks = buf.shape[0]
-    for c in prange(nchunks):
-        f0 = c * (ny + 1) // nchunks
-        f1 = (c + 1) * (ny + 1) // nchunks
-        Jm = G + f0 - 1
+    if 0 <= p < ny:
+        J = p + G
+        _prims_cells(nx, h[J], qx[J], qy[J], z[J], h_dry, ph, pe, pu, pv)
+        for side in range(2):
+            kind = kinds[side]
+            for layer in range(G):
+                if side == 0:
+                    ig = G - 1 - layer
+                    im = G + layer
+                    ie = G
+                else:
+                    ig = G + nx + layer
+                    im = G + nx - 1 - layer
+                    ie = G + nx - 1
+                if kind == WALL:
+                    ph[ig] = ph[im]
+                    pe[ig] = pe[im]
+                    pu[ig] = -pu[im]
+                    pv[ig] = pv[im]
+                elif kind == OPEN:
+                    ph[ig] = ph[ie]
+                    pe[ig] = pe[ie]
+                    pu[ig] = pu[ie]
+                    pv[ig] = pv[ie]
+                else:
+                    hb = max(bh[side, p], 0.0)
+                    ph[ig] = hb
+                    pe[ig] = hb + z[J, ig]
+                    pu[ig] = bu[side, p]
+                    pv[ig] = bv[side, p]
+        return
+    if p < 0:
+        side = 2
+        layer = -1 - p
+        jg = G - 1 - layer
+        jm = G + layer
+        je = G
+    else:
+        side = 3
+        layer = p - ny
+        jg = G + ny + layer
+        jm = G + ny - 1 - layer
+        je = G + ny - 1
+    kind = kinds[side]
+    if kind == SERIES:
         for i in range(nx):
             I = G + i
-            sh = _slope(h[Jm - 1, I], h[Jm, I], h[Jm + 1, I], theta)
-            se = _slope(eta[Jm - 1, I], eta[Jm, I], eta[Jm + 1, I], theta)
-            hN = h[Jm, I] + 0.5 * sh
-            eN = eta[Jm, I] + 0.5 * se
-            hS = h[Jm, I] - 0.5 * sh
-            eS = eta[Jm, I] - 0.5 * se
-            buf[c, 0, i] = hN
-            buf[c, 1, i] = eN
-            buf[c, 2, i] = v[Jm, I] + 0.5 * _slope(v[Jm - 1, I], v[Jm, I], v[Jm + 1, I], theta)
-            buf[c, 3, i] = u[Jm, I] + 0.5 * _slope(u[Jm - 1, I], u[Jm, I], u[Jm + 1, I], theta)
-            buf[c, 4, i] = (0.5 * g * (hS + hN) * ((eS - hS) - (eN - hN))) if f0 > 0 else 0.0
-        for f in range(f0, f1):
-            Jp = G + f
-            for i in range(nx):
-                I = G + i
-                sh = _slope(h[Jp - 1, I], h[Jp, I], h[Jp + 1, I], theta)
-                se = _slope(eta[Jp - 1, I], eta[Jp, I], eta[Jp + 1, I], theta)
-                su = _slope(u[Jp - 1, I], u[Jp, I], u[Jp + 1, I], theta)
-                sv = _slope(v[Jp - 1, I], v[Jp, I], v[Jp + 1, I], theta)
-                hS = h[Jp, I] - 0.5 * sh
-                eS = eta[Jp, I] - 0.5 * se
-                fh, fvL, fvR, ft = _face_flux(buf[c, 0, i], buf[c, 1, i], buf[c, 2, i],
-                                              buf[c, 3, i], hS, eS,
-                                              v[Jp, I] - 0.5 * sv, u[Jp, I] - 0.5 * su, g)
-                fyh[f, i] = fh
-                fyvL[f, i] = fvL - buf[c, 4, i]
-                fyvR[f, i] = fvR
-                fyu[f, i] = ft
-                hN = h[Jp, I] + 0.5 * sh
-                eN = eta[Jp, I] + 0.5 * se
-                buf[c, 0, i] = hN
-                buf[c, 1, i] = eN
-                buf[c, 2, i] = v[Jp, I] + 0.5 * sv
-                buf[c, 3, i] = u[Jp, I] + 0.5 * su
-                buf[c, 4, i] = 0.5 * g * (hS + hN) * ((eS - hS) - (eN - hN))
+            hb = max(bh[side, i], 0.0)
+            ph[I] = hb
+            pe[I] = hb + z[jg, I]
+            pu[I] = bu[side, i]
+            pv[I] = bv[side, i]
+        return
+    js = jm if kind == WALL else je
+    _prims_cells(nx, h[js], qx[js], qy[js], z[js], h_dry, ph, pe, pu, pv)
+    if kind == WALL:
+        for I in range(G, G + nx):
+            pv[I] = -pv[I]
+
+
+@njit(inline="always", cache=True)
+def _x_faces(nx, ph, pe, pu, pv, g, theta, hW, hE, eW, eE, uW, uE, vW, vE,
+             fxh, fxuL, fxuR, fxv):
+    """x-face fluxes of one row from its primitives (face f between cells f - 1 and f): first the
+    west/east face values of every cell, then the fluxes; each cell's centred x-source is folded
+    into the flux its west face sends it (fxuR)."""
+    for I in range(G - 1, G + nx + 1):
+        s = _slope(ph[I - 1], ph[I], ph[I + 1], theta)
+        hW[I] = ph[I] - 0.5 * s
+        hE[I] = ph[I] + 0.5 * s
+        s = _slope(pe[I - 1], pe[I], pe[I + 1], theta)
+        eW[I] = pe[I] - 0.5 * s
+        eE[I] = pe[I] + 0.5 * s
+    for I in range(G - 1, G + nx + 1):
+        s = _slope(pu[I - 1], pu[I], pu[I + 1], theta)
+        uW[I] = pu[I] - 0.5 * s
+        uE[I] = pu[I] + 0.5 * s
+        s = _slope(pv[I - 1], pv[I], pv[I + 1], theta)
+        vW[I] = pv[I] - 0.5 * s
+        vE[I] = pv[I] + 0.5 * s
+    for f in range(nx):
+        I = G + f
+        fh, fuL, fuR, ft = _face_flux(hE[I - 1], eE[I - 1], uE[I - 1], vE[I - 1],
+                                      hW[I], eW[I], uW[I], vW[I], g)
+        fxh[f] = fh
+        fxuL[f] = fuL
+        fxv[f] = ft
+        # plus the centred source of cell f: z_W - z_E = (eW - hW) - (eE - hE)
+        fxuR[f] = fuR + 0.5 * g * (hW[I] + hE[I]) * ((eW[I] - hW[I]) - (eE[I] - hE[I]))
+    I = G + nx
+    fh, fuL, fuR, ft = _face_flux(hE[I - 1], eE[I - 1], uE[I - 1], vE[I - 1],
+                                  hW[I], eW[I], uW[I], vW[I], g)
+    fxh[nx] = fh
+    fxuL[nx] = fuL
+    fxuR[nx] = fuR
+    fxv[nx] = ft
+
+
+@njit(inline="always", cache=True)
+def _y_state(nx, pmh, pme, pmu, pmv, p0h, p0e, p0u, p0v, pph, ppe, ppu, ppv, g, theta,
+             sh_, se_, sv_, su_, nh, ne, nv, nu, ns):
+    """South- and north-face values (h, eta, v, u) of a row (primitives p0, pm below, pp above),
+    and its centred y-source 0.5 g (h_S + h_N) (z_S - z_N), z_face = eta_face - h_face."""
+    for i in range(nx):
+        I = G + i
+        s = _slope(pmh[I], p0h[I], pph[I], theta)
+        hS = p0h[I] - 0.5 * s
+        hN = p0h[I] + 0.5 * s
+        s = _slope(pme[I], p0e[I], ppe[I], theta)
+        eS = p0e[I] - 0.5 * s
+        eN = p0e[I] + 0.5 * s
+        sh_[i] = hS
+        se_[i] = eS
+        nh[i] = hN
+        ne[i] = eN
+        ns[i] = 0.5 * g * (hS + hN) * ((eS - hS) - (eN - hN))
+    for i in range(nx):
+        I = G + i
+        s = _slope(pmv[I], p0v[I], ppv[I], theta)
+        sv_[i] = p0v[I] - 0.5 * s
+        nv[i] = p0v[I] + 0.5 * s
+        s = _slope(pmu[I], p0u[I], ppu[I], theta)
+        su_[i] = p0u[I] - 0.5 * s
+        nu[i] = p0u[I] + 0.5 * s
+
+
+@njit(inline="always", cache=True)
+def _y_faces(nx, nh, ne, nv, nu, ns, sh_, se_, sv_, su_, g, fyh, fyvL, fyvR, fyu):
+    """y-face fluxes between the north faces of the row below (with its centred y-source, owned
+    by that cell and folded into fyvL) and the south faces of the row above."""
+    for i in range(nx):
+        fh, fvL, fvR, ft = _face_flux(nh[i], ne[i], nv[i], nu[i], sh_[i], se_[i], sv_[i], su_[i],
+                                      g)
+        fyh[i] = fh
+        fyvL[i] = fvL - ns[i]
+        fyvR[i] = fvR
+        fyu[i] = ft
+
+
+@njit(inline="always", cache=True)
+def _drain_row(nx, ph, fxh, fys, fyn, dt, dx, dy, r):
+    """Draining factors r = min(1, h / (dt * outflow)) of one row (Bollermann et al. 2013): scaling
+    every face's mass flux by its donor cell's r keeps h >= 0 exactly whatever the local wave
+    speeds at wet/dry fronts, and conserves mass (each face flux is shared by its two cells)."""
+    r[0] = 1.0
+    r[nx + 1] = 1.0
+    for i in range(nx):
+        out = dt * ((max(fxh[i + 1], 0.0) - min(fxh[i], 0.0)) / dx
+                    + (max(fyn[i], 0.0) - min(fys[i], 0.0)) / dy)
+        hh = ph[G + i]
+        r[i + 1] = hh / out if out > hh else 1.0
 
 
 @njit(inline="always", cache=True)
@@ -278,95 +323,194 @@ def _donor(f, r_left, r_right):
     return r_left if f > 0.0 else r_right
 
 
+@njit(inline="always", cache=True)
+def _update_row(nx, J, h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, a0, a1, rdx, rdy, rs, rc, rn,
+                fxh, fxuL, fxuR, fxv, fyhS, fyvRS, fyuS, fyhN, fyvLN, fyuN):
+    """a0 U0 + a1 (U + dt L(U)) of one row (padded rows of the states); mass and transverse-
+    momentum fluxes scaled by the donor's draining factor."""
+    for i in range(nx):
+        I = i + G
+        r0 = rc[i + 1]
+        kE = _donor(fxh[i + 1], r0, rc[i + 2])
+        kW = _donor(fxh[i], rc[i], r0)
+        kN = _donor(fyhN[i], r0, rn[i + 1])
+        kS = _donor(fyhS[i], rs[i + 1], r0)
+        dh = (-rdx * (kE * fxh[i + 1] - kW * fxh[i])
+              - rdy * (kN * fyhN[i] - kS * fyhS[i]))
+        dqx = (-rdx * (fxuL[i + 1] - fxuR[i])
+               - rdy * (kN * fyuN[i] - kS * fyuS[i]))
+        dqy = (-rdx * (kE * fxv[i + 1] - kW * fxv[i])
+               - rdy * (fyvLN[i] - fyvRS[i]))
+        hn = a0 * h0[I] + a1 * (h[I] + dh)
+        qxn = a0 * qx0[I] + a1 * (qx[I] + dqx)
+        qyn = a0 * qy0[I] + a1 * (qy[I] + dqy)
+        # only round-off can make hn <= 0: the draining factors keep h >= 0
+        wet = hn > 0.0
+        hout[I] = hn if wet else 0.0
+        qxout[I] = qxn if wet else 0.0
+        qyout[I] = qyn if wet else 0.0
+
+
+@njit(inline="always", cache=True)
+def _store_row(nx, j, h, qx, qy, z, dt, g, n2, h_dry, dx, dy, use_y, h_f, eta_f, u_f, v_f, rate):
+    """Last stage, one row: Manning friction (if n2 > 0), the grid fields, the row's CFL rate."""
+    if n2 > 0.0:
+        for I in range(G, G + nx):
+            hh = h[I]
+            if hh <= h_dry:
+                qx[I] = 0.0
+                qy[I] = 0.0
+            else:
+                speed = math.sqrt(qx[I] ** 2 + qy[I] ** 2) / hh
+                cf = 1.0 + dt * g * n2 * speed / hh ** (4.0 / 3.0)
+                qx[I] /= cf
+                qy[I] /= cf
+    k0 = j * nx
+    for i in range(nx):
+        I = i + G
+        hh = h[I]
+        uu = _velocity(hh, qx[I], h_dry)
+        vv = _velocity(hh, qy[I], h_dry)
+        h_f[k0 + i] = hh
+        eta_f[k0 + i] = hh + z[I]
+        u_f[k0 + i] = uu
+        v_f[k0 + i] = vv
+        cw = math.sqrt(g * hh)
+        r = (abs(uu) + cw) / dx
+        if use_y:
+            r += (abs(vv) + cw) / dy
+        rate[i] = r if hh > 0.0 else 0.0
+    m = 0.0
+    for i in range(nx):
+        m = max(m, rate[i])
+    return m
+
+
+@njit(inline="always", cache=True)
+def _prims(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, wk, c):
+    w = _P + 4 * ((p + 4) % 4)
+    _prims_row(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry,
+               wk[c, w], wk[c, w + 1], wk[c, w + 2], wk[c, w + 3])
+
+
+@njit(inline="always", cache=True)
+def _y_row_state(p, wk, c, g, theta):
+    """South state (into _S) and north state (into NS slot p mod 2) of row p (rows p - 1 .. p + 1
+    in the primitives ring)."""
+    wm = _P + 4 * ((p + 3) % 4)
+    w0 = _P + 4 * ((p + 4) % 4)
+    wp = _P + 4 * ((p + 5) % 4)
+    wn = _NS + 5 * ((p + 2) % 2)
+    _y_state(wk.shape[2] - 2 * G, wk[c, wm], wk[c, wm + 1], wk[c, wm + 2], wk[c, wm + 3],
+             wk[c, w0], wk[c, w0 + 1], wk[c, w0 + 2], wk[c, w0 + 3],
+             wk[c, wp], wk[c, wp + 1], wk[c, wp + 2], wk[c, wp + 3], g, theta,
+             wk[c, _S], wk[c, _S + 1], wk[c, _S + 2], wk[c, _S + 3],
+             wk[c, wn], wk[c, wn + 1], wk[c, wn + 2], wk[c, wn + 3], wk[c, wn + 4])
+
+
+@njit(inline="always", cache=True)
+def _y_face_row(f, wk, c, g):
+    """y-faces f (between rows f - 1 and f): NS slot of row f - 1 against _S of row f."""
+    wn = _NS + 5 * ((f + 1) % 2)
+    wy = _Y + 4 * (f % 3)
+    _y_faces(wk.shape[2] - 2 * G, wk[c, wn], wk[c, wn + 1], wk[c, wn + 2], wk[c, wn + 3],
+             wk[c, wn + 4], wk[c, _S], wk[c, _S + 1], wk[c, _S + 2], wk[c, _S + 3], g,
+             wk[c, wy], wk[c, wy + 1], wk[c, wy + 2], wk[c, wy + 3])
+
+
 @njit(parallel=True, cache=True)
-def drain_factors(h, fxh, fyh, dt, dx, dy, r):
-    """Per-cell factor r = min(1, h / (dt * outflow)) (Bollermann et al. 2013 draining time step).
+def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0, a1, dt, dx, dy,
+          g, theta, h_dry, final, n2, use_y, h_f, eta_f, u_f, v_f, rows, outx, out_s, out_n, wk):
+    """One SSP-RK stage: out = a0 U0 + a1 (U + dt L(U)) on the interior (a0 = 0, a1 = 1: Euler;
+    1/2, 1/2: Heun), all in one sweep over the rows.
 
-    Scaling every face's mass flux by its donor cell's r keeps h >= 0 exactly whatever the local
-    wave speeds at wet/dry fronts, and conserves mass (each face flux is shared by its two cells).
-    ``r`` is (ny + 2, nx + 2) with a border of ones for the cells outside the domain.
-    """
-    ny = h.shape[0] - 2 * G
-    nx = h.shape[1] - 2 * G
-    for j in prange(ny):
-        for i in range(nx):
-            out = dt * ((max(fxh[j, i + 1], 0.0) - min(fxh[j, i], 0.0)) / dx
-                        + (max(fyh[j + 1, i], 0.0) - min(fyh[j, i], 0.0)) / dy)
-            hh = h[j + G, i + G]
-            r[j + 1, i + 1] = hh / out if out > hh else 1.0
+    Each of the ``wk.shape[0]`` chunks of rows is swept from south to north by one thread: row k's
+    primitives (ghosts filled on the fly from ``kinds``, ``bh, bu, bv``), its x-face fluxes, the
+    y-face fluxes above it, its draining factors, then the update of row k - 1, whose faces and
+    neighbours' draining factors are then all known.  Faces live in small ring buffers of
+    ``wk[c]`` (``work_space``), so only the states go through memory.  A chunk recomputes the
+    faces of the rows next to it, so chunks are independent and the loop is race-free (the state
+    U read for the fluxes is never the one written; U0 is only read at the cell written).
 
-
-@njit(parallel=True, cache=True)
-def update(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, a0, a1, dt, dx, dy, r,
-           fxh, fxuL, fxuR, fxv, fyh, fyvL, fyvR, fyu, z, h_dry, eta, u, v, prims):
-    """out = a0 U0 + a1 (U + dt L(U)) on the interior (a0 = 0, a1 = 1: Euler; 1/2, 1/2: Heun),
-    and, if ``prims``, the primitives eta, u, v of ``out`` for the next stage (the fluxes are
-    already computed; the last stage leaves them to ``store``).
-
-    Mass and transverse-momentum fluxes are scaled by the donor's draining factor ``r``
-    (``drain_factors``).  Returns the boundary outflow rate (m^3/s) of this stage.
+    ``final``: also apply semi-implicit Manning friction q <- q / (1 + dt g n^2 |u| h^(-4/3))
+    (n2 = n^2, if > 0) and write the grid fields h, eta = h + z, u, v (desingularised), and the
+    CFL rate max((|u| + c)/dx + (|v| + c)/dy) of each row into ``rows`` (ny,).
+    Returns (boundary outflow rate (m^3/s) of this stage, CFL rate or 0 if not ``final``);
+    ``outx`` (ny,), ``out_s``, ``out_n`` (nx,) are work space that keep its summation order fixed.
     """
     ny = h.shape[0] - 2 * G
     nx = h.shape[1] - 2 * G
     rdx = dt / dx
     rdy = dt / dy
-    for j in prange(ny):
-        J = j + G
-        for i in range(nx):
-            I = i + G
-            rc = r[j + 1, i + 1]
-            kE = _donor(fxh[j, i + 1], rc, r[j + 1, i + 2])
-            kW = _donor(fxh[j, i], r[j + 1, i], rc)
-            kN = _donor(fyh[j + 1, i], rc, r[j + 2, i + 1])
-            kS = _donor(fyh[j, i], r[j, i + 1], rc)
-            dh = (-rdx * (kE * fxh[j, i + 1] - kW * fxh[j, i])
-                  - rdy * (kN * fyh[j + 1, i] - kS * fyh[j, i]))
-            dqx = (-rdx * (fxuL[j, i + 1] - fxuR[j, i])
-                   - rdy * (kN * fyu[j + 1, i] - kS * fyu[j, i]))
-            dqy = (-rdx * (kE * fxv[j, i + 1] - kW * fxv[j, i])
-                   - rdy * (fyvL[j + 1, i] - fyvR[j, i]))
-            hn = a0 * h0[J, I] + a1 * (h[J, I] + dh)
-            if hn <= 0.0:
-                # only round-off can reach here: the draining factors keep h >= 0
-                hn = 0.0
-                qxn = 0.0
-                qyn = 0.0
-            else:
-                qxn = a0 * qx0[J, I] + a1 * (qx[J, I] + dqx)
-                qyn = a0 * qy0[J, I] + a1 * (qy[J, I] + dqy)
-            hout[J, I] = hn
-            qxout[J, I] = qxn
-            qyout[J, I] = qyn
-            if prims:
-                eta[J, I] = hn + z[J, I]
-                u[J, I] = _velocity(hn, qxn, h_dry)
-                v[J, I] = _velocity(hn, qyn, h_dry)
+    nch = wk.shape[0]
+    for c in prange(nch):
+        j0 = c * ny // nch
+        j1 = (c + 1) * ny // nch
+        for i in range(nx + 2):
+            wk[c, _ONES, i] = 1.0
+        k_lo = max(j0 - 1, 0)
+        k_hi = min(j1, ny - 1)
+        # primitives of rows k_lo - 2 .. k_lo + 1, north state of row k_lo - 1, y-faces k_lo
+        for p in range(k_lo - 2, k_lo + 2):
+            _prims(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, wk, c)
+        _y_row_state(k_lo - 1, wk, c, g, theta)
+        if k_lo == 0:
+            # the cell below face 0 is a ghost: no source
+            wn = _NS + 5 * ((k_lo + 1) % 2) + 4
+            for i in range(nx):
+                wk[c, wn, i] = 0.0
+        _y_row_state(k_lo, wk, c, g, theta)
+        _y_face_row(k_lo, wk, c, g)
+        for k in range(k_lo, k_hi + 2):
+            if k <= k_hi:
+                # primitives of row k + 2, y-faces k + 1, x-faces and draining factors of row k
+                _prims(k + 2, h, qx, qy, z, kinds, bh, bu, bv, h_dry, wk, c)
+                _y_row_state(k + 1, wk, c, g, theta)
+                _y_face_row(k + 1, wk, c, g)
+                w0 = _P + 4 * (k % 4)
+                wx = _X + 4 * (k % 2)
+                _x_faces(nx, wk[c, w0], wk[c, w0 + 1], wk[c, w0 + 2], wk[c, w0 + 3], g, theta,
+                         wk[c, _XR], wk[c, _XR + 1], wk[c, _XR + 2], wk[c, _XR + 3],
+                         wk[c, _XR + 4], wk[c, _XR + 5], wk[c, _XR + 6], wk[c, _XR + 7],
+                         wk[c, wx], wk[c, wx + 1], wk[c, wx + 2], wk[c, wx + 3])
+                _drain_row(nx, wk[c, w0], wk[c, wx], wk[c, _Y + 4 * (k % 3)],
+                           wk[c, _Y + 4 * ((k + 1) % 3)], dt, dx, dy, wk[c, _R + k % 3])
+            j = k - 1
+            if j < j0 or j >= j1:
+                continue
+            # update of row j: its x-faces, y-faces j and j + 1, draining factors j - 1 .. j + 1
+            wx = _X + 4 * (j % 2)
+            ws = _Y + 4 * (j % 3)
+            wn = _Y + 4 * ((j + 1) % 3)
+            fxh = wk[c, wx]
+            rs = wk[c, _ONES] if j == 0 else wk[c, _R + (j - 1) % 3]
+            rc = wk[c, _R + j % 3]
+            rn = wk[c, _ONES] if j == ny - 1 else wk[c, _R + (j + 1) % 3]
+            J = j + G
+            _update_row(nx, J, h0[J], qx0[J], qy0[J], h[J], qx[J], qy[J], hout[J], qxout[J],
+                        qyout[J], a0, a1, rdx, rdy, rs, rc, rn, fxh, wk[c, wx + 1],
+                        wk[c, wx + 2], wk[c, wx + 3], wk[c, ws], wk[c, ws + 2], wk[c, ws + 3],
+                        wk[c, wn], wk[c, wn + 1], wk[c, wn + 3])
+            if final:
+                rows[j] = _store_row(nx, j, hout[J], qxout[J], qyout[J], z[J], dt, g, n2, h_dry,
+                                     dx, dy, use_y, h_f, eta_f, u_f, v_f, wk[c, _RATE])
+            # boundary outflow of the row's faces on the domain's edges
+            outx[j] = (_donor(fxh[nx], rc[nx], 1.0) * fxh[nx]
+                       - _donor(fxh[0], 1.0, rc[1]) * fxh[0]) * dy
+            if j == 0:
+                fys = wk[c, ws]
+                for i in range(nx):
+                    out_s[i] = _donor(fys[i], 1.0, rc[i + 1]) * fys[i]
+            if j == ny - 1:
+                fyn = wk[c, wn]
+                for i in range(nx):
+                    out_n[i] = _donor(fyn[i], rc[i + 1], 1.0) * fyn[i]
     out = 0.0
     for j in range(ny):
-        out += (_donor(fxh[j, nx], r[j + 1, nx], 1.0) * fxh[j, nx]
-                - _donor(fxh[j, 0], 1.0, r[j + 1, 1]) * fxh[j, 0]) * dy
+        out += outx[j]
     for i in range(nx):
-        out += (_donor(fyh[ny, i], r[ny, i + 1], 1.0) * fyh[ny, i]
-                - _donor(fyh[0, i], 1.0, r[1, i + 1]) * fyh[0, i]) * dx
-    return out
-
-
-@njit(parallel=True, cache=True)
-def friction(h, qx, qy, dt, g, n2, h_dry):
-    """Semi-implicit Manning friction q <- q / (1 + dt g n^2 |u| h^(-4/3)) (n2 = n^2)."""
-    ny = h.shape[0] - 2 * G
-    nx = h.shape[1] - 2 * G
-    for j in prange(G, G + ny):
-        for i in range(G, G + nx):
-            hh = h[j, i]
-            if hh <= h_dry:
-                qx[j, i] = 0.0
-                qy[j, i] = 0.0
-                continue
-            speed = math.sqrt(qx[j, i] ** 2 + qy[j, i] ** 2) / hh
-            c = 1.0 + dt * g * n2 * speed / hh ** (4.0 / 3.0)
-            qx[j, i] /= c
-            qy[j, i] /= c
+        out += (out_n[i] - out_s[i]) * dx
+    return out, (rows.max() if final else 0.0)
 
 
 @njit(parallel=True, cache=True)
@@ -405,12 +549,12 @@ def load(h_f, u_f, v_f, h, qx, qy):
 
 
 @njit(parallel=True, cache=True)
-def store(h, qx, qy, z_f, h_dry, g, dx, dy, use_y, rows, h_f, eta_f, u_f, v_f, eta, u, v):
-    """Padded conserved state -> grid fields h, eta = h + z, u, v (desingularised), and the
-    padded primitives eta, u, v the next step's first stage starts from.
+def store(h, qx, qy, z_f, h_dry, g, dx, dy, use_y, rows, h_f, eta_f, u_f, v_f):
+    """Padded conserved state -> grid fields h, eta = h + z, u, v (desingularised).
 
     Returns the CFL rate max((|u| + c)/dx + (|v| + c)/dy) of the stored state (``max_rate``), so
-    the next ``calc_time_step`` costs nothing; ``rows`` (ny,) is work space.
+    the next ``calc_time_step`` costs nothing; ``rows`` (ny,) is work space.  (After a step the
+    last ``stage`` has done this already.)
     """
     ny = h.shape[0] - 2 * G
     nx = h.shape[1] - 2 * G
@@ -425,9 +569,6 @@ def store(h, qx, qy, z_f, h_dry, g, dx, dy, use_y, rows, h_f, eta_f, u_f, v_f, e
             eta_f[k] = hh + z_f[k]
             u_f[k] = uu
             v_f[k] = vv
-            eta[j + G, i + G] = hh + z_f[k]
-            u[j + G, i + G] = uu
-            v[j + G, i + G] = vv
             if hh > 0.0:
                 c = math.sqrt(g * hh)
                 r = (abs(uu) + c) / dx

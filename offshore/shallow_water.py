@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 
+import numba
 import numpy as np
 from landlab import Component
 
@@ -187,13 +188,11 @@ class ShallowWater(Component):
             self._zp = fv.pad_bed(self._z2, self._kinds)
             self._U0 = [np.zeros(shp) for _ in range(3)]
             self._U1 = [np.zeros(shp) for _ in range(3)]
-            self._eta_p, self._u_p, self._v_p = (np.zeros(shp) for _ in range(3))
-            self._fx = [np.zeros((ny, nx + 1)) for _ in range(4)]
-            self._fy = [np.zeros((ny + 1, nx)) for _ in range(4)]
-            self._drain = np.ones((ny + 2, nx + 2))
             self._rows = np.zeros(ny)
-            # y-sweep chunks: enough for 16 threads, each at least 8 face rows long
-            self._ybuf = np.zeros((max(1, min(64, (ny + 1) // 8)), 5, nx))
+            self._outx = np.zeros(ny)
+            self._out_s = np.zeros(nx)
+            self._out_n = np.zeros(nx)
+            self._work = None  # fv.stage's per-chunk ring buffers, sized by _fv_work
         else:
             self._d = np.ascontiguousarray(np.maximum(-self._z2, 0.0))
             self._wet = (self._d > 0.0).astype(np.float64)
@@ -253,8 +252,7 @@ class ShallowWater(Component):
         if self._scheme == "fv2":
             h, qx, qy = self._U0
             self._rate = fv.store(h, qx, qy, self._z2.ravel(), self._h_dry, self._g, self._dx,
-                                  self._dy, self._use_y, self._rows, hf, ef, uf, vf,
-                                  self._eta_p, self._u_p, self._v_p)
+                                  self._dy, self._use_y, self._rows, hf, ef, uf, vf)
             return
         if self._scheme == "linear":
             leapfrog.depth_from_eta(self._eta, self._d, self._h)
@@ -335,7 +333,7 @@ class ShallowWater(Component):
             self._step_nonlinear(float(dt))
         self._time += dt
         self.steps += 1
-        if self._scheme != "linear":  # the linear continuity sweep writes the fields itself
+        if self._scheme == "nonlinear":  # linear and fv2 sweeps write the fields themselves
             self._store()
 
     def run_for(self, duration: float, max_steps: int = 10**9) -> int:
@@ -349,25 +347,27 @@ class ShallowWater(Component):
         return n
 
     # ------------------------------------------------------------------ schemes
-    def _stage_fv2(self, U, t, dt, out, a0):
-        # eta_p, u_p, v_p of U are current: written by _store (stage 1) or by the last update
-        h, qx, qy = U
+    def _fv_work(self):
+        """Work space of fv.stage: one row chunk per thread (each at least 16 rows: a chunk
+        recomputes the two face rows next to it); reallocated only when the thread count changes."""
+        nch = max(1, min(numba.get_num_threads(), self._ny // 16))
+        if self._work is None or self._work.shape[0] != nch:
+            self._work = fv.work_space(nch, self._nx)
+        return self._work
+
+    def _stage_fv2(self, U, t, dt, out, a0, final):
         self._fill_series(t)
-        fv.fill_ghosts(h, self._eta_p, self._u_p, self._v_p, self._zp, self._kinds,
-                       self._bh, self._bu, self._bv)
-        fv.fluxes(h, self._eta_p, self._u_p, self._v_p, self._g, self._theta,
-                  *self._fx, *self._fy, self._ybuf)
-        fv.drain_factors(h, self._fx[0], self._fy[0], dt, self._dx, self._dy, self._drain)
-        return fv.update(*self._U0, h, qx, qy, *out, a0, 1.0 - a0, dt, self._dx, self._dy,
-                         self._drain, *self._fx, *self._fy, self._zp, self._h_dry,
-                         self._eta_p, self._u_p, self._v_p, a0 == 0.0)
+        hf, uf, vf, ef = self._fields()
+        return fv.stage(*self._U0, *U, *out, self._zp, self._kinds, self._bh, self._bu, self._bv,
+                        a0, 1.0 - a0, dt, self._dx, self._dy, self._g, self._theta, self._h_dry,
+                        final, self._n2, self._use_y, hf, ef, uf, vf, self._rows, self._outx,
+                        self._out_s, self._out_n, self._fv_work())
 
     def _step_fv2(self, dt):
-        out1 = self._stage_fv2(self._U0, self._time, dt, self._U1, 0.0)
-        out2 = self._stage_fv2(self._U1, self._time + dt, dt, self._U0, 0.5)
+        # stage 2 also applies the Manning friction, writes the fields and the next CFL rate
+        out1, _ = self._stage_fv2(self._U0, self._time, dt, self._U1, 0.0, False)
+        out2, self._rate = self._stage_fv2(self._U1, self._time + dt, dt, self._U0, 0.5, True)
         self.boundary_outflow += 0.5 * dt * (out1 + out2)
-        if self._n2 > 0.0:
-            fv.friction(*self._U0, dt, self._g, self._n2, self._h_dry)
 
     def _momentum_dt(self, dt):
         """Leapfrog interval of the fluxes: M lives at t^{n+1/2}; the first step after a reload
