@@ -21,7 +21,10 @@ runs it at full resolution and returns {name, error, tolerance, passed, wall_s, 
 * ``restart_check``: an inflow run split by a checkpoint/restart equals the unbroken run.
 * ``coupled_beach_check``: the bundled scene end to end: offshore -> boundary.nc -> SPH;
   volume through the line (offshore) against volume entered (SPH), and the maximum run-up
-  against the offshore-only run-up and Synolakis' law.
+  against the offshore-only run-up measured like for like (the furthest point the water
+  reached at least one particle spacing deep: the thinnest water SPH holds), and, reported
+  beside it, against the thin-film offshore run-up and Synolakis' law, which count a film
+  down to 0.5 mm and lie out of reach at dx = 0.01 m (``coupled_beach_check`` docstring).
 """
 from __future__ import annotations
 
@@ -122,7 +125,8 @@ def steady_inflow_check(spacing=0.005, h0=0.05, u0=-1.0, dh=0.01, t_steady=0.4, 
     depth_err = float(np.max(np.abs(dep[m] - expect)[2:-2]))
     mass = np.array(sec.mass)
     books = buf.books()
-    book_err = abs((mass[-1] - m0) - (books["mass_created"] - books["mass_removed"] - sec.sunk))
+    book_err = abs((mass[-1] - m0) - (books["mass_created"] - books["mass_removed"]
+                                      - books["mass_lost"] - sec.sunk))
     return {"discharge": float(q), "discharge_expected": q_exp,
             "discharge_error": abs(q - q_exp) / q_exp,
             "depth_error_m": depth_err, "depth_tolerance_m": 0.5 * dx,
@@ -160,7 +164,8 @@ def withdrawal_check(spacing=0.005, duration=1.5, u_out=0.5, h_face=0.06, t_dry=
     return {"particles_made": int(Q.next_id - id0), "mass_created": buf.mass_created,
             "buffer_left": int(np.count_nonzero(k == 2)),
             "fluid_left_fraction": float(np.count_nonzero(k == 0)) / n0,
-            "books_error_kg": abs((m0 - m1) - buf.mass_removed), "mass_removed": buf.mass_removed,
+            "books_error_kg": abs((m0 - m1) - buf.mass_removed - buf.mass_lost),
+            "mass_removed": buf.mass_removed, "particles_lost": buf.lost,
             "steps": res.steps, "wall_s": wall}
 
 
@@ -233,7 +238,17 @@ def restart_check(spacing=0.01, steps=120, reflection="characteristic"):
 # -- the bundled coupled scene ----------------------------------------------------------
 class RunupTracker:
     """on_step: the highest bed elevation reached by water, z_b(x) at the most landward
-    fluid particle lying within 2 spacings of the bed (spray excluded)."""
+    fluid particle lying within 2 spacings of the bed (spray excluded).
+
+    What depth this sees: a particle stands for a square of water dx on a side, so the
+    thinnest water an SPH model holds is one layer, depth ~dx; the tip particle is where
+    the water is about one spacing deep. Measured on coupled_beach (dx = 0.01 m): the tip's
+    track x(t) follows the offshore model's h = dx contour to within 0.05 m all the way up
+    (t = 10.5 .. 12 s: -0.385/-0.40, -0.70/-0.65, -0.93/-0.90, -1.08/-1.00 m), not its
+    shoreline (h = 1e-3 d: -0.55, -1.0, -1.35, -1.70 m). So the like-for-like offshore
+    run-up counts cells deeper than one spacing (``offshore_runup(..., spacing)``). One
+    particle's reach is noisy, though: 0.0553 m on the committed solver, 0.0641 m on a
+    work-in-progress one; the check uses ``DepthTracker`` (0.0534 m on both)."""
 
     def __init__(self, bed, dx):
         self.bed, self.dx = bed, dx
@@ -254,12 +269,68 @@ class RunupTracker:
                 self.runup, self.t_max = r, t
 
 
-def coupled_beach_check(scene=None, out=None, progress=False, reflection="characteristic"):
-    """Offshore -> boundary.nc -> 2D EISPH on the bundled coupled_beach scene."""
+class DepthTracker:
+    """on_step: the maximum over time of the SPH water depth along x, measured as the
+    offshore model measures it: the fluid volume over a bin of width ``bins`` spacings
+    divided by the bin's width, h(x) = N dx^2 / (b dx) in 2D. ``runup(depth)`` is then the
+    same run-up as ``offshore_runup``: the highest bed elevation (at a bin's centre) where
+    h exceeded ``depth`` -- like for like with the offshore grid, unlike the single tip
+    particle of RunupTracker."""
+
+    def __init__(self, bed, dx, x_min, x_max, bins=4):
+        self.dx, self.bw = dx, bins * dx
+        self.x0 = x_min
+        self.nb = int(math.ceil((x_max - x_min) / self.bw))
+        xc = x_min + (np.arange(self.nb) + 0.5) * self.bw
+        self.zb = np.asarray(bed(xc[:, None]), dtype=float)
+        self.max_depth = np.zeros(self.nb)
+
+    def __call__(self, t, P, solver=None):
+        n = P.n
+        x = P.position[:n, 0][P.kind[:n] == 0]
+        k = np.clip(((x - self.x0) / self.bw).astype(np.int64), 0, self.nb - 1)
+        h = np.bincount(k, minlength=self.nb) * (self.dx * self.dx / self.bw)
+        np.maximum(self.max_depth, h, out=self.max_depth)
+
+    def runup(self, depth):
+        return offshore_runup(self.max_depth, self.zb, depth)
+
+
+def offshore_runup(max_depth, z, depth):
+    """Run-up of the offshore model: the highest bed elevation z of a cell whose maximum
+    depth over the run exceeded ``depth`` (the same definition as ``RunupTracker``: the
+    elevation of the furthest point the water reached, at least ``depth`` deep)."""
+    return float(np.max(np.where(np.asarray(max_depth) > depth, np.asarray(z), -np.inf)))
+
+
+# depth thresholds (m) of the offshore run-up curve R(delta) reported by the check
+RUNUP_DEPTHS = (5e-4, 1e-3, 2.5e-3, 5e-3, 1e-2, 2e-2)
+
+
+def coupled_beach_check(scene=None, out=None, progress=False, reflection="characteristic",
+                        spacing=None):
+    """Offshore -> boundary.nc -> 2D EISPH on the bundled coupled_beach scene.
+
+    SPH run-up ``runup_sph``: ``DepthTracker`` at depth dx (the bed elevation of the
+    furthest 4-spacing bin whose water, volume / width, was ever one spacing deep); the
+    single tip particle (``RunupTracker``) is reported as ``runup_sph_tip``: it moves with
+    the solver's details (0.0553 m on the committed EISPH, 0.0641 m on a work-in-progress
+    one, same scene), where the binned depth read 0.0534 m on both.
+    Run-up, three references:
+      ``runup_offshore_like``  the offshore-only run-up counted where the water was deeper
+                               than one particle spacing (like for like, see RunupTracker):
+                               the check's criterion, ``runup_error_vs_offshore``;
+      ``runup_offshore``       the offshore-only run-up of the thin film (deeper than
+                               RUNUP_WET d = 0.5 mm, the Synolakis check's definition);
+      ``runup_law``            Synolakis (1987) R = 2.831 sqrt(cot beta) (H/d)^(5/4) d, the
+                               run-up of the h -> 0 shoreline (``runup_error_vs_law``).
+    The two thin-film references are out of an SPH model's reach at any spacing that runs
+    in minutes: the offshore curve ``runup_offshore_vs_depth`` R(delta) shows how much of
+    the run-up is a film thinner than a particle (R(1 cm) = 0.50 R(0.5 mm))."""
     from cases.bundled import resolve
     from cases.scene import load_scene
     from cases.stage_nearshore import particle_setup
-    from cases.stage_offshore import RUNUP_DEPTH, build_offshore  # noqa: F401
+    from cases.stage_offshore import RUNUP_WET, build_offshore
     from nearshore.model import run_nearshore
     from nearshore.walls import terrain_height
     from offshore.driver import run_offshore
@@ -268,6 +339,8 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     from .handover import make_inflow
 
     scene = scene or load_scene(resolve("coupled_beach"))
+    if spacing is not None:
+        scene = scene.with_values(**{"nearshore.spacing": float(spacing)})
     tmp = None
     if out is None:
         tmp = tempfile.TemporaryDirectory()
@@ -285,32 +358,60 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     run_offshore(sw, scene.duration, on_step=[sampler, track], progress=progress)
     path = sampler.write(out / "boundary.nc")
     z = sw.grid.at_node["topographic__elevation"]
-    runup_off = float(np.max(np.where(maxd > RUNUP_DEPTH, z, -np.inf)))
+    off = scene.offshore
+    d, H, slope = off.bathymetry["depth"], off.source["height"], off.bathymetry["slope"]
+    near = scene.nearshore
+    dx = float(near.spacing)
+    runup_off = offshore_runup(maxd, z, RUNUP_WET * d)
+    runup_like = offshore_runup(maxd, z, dx)
+    curve = {f"{delta:g}": offshore_runup(maxd, z, delta) for delta in RUNUP_DEPTHS}
     wall_off = time.perf_counter() - tic
 
     particles, params = particle_setup(scene)
     inflow, start, books = make_inflow(scene, particles, params, {"boundary_path": path}, None,
                                        reflection=reflection)
-    near = scene.nearshore
-    tracker = RunupTracker(terrain_height(dict(near.terrain), 2), near.spacing)
-    res = run_nearshore(particles, params, scene.duration - start, on_step=[inflow, tracker],
+    bed = terrain_height(dict(near.terrain), 2)
+    tracker = RunupTracker(bed, dx)
+    depth = DepthTracker(bed, dx, near.domain_min[0], near.domain_max[0])
+    res = run_nearshore(particles, params, scene.duration - start, on_step=[inflow, tracker, depth],
                         stateful={"inflow": inflow}, start_time=start, progress=progress)
     b = books()
-    off = scene.offshore
-    d, H, slope = off.bathymetry["depth"], off.source["height"], off.bathymetry["slope"]
     law = 2.831 * math.sqrt(1.0 / slope) * (H / d) ** 1.25 * d
     result = {k: b[k] for k in ("volume_through_line", "volume_in_through_line",
                                 "volume_out_through_line", "volume_entered", "volume_left",
-                                "balance_error", "entered_error", "left_error")}
-    result.update({"runup_sph": tracker.runup, "runup_sph_time": tracker.t_max,
-                   "runup_offshore": runup_off, "runup_law": law,
-                   "runup_error_vs_offshore": abs(tracker.runup - runup_off) / runup_off,
-                   "runup_error_vs_law": abs(tracker.runup - law) / law,
+                                "volume_lost", "particles_lost", "balance_error",
+                                "entered_error", "left_error")}
+    r = depth.runup(dx)
+    result.update({"spacing": dx, "runup_sph": r, "runup_sph_depth": dx,
+                   "runup_sph_2dx": depth.runup(2 * dx),
+                   "runup_offshore_2dx": offshore_runup(maxd, z, 2 * dx),
+                   "runup_sph_tip": tracker.runup, "runup_sph_tip_time": tracker.t_max,
+                   "runup_offshore_like": runup_like, "runup_offshore_like_depth": dx,
+                   "runup_offshore": runup_off, "runup_offshore_depth": RUNUP_WET * d,
+                   "runup_law": law, "runup_offshore_vs_depth": curve,
+                   "runup_error_vs_offshore": abs(r - runup_like) / runup_like,
+                   "runup_error_vs_offshore_film": abs(r - runup_off) / runup_off,
+                   "runup_error_vs_law": abs(r - law) / law,
+                   "runup_tip_error_vs_offshore": abs(tracker.runup - runup_like) / runup_like,
                    "start_time": start, "steps": res.steps, "particles_max": res.particles_max,
                    "wall_offshore_s": wall_off, "wall_s": time.perf_counter() - tic})
     if tmp is not None:
         tmp.cleanup()
     return result
+
+
+def coupled_beach_trend(spacings=(0.01, 0.005), reflection="characteristic"):
+    """The run-up against the spacing: {spacing: coupled_beach_check(...) figures}. SPH
+    follows the offshore R(delta = dx); the gap to the thin-film references closes only as
+    dx -> 0 (it is the film thinner than one particle)."""
+    keys = ("runup_sph", "runup_sph_tip", "runup_offshore_like", "runup_offshore", "runup_law",
+            "runup_error_vs_offshore", "runup_error_vs_offshore_film", "runup_error_vs_law",
+            "entered_error", "particles_lost", "wall_s")
+    out = {}
+    for dx in spacings:
+        r = coupled_beach_check(spacing=dx, reflection=reflection)
+        out[f"{dx:g}"] = {k: r[k] for k in keys}
+    return out
 
 
 # -- sojo validate ----------------------------------------------------------------------
@@ -372,14 +473,25 @@ def validate_coupled_beach_balance(reflection="characteristic"):
 
 
 def validate_coupled_beach_runup(reflection="characteristic"):
-    """SPH run-up within 10% of the offshore-only run-up and of Synolakis' law."""
+    """SPH run-up within 10% of the offshore-only run-up, like for like: both the highest
+    bed elevation the water reached at least one particle spacing deep, depth measured as
+    volume over width on ~0.05 m bins in both."""
     r = _beach(reflection)
-    return _row("coupled_beach_runup", max(r["runup_error_vs_offshore"], r["runup_error_vs_law"]),
-                0.10, r["wall_s"], **r)
+    return _row("coupled_beach_runup", r["runup_error_vs_offshore"], 0.10, r["wall_s"], **r)
+
+
+def validate_coupled_beach_runup_law(reflection="characteristic"):
+    """SPH run-up within 10% of Synolakis' law. Not reached at dx = 0.01 m (about -50%):
+    the law is the run-up of the h -> 0 shoreline, and the last half of it is a film
+    thinner than one particle (offshore: R(1 cm) = 0.50 R(0.5 mm)); the offshore curve
+    R(delta) puts 10% at delta ~ 1 mm, i.e. dx ~ 1 mm, 100x the particles of the scene."""
+    r = _beach(reflection)
+    return _row("coupled_beach_runup_law", r["runup_error_vs_law"], 0.10, r["wall_s"], **r)
 
 
 VALIDATORS = (validate_steady_inflow, validate_withdrawal, validate_reflection, validate_restart,
-              validate_coupled_beach_balance, validate_coupled_beach_runup)
+              validate_coupled_beach_balance, validate_coupled_beach_runup,
+              validate_coupled_beach_runup_law)
 
 
 def validate_all():

@@ -20,7 +20,9 @@ and builds the ``InflowBuffer`` at the nearshore +x face (``nearshore.open`` mus
     volume_in/out_through_line  the shoreward / seaward parts of it
     volume_entered/left  = mass created/removed by the buffer / rho0 (x width in 2D)
     balance_error        = (entered - left - through) / |through|   (net)
-    entered_error        = (entered - in) / in,  left_error = (left - out) / out.
+    entered_error        = (entered - in) / in,  left_error = (left - out) / out
+    volume_lost          = mass of the particles that leaked below the domain's floor / rho0
+                           (``InflowBuffer`` step 5: a solver defect, not an outflow).
 
 Refusals (``HandoverError``, a ValueError whose message names the key, the value and
 what is allowed), before anything runs:
@@ -276,7 +278,8 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
                "start_time": start, "end_time": t1, "width_m": width,
                "crest_depth_m": geo["crest_depth"], "reflection": reflection,
                "boundary": str(path), **{k: b[k] for k in b if k.startswith("particles_")},
-               "mass_created": b["mass_created"], "mass_removed": b["mass_removed"]}
+               "mass_created": b["mass_created"], "mass_removed": b["mass_removed"],
+               "mass_lost": b["mass_lost"], "volume_lost": b["volume_lost"]}
         return out
 
     buf.handover_books = books

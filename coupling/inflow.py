@@ -31,9 +31,25 @@ solver step, ``InflowBuffer.__call__(t, particles, solver)``:
    with z_b <= z_k < z_b + h_b (as ``nearshore.setup.build_particles`` fills still
    water), mass rho0 dx^dim each, booked in ``mass_created``, at hydrostatic pressure.
 
-Books: ``mass_created`` and ``mass_removed`` are sums of the particle masses made and
-destroyed; nothing else changes the fluid + buffer mass, so
-M(t) - M(t0) = mass_created - mass_removed exactly (checked in the tests).
+5. removes any fluid or buffer particle below the domain's floor z_min by more than the
+   floor's wall layers and a spacing, z < z_min - 4 dx (``mass_lost``, ``lost``): it has
+   leaked through the bed and falls freely under the wall, where it can never come back; left in, it sets the CFL step (v = g t: 16 m/s 1.5 s after the leak
+   in ``coupled_beach``, dt down 10x to 9e-5 s, the run 15x slower). A leak is a solver
+   defect, not an outflow, so it is booked apart from ``mass_removed``: the stage's mass
+   error (created - removed books) shows it. Where the leak comes from: the buffer's
+   pressure is solved like the fluid's, but its kernel support is cut off at the outer
+   face, so p falls from hydrostatic at x_in to ~0.1 rho g h at the face (measured at
+   coupled_beach, dx = 0.01: 0.82, 0.64, 0.45, 0.25, 0.13 of hydrostatic on the wall row
+   under x = 1.955 .. 1.995), and the wall particles under the strip, extrapolated from
+   buffer particles whose u* carries no g dt, lose their hydrostatic increment; the
+   bottom-row fluid particle at the inner face then sinks at 2 cm/s into the bed (2-5
+   particles of ~3000 in coupled_beach at dx = 0.01 m, through a 4- or an 8-layer buffer
+   alike; at dx = 0.005 m 1581 of ~6000, 0.66 of the water the face let in, from
+   x = 1.6 .. 1.99 m: that spacing is not usable until the solver is fixed).
+
+Books: ``mass_created``, ``mass_removed`` and ``mass_lost`` are sums of the particle masses
+made and destroyed; nothing else changes the fluid + buffer mass, so
+M(t) - M(t0) = mass_created - mass_removed - mass_lost exactly (checked in the tests).
 
 The reflected wave (the one-way hand-over).  For subcritical flow only the incoming
 characteristic may be prescribed at an inflow face; imposing both h and u from the
@@ -93,6 +109,21 @@ def _classify(pos, vel, kind, mass, n, dim, x_in, x_face, remove):
         elif k == 0 and x > x_in:
             kind[i] = 2
     return nrem, mrem, nconv
+
+
+@njit(cache=True)
+def _sink(pos, kind, mass, n, dim, z_sink, remove):
+    """Step 5: flags fluid and buffer particles below z_sink (under the floor's wall
+    layers: leaked through the bed). Returns (number, mass) flagged."""
+    nrem = 0
+    mrem = 0.0
+    for i in range(n):
+        remove[i] = False
+        if kind[i] != 1 and pos[i, dim - 1] < z_sink:
+            remove[i] = True
+            nrem += 1
+            mrem += mass[i]
+    return nrem, mrem
 
 
 @njit(cache=True)
@@ -235,8 +266,10 @@ class InflowBuffer:
         self.u_near = np.zeros(ncol)
         self.mass_created = 0.0
         self.mass_removed = 0.0
+        self.mass_lost = 0.0
         self.created = 0
         self.removed = 0
+        self.lost = 0
         self.converted = 0
         self.steps = 0
         # work arrays
@@ -278,6 +311,11 @@ class InflowBuffer:
             wet = self._cnt > 0
             # depth from the top fluid particle (+ dx/2) over the bed at the strip's middle; a
             # particle count over the strip flickers by a whole row as rows cross its edges
+            # depth from the top fluid particle (+ dx/2) over the bed at the strip's middle; a
+            # particle count over the strip flickers by a whole row as rows cross its edges.
+            # Carrying it to the face instead (eta_s - z_b(x_face), 2.75 mm deeper on the 1:20
+            # slope at dx = 0.01 m, with the strip's discharge kept) was measured and rejected:
+            # coupled_beach entered -10.9% (this: +0.005%): the interior wave lagged the series
             hn = np.where(wet, np.maximum(self._top - self._bed(self.x_in - 1.5 * self.dx), 0.0), 0.0)
             un = np.where(wet, self._usum / np.maximum(self._cnt, 1.0), 0.0)
             first = np.isnan(self.h_near)
@@ -360,6 +398,16 @@ class InflowBuffer:
             self.removed += nrem
         self._create(P)
         self._impose(P)
+        if self._remove.shape[0] < P.n:
+            self._remove = np.zeros(P.capacity, dtype=np.bool_)
+        # below the floor's wall layers (3 at h = 1.4 dx) and one more spacing: no wall
+        # particle is left there to push it back, it only falls
+        nlost, mlost = _sink(P.position, P.kind, P.mass, P.n, P.dim, self.z_min - 4.0 * self.dx,
+                             self._remove)
+        if nlost:
+            P.remove(self._remove[: P.n])
+            self.mass_lost += mlost
+            self.lost += nlost
         self.steps += 1
 
     # books and state -------------------------------------------------------------------
@@ -371,10 +419,13 @@ class InflowBuffer:
         s = self.volume_scale() / self.rho0
         return {"mass_created": self.mass_created, "mass_removed": self.mass_removed,
                 "particles_created": self.created, "particles_removed": self.removed,
-                "particles_turned_fluid": self.converted,
-                "volume_entered": self.mass_created * s, "volume_left": self.mass_removed * s}
+                "particles_turned_fluid": self.converted, "mass_lost": self.mass_lost,
+                "particles_lost": self.lost,
+                "volume_entered": self.mass_created * s, "volume_left": self.mass_removed * s,
+                "volume_lost": self.mass_lost * s}
 
-    _SCALARS = ("t_prev", "mass_created", "mass_removed", "created", "removed", "converted", "steps")
+    _SCALARS = ("t_prev", "mass_created", "mass_removed", "mass_lost", "created", "removed",
+                "lost", "converted", "steps")
     _ARRAYS = ("x_last", "ub", "vb", "hb", "h_near", "u_near")
 
     def state(self) -> dict:
@@ -388,6 +439,7 @@ class InflowBuffer:
             if float(d[k]) != float(want):
                 raise ValueError(f"inflow state: {k}={d[k]!r} differs from this buffer's {want!r}")
         for k in self._SCALARS:
-            setattr(self, k, type(getattr(self, k))(d[k]))
+            # a state saved before the leak books existed has none lost
+            setattr(self, k, type(getattr(self, k))(d.get(k, 0) if k in ("mass_lost", "lost") else d[k]))
         for k in self._ARRAYS:
             setattr(self, k, np.array(d[k], dtype=float))

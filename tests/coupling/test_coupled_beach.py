@@ -1,0 +1,80 @@
+"""The bundled coupled_beach scene: leaked particles booked apart, run-up like for like."""
+import math
+
+import numpy as np
+import pytest
+
+from coupling import checks_coupling as cc
+from coupling.inflow import InflowBuffer
+from nearshore.setup import build_particles
+
+
+def test_a_particle_below_the_floor_is_removed_and_booked_as_lost():
+    # a fluid particle that has leaked under the bed (below the domain's floor z_min) falls
+    # freely and sets the CFL step; the buffer takes it out and books it apart from the
+    # water that left through the face: M(t) - M0 = created - removed - lost exactly
+    dx = 0.01
+    P = build_particles(2, dx, [0.0, 0.0], [0.3, 0.2], fluid=[{"min": [0, 0], "max": [0.3, 0.1]}],
+                        open=("top", "east"))
+    buf = InflowBuffer(P, 0.3, 1.0, dx, lambda t, y: (0.1, -0.2, 0.0), bed=0.0, z_min=0.0,
+                       reflection="none")
+    fluid = np.flatnonzero(P.kind[: P.n] == 0)
+    i = fluid[np.argmin(P.position[fluid, 0])]
+    P.position[i, 1] = -0.5                      # under the floor's wall layers
+    m0 = float(P.mass[: P.n][P.kind[: P.n] != 1].sum())
+    buf(0.01, P)
+    m1 = float(P.mass[: P.n][P.kind[: P.n] != 1].sum())
+    assert buf.lost == 1 and buf.mass_lost == pytest.approx(1000.0 * dx * dx)
+    assert np.all(P.position[: P.n, 1][P.kind[: P.n] != 1] > 0.0)
+    assert abs((m1 - m0) - (buf.mass_created - buf.mass_removed - buf.mass_lost)) < 1e-9 * m0
+    b = buf.books()
+    assert b["particles_lost"] == 1 and b["volume_lost"] == pytest.approx(dx * dx)
+    # the lost books survive a restart; a state saved before they existed reads as none lost
+    d = buf.state()
+    assert d["lost"] == 1
+    old = {k: v for k, v in d.items() if k not in ("lost", "mass_lost")}
+    other = InflowBuffer(P, 0.3, 1.0, dx, lambda t, y: (0.1, -0.2, 0.0), bed=0.0, z_min=0.0)
+    other.load_state(old)
+    assert other.lost == 0 and other.mass_lost == 0.0
+
+
+def test_offshore_runup_counts_only_water_deeper_than_the_threshold():
+    # a beach z = 0.05 (-x) whose maximum depth thins linearly to 0 at x = -2 m: the run-up
+    # at depth delta is where the film is delta deep, z = 0.05 (2 - delta / 0.01)
+    x = np.linspace(-3.0, 1.0, 401)
+    z = -0.05 * x
+    maxd = np.clip(0.01 * (x + 2.0), 0.0, None)
+    for delta in (1e-3, 5e-3, 1e-2):
+        expect = 0.05 * (2.0 - delta / 0.01)
+        assert cc.offshore_runup(maxd, z, delta) == pytest.approx(expect, abs=0.05 * 0.01 + 1e-12)
+    assert cc.offshore_runup(maxd, z, 1.0) == -math.inf
+
+
+def test_depth_tracker_reads_a_lattice_wedge_as_the_offshore_grid_would():
+    # still water z < 0 on a 1:20 lattice beach: the binned depth is the wedge's depth at the
+    # bin (to a row), and the run-up at depth delta the bed where the wedge is delta deep
+    from nearshore.walls import terrain_height
+    dx, slope = 0.01, 0.05
+    terr = {"slope": slope, "shore_x": 0.0}
+    P = build_particles(2, dx, [-1.0, -0.1], [2.0, 0.1], terrain=terr, open=("top", "east"),
+                        still_water_level=0.0)
+    tr = cc.DepthTracker(terrain_height(terr, 2), dx, -1.0, 2.0)
+    tr(0.0, P)
+    xc = -1.0 + (np.arange(tr.nb) + 0.5) * tr.bw
+    exact = np.clip(slope * xc, 0.0, None)
+    assert np.max(np.abs(tr.max_depth - exact)[xc > 0.1]) <= 0.5 * dx + 1e-12
+    for delta in (0.01, 0.02, 0.05):
+        assert tr.runup(delta) == pytest.approx(-delta, abs=slope * tr.bw + 0.5 * dx)
+
+
+@pytest.mark.slow
+def test_coupled_beach_runup_matches_the_offshore_run_up_like_for_like():
+    """The bundled scene end to end (about two minutes on one core): the SPH run-up within
+    10% of the offshore-only run-up, both counted where the water (volume over width) was
+    at least one spacing deep; the volume entered within 2% of the volume through the line."""
+    r = cc.coupled_beach_check()
+    assert r["runup_error_vs_offshore"] <= 0.10, r
+    assert abs(r["entered_error"]) <= 0.02, r
+    # the thin-film references are out of reach at dx = 0.01 m (the film thinner than one
+    # particle is half the run-up): reported, not asserted
+    assert r["runup_offshore_like"] < r["runup_offshore"] < 1.05 * r["runup_law"]
