@@ -41,6 +41,22 @@ CHECKS = {
     "balance_moving_front": ("nearshore.balance_sim", "validate_moving_front", {},
                              "imbalance < 15% on a moving dam-break front"),
     "kajiura": ("offshore.kajiura", "validate_kajiura", {}, "exact 1/cosh(kH) spectrum, volume"),
+    "expanding_walls": ("nearshore.expanding", "validate_expanding", {},
+                        "the same run with every wall built up front; walls made <= 1.5x needed"),
+    "steady_inflow": ("coupling.checks_coupling", "validate_steady_inflow", {},
+                      "prescribed discharge h u through a cross-section, 2%"),
+    "withdrawal": ("coupling.checks_coupling", "validate_withdrawal", {},
+                   "a leading depression empties the buffer, nothing made or left"),
+    "inflow_reflection": ("coupling.checks_coupling", "validate_reflection", {},
+                          "the reflected wave leaves through the characteristic face"),
+    "inflow_restart": ("coupling.checks_coupling", "validate_restart", {},
+                       "a run split by a restart equals the unbroken run, bit for bit"),
+    "coupled_beach_balance": ("coupling.checks_coupling", "validate_coupled_beach_balance", {},
+                              "volume through the offshore line = volume entered, 2%"),
+    "coupled_beach_runup": ("coupling.checks_coupling", "validate_coupled_beach_runup", {},
+                            "offshore-only run-up, both at >= one particle spacing deep"),
+    "coupled_beach_runup_law": ("coupling.checks_coupling", "validate_coupled_beach_runup_law",
+                                {}, "Synolakis (1987) run-up law (h -> 0 shoreline)"),
 }
 
 

@@ -346,4 +346,6 @@ def validate_expanding(spacing=0.01, steps=450, tile=8):
            "max_dx": float(np.abs(xa - xb).max()), "max_du": float(np.abs(va - vb).max())}
     out["passed"] = bool(out["min_gap"] > out["support"] and out["max_dx"] <= 1e-10
                          and out["max_du"] <= 1e-8 and out["ratio"] <= 1.5)
+    out.update(name="expanding_walls", error=out["ratio"], tolerance=1.5,
+               note=f"walls made / within 2h of the water; flow differs by {out['max_dx']:.2g} m")
     return out
