@@ -51,6 +51,19 @@ One step (DESIGN.md §1.2):
    rho > rho0) makes B_i < 0 and, since sum_j A_ij < 0, p_i > 0.  Checked on the tank.
    div and lap are divided by their full-lattice moments M and K (exact on the lattice).
    Band particles: sum_j A_ij -> its full-lattice value, the missing part at p = -p_s.
+   Inflow buffer (kind 2, kinematic: coupling.inflow): not solved but hydrostatic,
+   p_i = rho0 g (z_top,i - z_i) + rho0 g dx/2 on r* (buffer_hydrostatic; z_top,i the top
+   fluid or buffer particle of i's spacing-wide bin in x (and y), as
+   setup.hydrostatic_pressure starts the water), set before the wall extrapolation.  Solved,
+   its support cut off at the outer face (kernel sum 0.77 rho0 on the outer column, which
+   is then flagged a free surface, 0.99 on the next; tank at rest) made p fall from
+   hydrostatic at the inner face to ~0.1 rho0 g h at the outer one; with the bed under the
+   strip extrapolated from it, the fluid at the inner face sank through the bed
+   (coupled_beach at dx = 0.005 m: 882 particles lost, now 0, run-up at dx = 0.01 m 0.0453
+   -> 0.0534 m against 0.0554 offshore; tests/nearshore/test_buffer_pressure.py).
+   Left: the fluid's own discrete equilibrium sits 0.04-0.09 rho0 g dx above the analytic
+   profile, so still water beside the strip keeps a bounded circulation of ~4e-3 sqrt(g H)
+   (a closed tank: 7e-4).
 4. corrector   u_i^{n+1} = u*_i - dt/rho0 <grad p>_i / M with the symmetric, momentum-
                conserving <grad p>_i = sum_j V_j (p_i + p_j) grad W_ij ("symmetric_rho0",
                default); in the surface band the ghosts at -p_s add (p_i + p_s) gamma_i - 2
@@ -64,7 +77,9 @@ normal velocity the wall must remove within the step, n_w the wall normal into t
     p_w = max(f_w, sum_f W_wf [p_f + rho0 g.(r_w - r_f)
                               + rho0/dt ((u*_f - g dt).n_w)(n_w.(r_w - r_f))] / sum_f W_wf),
     u*_w = sum_f W_wf u*_f / sum_f W_wf,
-f_w = -p_s,w for a side wall (|n_w . g| < |g|/2) with top-layer fluid around it
+((u*_f - g dt) -> u*_f for a kinematic (buffer) f, whose imposed u* holds no g dt: else
+the bed under the inflow strip loses its hydrostatic increment), f_w = -p_s,w for a side
+wall (|n_w . g| < |g|/2) with top-layer fluid around it
 (side_wall_mirror), else 0 (no suction: water leaves a roof or lintel freely).
 Why: this is the discrete Neumann condition dp/dn = rho0/dt (u* - u_w^{n+1}).n of the
 projection method, exactly hydrostatic at rest (u* = g dt), and it removes in one step the
@@ -156,6 +171,8 @@ the owners' values, names being keys of ``EISPH.work`` (with sps the eddy viscos
   ``stable_dt`` returns ``halo.reduce_min(dt)``.  Sync points in ``step``:
     after predict            ("xs", "us")    density and the sweep read r*_j, u*_j
     after density            ("rho", "free") the corrector reads rho_j, every band test free_j
+    (buffer pressure: set on rows [0, n), ghosts too -- the first wall extrapolation reads
+    them -- and overwritten with the owners' values by the next ("p", "us"))
     after wall extrapolation ("p", "us")     the sweep reads wall p_w^n and u*_w
     after the sweep          ("p_new",)      wall extrapolation and corrector read p_j^{n+1}
     after wall extrapolation ("p", "us")     the corrector reads wall p_w^{n+1}
@@ -205,7 +222,7 @@ from numba import njit, prange
 
 from .kernels import SUPPORT, f_q, kernel_id, kernel_norm, w_q
 from .neighbours import CellList, NeighbourList, cell_coord, cell_order
-from .particles import FLUID, WALL, Particles
+from .particles import FLUID, INFLOW, WALL, Particles
 
 
 # contract: let LLVM fuse a*b + c into FMAs (round-off only; no reassociation, so the
@@ -569,10 +586,12 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
     g - a_w, u_w^{n+1} = 0 for fixed walls):
         p_w  = max(0, sum_f W_wf [p_f + rho0 g.(r_w - r_f)
                                    + rho0/dt ((u*_f - g dt).n_w)(n_w.(r_w - r_f))] / sum_f W_wf)
-    with n_w the wall normal: the hydrostatic part in every direction (Adami: wall particles
-    above the water get less pressure, not the pressure of the water beside them), and the
-    normal velocity the wall must remove in the normal direction only (tangential flow
-    along a wall must not raise its pressure)
+    (for a kinematic neighbour f -- kind 2, 3: u*_f = u_f imposed, no g dt in it -- the
+    velocity term is rho0/dt (u*_f.n_w)(n_w.(r_w - r_f)), so at rest the wall keeps the
+    hydrostatic increment) with n_w the wall normal: the hydrostatic part in every
+    direction (Adami: wall particles above the water get less pressure, not the pressure
+    of the water beside them), and the normal velocity the wall must remove in the normal
+    direction only (tangential flow along a wall must not raise its pressure)
         u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*)."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
@@ -630,8 +649,14 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     gt = g[0] * e0 + g[1] * e1 + g2 * e2
                     ud = gt * dt
                     if not adami:
-                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                              + (uj2 - g2 * dt) * n2)
+                        if kind[j] == FLUID:
+                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                                  + (uj2 - g2 * dt) * n2)
+                        else:
+                            # kinematic (buffer) j: u* is the imposed velocity, no g dt
+                            # in it, so nothing to take off (else the wall loses its
+                            # hydrostatic increment g.(r_w - r_j) under the strip)
+                            un = uj0 * n0 + uj1 * n1 + uj2 * n2
                         ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
@@ -675,6 +700,72 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                 us[i, d] = 0.0
 
 
+@njit(cache=True)
+def buffer_bins(x, kind, n, dim, inv_dx):
+    """The bins (spacing-wide in x, and y in 3D: floor(x/dx), floor(y/dx), as
+    setup.hydrostatic_pressure bins its columns) the inflow buffer (kind 2) of rows [0, n)
+    occupies: returns (count, bx0, nbx, by0, nby), the buffer count and the bin ranges
+    [bx0, bx0 + nbx) x [by0, by0 + nby) (nby = 1 in 2D)."""
+    cnt = 0
+    bx0 = 0
+    bx1 = -1
+    by0 = 0
+    by1 = 0
+    for i in range(n):
+        if kind[i] != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx))
+        by = int(math.floor(x[i, 1] * inv_dx)) if dim == 3 else 0
+        if cnt == 0:
+            bx0 = bx
+            bx1 = bx
+            by0 = by
+            by1 = by
+        else:
+            bx0 = min(bx0, bx)
+            bx1 = max(bx1, bx)
+            by0 = min(by0, by)
+            by1 = max(by1, by)
+        cnt += 1
+    return cnt, bx0, bx1 - bx0 + 1, by0, by1 - by0 + 1
+
+
+@njit(cache=True)
+def buffer_hydrostatic(x, kind, n, dim, inv_dx, dx, rho0g, bx0, nbx, by0, nby, top, p):
+    """Hydrostatic pressure of the inflow buffer (kind 2):
+        p_i = rho0 g (z_top,i - z_i) + rho0 g dx/2,
+    z_top,i the highest fluid or buffer particle in i's bin (buffer_bins; the column's top
+    layer then carries the rho0 g dx/2 of its own half layer, as the fluid's does and as
+    setup.hydrostatic_pressure starts it).  The buffer's kernel support is cut off at the
+    outer face, so a solved buffer pressure falls to ~0.1 rho0 g h there, and the bed under
+    the strip with it: the fluid at the inner face then sank through the bed (module
+    docstring of coupling.inflow, step 5).  Rows [0, n); top (>= nbx nby) is work space.
+    Serial (a max over bins): the loop is a scatter."""
+    nb = nbx * nby
+    for b in range(nb):
+        top[b] = -np.inf
+    zc = dim - 1
+    for i in range(n):
+        k = kind[i]
+        if k != FLUID and k != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx)) - bx0
+        if bx < 0 or bx >= nbx:
+            continue
+        by = int(math.floor(x[i, 1] * inv_dx)) - by0 if dim == 3 else 0
+        if by < 0 or by >= nby:
+            continue
+        b = bx + nbx * by
+        if x[i, zc] > top[b]:
+            top[b] = x[i, zc]
+    for i in range(n):
+        if kind[i] != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx)) - bx0
+        by = int(math.floor(x[i, 1] * inv_dx)) - by0 if dim == 3 else 0
+        p[i] = rho0g * (top[bx + nbx * by] - x[i, zc] + 0.5 * dx)
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, nr, cs, srt,
                    nst, ncnt, nidx, use_list,
@@ -693,7 +784,8 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
     full-lattice value a_full (< 0); so p = 0 holds on the virtual particles just outside the
     water, half a spacing above the top layer, and the top layer carries the ~rho0 g dx/2 of
     its own half-layer (free[i] = 2: strict p_i = 0 instead, Asai et al. 2012).
-    Negative pressures are cut to 0, walls keep p_old.  omega < 1 under-relaxes the sweep,
+    Negative pressures are cut to 0, walls and inflow buffers (kind 2, hydrostatic:
+    buffer_hydrostatic) keep p_old.  omega < 1 under-relaxes the sweep,
     p_new = omega p_sweep + (1 - omega) p_old (damped Jacobi: the checkerboard mode of the
     lagged sweep, eigenvalue 1 - L/D -> -1, becomes 1 - omega L/D >= 1 - 2 omega)."""
     ih = 1.0 / h
@@ -702,7 +794,8 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
     irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
     for i in prange(n):
-        if kind[i] == WALL:
+        if kind[i] == WALL or kind[i] == INFLOW:
+            # walls: extrapolated; inflow buffer: hydrostatic (buffer_hydrostatic)
             p_new[i] = p_old[i]
             continue
         if free[i] == 2:
@@ -1205,6 +1298,8 @@ class EISPH:
         self.nut = np.zeros(cap if self.prm.sps else 1)
         self._nut_step = None
         self._cap = cap
+        if not hasattr(self, "_top"):
+            self._top = np.empty(64)     # buffer column tops (buffer_hydrostatic)
 
     @property
     def work(self) -> dict:
@@ -1350,6 +1445,7 @@ class EISPH:
             list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index)
         la = ca + (nl.start, nl.count, nl.index, ul)
         self._sync(("rho", "free"))
+        self._buffer_pressure(n)
         wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid, rho0, dt,
                          self.gvec, _WALLP[prm.wall_pressure], P.normal,
                          1 if prm.side_wall_mirror else 0, self.free, P.pressure)
@@ -1379,6 +1475,24 @@ class EISPH:
         self.last_dt = dt
         self._check()
         return dt
+
+    def _buffer_pressure(self, n: int) -> int:
+        """Inflow buffer (kind 2) at hydrostatic pressure on r* (buffer_hydrostatic); the
+        sweep leaves it alone.  Rows [0, n), ghosts included: the first wall extrapolation
+        reads the ghosts' values before the ("p", "us") sync overwrites them with the
+        owners' (the same numbers where a ghost's bin lies inside the sleeve).  Returns the
+        number of buffer particles (0: nothing done)."""
+        dx = self.prm.spacing
+        inv_dx = 1.0 / dx
+        cnt, bx0, nbx, by0, nby = buffer_bins(self.xs, self.p.kind, n, self.prm.dim, inv_dx)
+        if cnt == 0:
+            return 0
+        if self._top.shape[0] < nbx * nby:
+            self._top = np.empty(2 * nbx * nby)
+        buffer_hydrostatic(self.xs, self.p.kind, n, self.prm.dim, inv_dx, dx,
+                           self.prm.rho0 * self.prm.g, bx0, nbx, by0, nby, self._top,
+                           self.p.pressure)
+        return cnt
 
     def relax(self, duration: float, damping: float = 0.05) -> int:
         """Settle a state towards rest: steps for ``duration`` seconds with the fluid
