@@ -9,10 +9,13 @@ a stage fails, with the failure recorded.
 Under ``mpiexec -n N sojo run SCENE`` (N > 1) every rank runs this module: rank 0 alone
 prepares the folder, writes summary.json, the report and the other serial outputs; all ranks
 run the nearshore stage over the slice grid (one HDF5 file per rank and step under
-particles/, one particles.xdmf). Only nearshore-only scenes qualify: an offshore stage,
-coupling (inflow buffers) or a loads stage is refused before anything runs
-(:func:`mpi_refusal`), as is a ``[nearshore.decomposition]`` whose nx * ny is not N. A
-rank that raises ends every rank (``MPI_Abort``, :class:`nearshore.mpi.abort_on_error`).
+particles/, one particles.xdmf). The offshore stage runs on rank 0 alone (the others wait
+asleep, then read its boundary.nc as ``--from`` does); the inflow buffers run on every
+rank over the particles it owns (coupling.inflow); the loads stage's wall pressures are
+gathered on rank 0, which alone runs the FEM. A scene without a nearshore stage is
+refused before anything runs (:func:`mpi_refusal`), as is a ``[nearshore.decomposition]``
+whose nx * ny is not N. A rank that raises ends every rank (``MPI_Abort``,
+:class:`nearshore.mpi.abort_on_error`).
 """
 from __future__ import annotations
 
@@ -56,28 +59,20 @@ def _jsonable(v):
 def mpi_refusal(scene: Scene, plan, from_boundary, ranks: int) -> str | None:
     """Why this scene cannot run on ``ranks`` > 1 MPI ranks (None when it can).
 
-    Only the nearshore stage is distributed (DESIGN.md §1.3). The offshore grid, the
-    coupling's inflow buffers (they create particles at the handover line on one process,
-    with ids and buffer books of their own) and the loads stage (its wall-pressure recorder
-    keeps per-particle histories of one particle set) are single-process, so a scene that
-    needs any of them is refused before anything runs, rather than run wrongly."""
+    The nearshore stage is distributed over the slice grid (DESIGN.md §1.3); the offshore
+    stage runs on rank 0 while the others wait, and they read its boundary.nc; the loads
+    stage's wall pressures are recorded per rank and gathered on rank 0, which runs the
+    FEM. What is left: a scene with no nearshore stage has nothing to distribute."""
     if ranks <= 1:
         return None
     why = []
-    if plan.runs("offshore"):
-        why.append("the offshore stage runs on one process")
-    if scene.coupling is not None or from_boundary:
-        why.append("the coupling's inflow buffers ([coupling] / --from) create particles on one process")
-    if plan.runs("loads"):
-        why.append("the loads stage records wall pressures of one particle set "
-                   "(drop 'loads' from scene.outputs to run the flow alone)")
     if not plan.runs("nearshore"):
-        why.append("there is no nearshore stage to distribute")
+        why.append("there is no nearshore stage to distribute (the offshore grid and the FEM "
+                   "run on one process)")
     if not why:
         return None
     return (f"scene {scene.name!r} cannot run on {ranks} MPI ranks: " + "; ".join(why)
-            + ". Only nearshore-only scenes (e.g. dam_break_2d, dam_break_3d) run under "
-            "mpiexec -n N > 1; run this one without mpiexec (or with -n 1).")
+            + ". Run this one without mpiexec (or with -n 1).")
 
 
 def launched_ranks() -> int:
@@ -107,9 +102,9 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     when ``mpiexec`` started N > 1 ranks, None otherwise): rank 0
     alone prepares the folder and writes the report, summary.json and the other serial
     outputs; every rank runs the nearshore stage on its piece of the slice grid (the
-    scene's ``[nearshore.decomposition]``, default (N, 1)). Scenes with an offshore,
-    coupling or loads stage are refused (:func:`mpi_refusal`). With one rank nothing
-    changes."""
+    scene's ``[nearshore.decomposition]``, default (N, 1)); rank 0 runs the offshore stage
+    and the FEM. Scenes with no nearshore stage are refused (:func:`mpi_refusal`). With
+    one rank nothing changes."""
     out = pathlib.Path(out)
     comm = world_comm() if comm is None else comm
     plan = make_plan(scene, from_boundary=bool(from_boundary))
@@ -156,18 +151,26 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
     try:
         if plan.runs("offshore"):
             from .stage_offshore import run_offshore_stage
-            summary["stages"]["offshore"] = run_offshore_stage(scene, out, progress, context,
-                                                               summary)
+            if root:
+                summary["stages"]["offshore"] = run_offshore_stage(scene, out, progress, context,
+                                                                   summary)
+            if comm is not None:
+                _share_offshore(comm, context)
         if plan.runs("nearshore"):
             from .stage_nearshore import run_nearshore_stage
             summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress and root, context,
                                                                  summary, from_boundary, comm=comm)
         if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
-            from .inundation import write_inundation
-            write_inundation(scene, out, context)
+            if "offshore" in context or "nearshore_inundation" in context:
+                from .inundation import write_inundation
+                write_inundation(scene, out, context)
+            else:
+                # --from boundary.nc: no offshore grid in this run to map the maxima on
+                summary["outputs_skipped"] = {"inundation": "no offshore grid in this run "
+                                              "(--from boundary.nc) and no nearshore map"}
         if plan.runs("loads"):
             from .stage_loads import run_loads_stage
-            summary["stages"]["loads"] = run_loads_stage(scene, out, context, summary)
+            summary["stages"]["loads"] = run_loads_stage(scene, out, context, summary, comm=comm)
         if "report" in scene.outputs and root:
             from .report import write_report
             write_report(scene, out, summary)
@@ -187,7 +190,25 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                          if k in summary["stages"]}
     if root:
         write_json(out / "summary.json", summary)
+    if comm is not None:
+        # the others sleep while rank 0 runs the FEM and writes the report and summary.json
+        from nearshore.mpi import idle_barrier
+        idle_barrier(comm)
     return summary
+
+
+def _share_offshore(comm, context: dict) -> None:
+    """MPI: rank 0 ran the offshore stage alone (one grid, seconds against the SPH's hours)
+    and wrote its outputs and boundary.nc; the others waited here, asleep
+    (:func:`nearshore.mpi.idle_barrier`: a spinning wait would take rank 0's core), and now
+    read the boundary series from that file, as ``--from boundary.nc`` does. Should rank 0
+    fail, its ``MPI_Abort`` ends the waiting ranks."""
+    from nearshore.mpi import idle_barrier
+    idle_barrier(comm)
+    path = context.get("boundary_path") if comm.rank == 0 else None
+    path = comm.bcast(None if path is None else str(path), root=0)
+    if comm.rank != 0 and path is not None:
+        context["boundary_path"] = pathlib.Path(path)
 
 
 def _numba_threads() -> int:

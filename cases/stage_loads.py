@@ -25,14 +25,25 @@ from .scene import Scene
 
 
 class WallPressureRecorder:
-    """on_step callback: pressures of the named buildings' wall particles (by id), every k steps."""
+    """on_step callback: pressures of the named buildings' wall particles (by id), every k steps.
+
+    Made from the full particle set (before a distributed run scatters it), so ``ids``,
+    ``position`` and ``face`` list every recorded wall particle on every rank. In a
+    distributed run (the solver has a ``halo``) each rank records only the wall particles it
+    owns, as (row in ``ids``, p) per step -- a wall particle's owner changes when the
+    balancer moves a boundary -- and :meth:`gather` assembles on rank 0 the (steps, walls)
+    table a single process records: every wall particle is owned by exactly one rank at
+    every step, so the sum over the ranks of the tables, zero where a rank does not own
+    the particle, is that table exactly (x + 0 = x)."""
+
+    GATHER_CHUNK = 1 << 22          # table entries per reduction (16 MiB of float32)
 
     def __init__(self, particles, buildings: list[str], every: int = 1):
         self.every = max(int(every), 1)
         faces = particles.faces
         self.face_ids = np.array([i for i, f in enumerate(faces) if f["building"] in buildings],
                                  dtype=np.int32)
-        n = particles.n
+        n = particles.n_owned
         sel = np.isin(particles.face[:n], self.face_ids)
         order = np.argsort(particles.id[:n][sel])
         self.ids = particles.id[:n][sel][order].copy()
@@ -40,20 +51,61 @@ class WallPressureRecorder:
         self.face = particles.face[:n][sel][order].copy()
         self.t: list[float] = []
         self.p: list[np.ndarray] = []
+        self.rows: list[np.ndarray] | None = None    # distributed: rows of self.ids per step
         self.calls = 0
 
     def __call__(self, t, particles, solver):
         self.calls += 1
         if (self.calls - 1) % self.every:
             return
-        n = particles.n
+        halo = getattr(solver, "halo", None)
+        n = particles.n_owned           # owned rows only; the ghosts after them are copies
         sel = np.isin(particles.face[:n], self.face_ids)
         ids = particles.id[:n][sel]
         order = np.argsort(ids)
         self.t.append(t)
         # max(p, 0): the negative mirror pressure of side-wall particles above the waterline
         # holds the fluid's free surface (nearshore.eisph); it is not a load on the wall
-        self.p.append(np.maximum(particles.pressure[:n][sel][order], 0.0).astype(np.float32))
+        p = np.maximum(particles.pressure[:n][sel][order], 0.0).astype(np.float32)
+        if halo is not None and halo.comm.size > 1:
+            if self.rows is None:
+                self.rows = []
+            rows = np.searchsorted(self.ids, ids[order])
+            if rows.size and (rows[-1] >= self.ids.size or
+                              not np.array_equal(self.ids[rows], ids[order])):
+                raise RuntimeError("WallPressureRecorder: a wall particle of a loaded building "
+                                   "that was not there at the start")
+            self.rows.append(rows.astype(np.int32))
+        self.p.append(p)
+
+    def gather(self, comm) -> None:
+        """Distributed run: make rank 0's ``p`` the full (steps, walls) table (one ``Reduce``
+        per chunk of steps; a check that each wall particle was recorded once per step).
+        Collective: every rank calls it; the other ranks' tables are dropped."""
+        if comm is None or comm.size == 1 or self.rows is None:
+            return
+        from mpi4py import MPI
+        nw, ns = self.ids.size, len(self.t)
+        per = max(1, self.GATHER_CHUNK // max(nw, 1))
+        table = np.zeros((ns, nw), dtype=np.float32) if comm.rank == 0 else None
+        seen = np.array([r.size for r in self.rows], dtype=np.int64)
+        total = np.zeros_like(seen) if comm.rank == 0 else None
+        comm.Reduce(seen, total, op=MPI.SUM, root=0)
+        for k0 in range(0, ns, per):
+            k1 = min(ns, k0 + per)
+            part = np.zeros((k1 - k0, nw), dtype=np.float32)
+            for k in range(k0, k1):
+                part[k - k0, self.rows[k]] = self.p[k]
+            comm.Reduce(part, table[k0:k1] if comm.rank == 0 else None, op=MPI.SUM, root=0)
+        if comm.rank == 0:
+            if not np.all(total == nw):
+                bad = int(np.flatnonzero(total != nw)[0])
+                raise RuntimeError(f"WallPressureRecorder.gather: step {bad} recorded "
+                                   f"{int(total[bad])} wall particles over the ranks, not {nw}")
+            self.p = list(table)
+        else:
+            self.p = []
+        self.rows = None
 
     def state(self):
         return {"t": np.array(self.t), "p": np.array(self.p) if self.p else np.zeros((0, 0)),
@@ -86,16 +138,37 @@ class FrontFlowMonitor:
         return 0.0
 
     def __call__(self, t, particles, solver):
-        n = particles.n
+        halo = getattr(solver, "halo", None)
+        comm = halo.comm if halo is not None and halo.comm.size > 1 else None
+        n = particles.n_owned           # owned rows only; the ghosts after them are copies
         pos, vel = particles.position[:n], particles.velocity[:n]
         fluid = particles.kind[:n] == 0
-        for name, (x0, x1, y0, y1) in self.boxes.items():
+        names = list(self.boxes)
+        # per box: top z, sum of u, count (the count's sign is all a max needs to know)
+        part = np.zeros((len(names), 3))
+        for b, name in enumerate(names):
+            x0, x1, y0, y1 = self.boxes[name]
             m = fluid & (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
-            if not m.any():
+            k = int(np.count_nonzero(m))
+            if comm is None:
+                part[b] = (pos[m, 2].max(), np.mean(vel[m, 0]), k) if k else (-np.inf, 0.0, 0)
+            else:
+                part[b] = (pos[m, 2].max() if k else -np.inf, vel[m, 0].sum(), k)
+        if comm is not None:
+            # one Allgather of every rank's partials: the same combination on every rank
+            got = np.empty((comm.size,) + part.shape)
+            comm.Allgather(np.ascontiguousarray(part), got)
+            cnt = got[:, :, 2].sum(axis=0)
+            part = np.stack([got[:, :, 0].max(axis=0),
+                             got[:, :, 1].sum(axis=0) / np.maximum(cnt, 1.0), cnt], axis=1)
+        for b, name in enumerate(names):
+            top, u, k = part[b]
+            if k == 0:
                 continue
+            x0, x1 = self.boxes[name][:2]
             zb = self.ground(0.5 * (x0 + x1))
-            h = float(pos[m, 2].max() + 0.5 * self.dp - zb)
-            u = float(np.mean(vel[m, 0]))
+            h = float(top + 0.5 * self.dp - zb)
+            u = float(u)
             self.h_max[name] = max(self.h_max[name], h)
             self.hu2_max[name] = max(self.hu2_max[name], h * u * u)
 
@@ -161,7 +234,12 @@ def rec_spacing(rec: WallPressureRecorder) -> float:
     return float(np.median(d[:, 1]))
 
 
-def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict) -> dict:
+def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
+                    comm=None) -> dict:
+    """The loads stage. With ``comm`` of N > 1 ranks every rank calls it: the wall pressures
+    recorded per rank are gathered on rank 0 (:meth:`WallPressureRecorder.gather`), which
+    alone runs the FEM and writes loads.nc and structure.vtu; the force probes and the
+    front-flow maxima are global already (reduced every step). The others return a stub."""
     from coupling.loads import fema_p646_estimates, quasi_static_load, write_loads
     from coupling.structure import building_response
 
@@ -170,6 +248,10 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
     near_ctx = context["nearshore"]
     res = near_ctx["result"]
     rec, mon = near_ctx["load_hooks"]
+    if comm is not None and comm.size > 1:
+        rec.gather(comm)
+        if comm.rank != 0:
+            return {"ran": True, "rank": comm.rank, "note": "FEM on rank 0"}
     probes = res.probes
     ds = probes.to_dataset()
     faces = [f for f in ds["face"].values.tolist()]

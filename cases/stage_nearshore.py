@@ -72,10 +72,19 @@ def expanding_walls(scene: Scene, particles, params):
     return walls
 
 
-def walls_summary(walls, buildings) -> dict:
-    """summary.json's account of the walls made, and the buildings the water never reached."""
+def walls_summary(walls, buildings, comm=None, made_before: int = 0) -> dict:
+    """summary.json's account of the walls made, and the buildings the water never reached.
+
+    With ``comm`` of N > 1 ranks (collective): the ``made_before`` walls made on the full
+    set before the run are on every rank's count, those made during the run only on their
+    owner's (``ExpandingWalls.created``), so these are summed over the ranks; which
+    candidates were made (``by_building``) every rank knows."""
     per = walls.by_building()
-    return {"mode": "expanding", "made": int(walls.created), "candidates": walls.candidates,
+    made = int(walls.created)
+    if comm is not None and comm.size > 1:
+        from nearshore.mpi import allreduce_sum
+        made = made_before + int(round(allreduce_sum(float(made - made_before), comm)))
+    return {"mode": "expanding", "made": made, "candidates": walls.candidates,
             "by_building": {b: {"made": m, "candidates": c} for b, (m, c) in per.items()},
             "not_reached": [b.name for b in buildings if per.get(b.name, (0, 0))[0] == 0]}
 
@@ -121,7 +130,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                         summary: dict, from_boundary: str | None = None, comm=None) -> dict:
     """The nearshore stage; with ``comm`` of N > 1 ranks every rank calls it and runs its
     piece of the slice grid (every rank builds the same particles, deterministically, and
-    keeps those it owns); the returned block is the same on every rank (global counts)."""
+    keeps those it owns); the returned block is the same on every rank (global counts).
+    Every rank reads the boundary series (``context["boundary_path"]``, shared by rank 0
+    after the offshore stage, or ``--from``) and runs the inflow buffer over the particles
+    it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. The
+    buffer's state is checkpointed on one rank only (``stateful``)."""
     from nearshore.model import run_nearshore
 
     near = scene.nearshore
@@ -134,6 +147,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     t0 = time.perf_counter()
     particles, params = particle_setup(scene)
     walls = expanding_walls(scene, particles, params) if near.walls == "expanding" else None
+    walls_before = 0 if walls is None else int(walls.created)
     particles_start = int(particles.n)
     hooks, stateful = [], {}
     if walls is not None:
@@ -150,7 +164,8 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         inflow, start_time, coupling_books = make_inflow(scene, particles, params, context,
                                                          from_boundary)
         hooks.insert(0, inflow)
-        stateful["inflow"] = inflow
+        if ranks == 1:
+            stateful["inflow"] = inflow
         duration = scene.duration - start_time
     probes = [p.as_dict() for p in near.probes]
     load_hooks = None
@@ -186,12 +201,15 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                "particles_end": int(res.particles.n) if ranks == 1 else _global_n(res, comm),
                "fluid_mass_end": float(res.mass_end)})
     if walls is not None:
-        st["walls"] = walls_summary(walls, near.buildings)
+        st["walls"] = walls_summary(walls, near.buildings, comm, walls_before)
     if ranks > 1:
         st["decomposition"] = list(mpi_kw["decomposition"])
         st["balance"] = mpi_kw["balance"]
         st["balance_every"] = mpi_kw["balance_every"]
         st["imbalance_particles"] = [float(v) for v in _count_imbalance(res)]
+        # sleeve rebuilds: by displacement, balancing, and every step an inflow buffer or
+        # new walls changed some rank's particles (the cost the coupling adds under MPI)
+        st["sleeve_rebuilds"] = int(res.halo.rebuilds)
     context["nearshore"] = {"result": res, "front": front, "load_hooks": load_hooks}
     if coupling_books is not None:
         books = coupling_books()

@@ -24,6 +24,12 @@ and builds the ``InflowBuffer`` at the nearshore +x face (``nearshore.open`` mus
     volume_lost          = mass of the particles that leaked below the domain's floor / rho0
                            (``InflowBuffer`` step 5: a solver defect, not an outflow).
 
+MPI: in a distributed nearshore run every rank calls ``make_inflow`` on the full particle
+set (the same buffer everywhere, before the set is scattered) and reads the same series
+(rank 0's boundary.nc); the buffer then runs on every rank over the particles it owns
+(``coupling.inflow``), and ``books()`` is collective (the buffer's books summed over the
+ranks): every rank calls it.
+
 Refusals (``HandoverError``, a ValueError whose message names the key, the value and
 what is allowed), before anything runs:
 * the line is not on the nearshore model's seaward (+x) face, or outside the offshore grid;

@@ -47,6 +47,23 @@ solver step, ``InflowBuffer.__call__(t, particles, solver)``:
    alike; at dx = 0.005 m 1581 of ~6000, 0.66 of the water the face let in, from
    x = 1.6 .. 1.99 m: that spacing is not usable until the solver is fixed).
 
+MPI (a distributed run: the solver has a ``halo``, nearshore.distributed).  Every rank runs
+the buffer over the particles it owns (rows [0, n_owned); buffer particles are selected by
+position, so the strip may lie across several pieces): steps 2, 3, 3b and 5 act on owned
+particles only; the characteristic measure of step 3 (top, sum of u and count per column)
+is gathered from every rank (one ``Allgather`` per step) and combined in rank order, so
+every rank holds the same boundary state, the same x_last and makes the same rows in step
+4, of which each rank adds the particles it owns (``grid.owner``); the run loop then
+renumbers them so ids stay unique over the ranks (``nearshore.distributed.renumber_new``).
+A rank whose particles change (removed, made, or a kind changed) drops its ghost rows
+first; at the end of the call ``Halo.settle`` rebuilds the sleeve on every rank if any rank
+changed, and otherwise copies the velocities step 3 imposed to the ghosts (the next
+predictor's viscous term reads the neighbours' u there): two collectives per step. ``mass_created`` and ``created`` are global on every rank (every
+rank books the rows made); ``mass_removed``, ``removed``, ``mass_lost``, ``lost`` and
+``converted`` are this rank's, and :meth:`InflowBuffer.books` sums them over the ranks
+(collective: every rank calls it). The physics is the serial buffer's: the same rows at
+the same times, sums in another order (round-off).
+
 Books: ``mass_created``, ``mass_removed`` and ``mass_lost`` are sums of the particle masses
 made and destroyed; nothing else changes the fluid + buffer mass, so
 M(t) - M(t0) = mass_created - mass_removed - mass_lost exactly (checked in the tests).
@@ -90,10 +107,12 @@ _ZETA0 = 0.01
 @njit(cache=True)
 def _classify(pos, vel, kind, mass, n, dim, x_in, x_face, remove):
     """Step 2: kind changes at the inner face, removal flags at the outer face.
-    Returns (number to remove, mass to remove, buffer particles turned fluid)."""
+    Returns (number to remove, mass to remove, buffer particles turned fluid, fluid
+    particles turned buffer)."""
     nrem = 0
     mrem = 0.0
     nconv = 0
+    nback = 0
     for i in range(n):
         remove[i] = False
         k = kind[i]
@@ -108,7 +127,8 @@ def _classify(pos, vel, kind, mass, n, dim, x_in, x_face, remove):
                 nconv += 1
         elif k == 0 and x > x_in:
             kind[i] = 2
-    return nrem, mrem, nconv
+            nback += 1
+    return nrem, mrem, nconv, nback
 
 
 @njit(cache=True)
@@ -228,6 +248,7 @@ class InflowBuffer:
         self.dim, self.dx, self.rho0, self.g = dim, dx, float(rho0), float(g)
         self.layers, self.profile, self.reflection = int(layers), profile, reflection
         self.series_fn = series_fn
+        self.comm = self.grid = None      # a distributed run's, from the solver's halo
         self.face_x = float(face_x)
         self.x_in = self.face_x - self.layers * dx
         if dim == 2:
@@ -291,13 +312,24 @@ class InflowBuffer:
         return np.asarray(self._bed_fn(xy), dtype=float).reshape(-1) * np.ones(self.ncol)
 
     # one step --------------------------------------------------------------------------
+    def _drop_ghosts(self, P):
+        """Distributed run: forget the ghost rows before the owned ones change (the sleeve
+        is rebuilt at the end of the call, ``Halo.settle``)."""
+        self._changed = True
+        if P.n_owned != P.n:
+            P.n = P.n_owned
+            P.n_owned = None
+
     def _classify(self, P):
         if self._remove.shape[0] < P.n:
             self._remove = np.zeros(P.capacity, dtype=np.bool_)
-        nrem, mrem, nconv = _classify(P.position, P.velocity, P.kind, P.mass, P.n, P.dim,
-                                      self.x_in, self.face_x, self._remove)
+        nrem, mrem, nconv, nback = _classify(P.position, P.velocity, P.kind, P.mass, P.n_owned,
+                                             P.dim, self.x_in, self.face_x, self._remove)
         self.converted += nconv
+        if nconv or nback:
+            self._drop_ghosts(P)
         if nrem:
+            self._drop_ghosts(P)
             P.remove(self._remove[: P.n])
             self.mass_removed += mrem
             self.removed += nrem
@@ -306,8 +338,11 @@ class InflowBuffer:
         h, u, v = (np.asarray(a, dtype=float) * np.ones(self.ncol) for a in self.series_fn(t, self.y))
         h = np.maximum(h, 0.0)
         if self.reflection == "characteristic":
-            _measure(P.position, P.velocity, P.kind, P.n, P.dim, self.y0, self.dx, self.ncol,
-                     self.x_in - 3 * self.dx, self.x_in, self._top, self._usum, self._cnt)
+            _measure(P.position, P.velocity, P.kind, P.n_owned, P.dim, self.y0, self.dx,
+                     self.ncol, self.x_in - 3 * self.dx, self.x_in, self._top, self._usum,
+                     self._cnt)
+            if self.comm is not None:
+                self._gather_measure()
             wet = self._cnt > 0
             # depth from the top fluid particle (+ dx/2) over the bed at the strip's middle; a
             # particle count over the strip flickers by a whole row as rows cross its edges
@@ -341,8 +376,23 @@ class InflowBuffer:
             self.ub, self.hb = u, h
         self.vb = v
 
+    def _gather_measure(self):
+        """The strip's (top, sum u, count) per column over all ranks: one ``Allgather``,
+        combined in rank order, so every rank gets the same numbers."""
+        c = self.comm
+        mine = np.ascontiguousarray(np.concatenate([self._top, self._usum, self._cnt]))
+        got = np.empty(c.size * mine.size)
+        c.Allgather(mine, got)
+        got = got.reshape(c.size, 3, self.ncol)
+        self._top[:] = got[:, 0].max(axis=0)
+        usum = got[0, 1].copy()
+        for r in range(1, c.size):
+            usum += got[r, 1]
+        self._usum[:] = usum
+        self._cnt[:] = got[:, 2].sum(axis=0)
+
     def _impose(self, P):
-        _impose(P.position, P.velocity, P.kind, P.n, P.dim, self.y0, self.dx, self.ncol,
+        _impose(P.position, P.velocity, P.kind, P.n_owned, P.dim, self.y0, self.dx, self.ncol,
                 self.zb, np.maximum(self.hb, 1e-12), self.ub, self.vb, self.dzdx,
                 PROFILES.index(self.profile))
 
@@ -369,10 +419,17 @@ class InflowBuffer:
                 rows.append((pts, self.rho0 * self.g * (top - z)))
         if rows:
             pts = np.concatenate([r[0] for r in rows])
-            s = P.add(pts, kind=INFLOW, mass=self.mass_particle, density=self.rho0)
-            P.pressure[s] = np.concatenate([r[1] for r in rows])
+            p0 = np.concatenate([r[1] for r in rows])
+            # books: every row made, on every rank (all ranks make the same rows)
             self.mass_created += pts.shape[0] * self.mass_particle
             self.created += pts.shape[0]
+            if self.comm is not None:
+                mine = self.grid.owner(pts) == self.comm.rank
+                pts, p0 = pts[mine], p0[mine]
+            if pts.shape[0]:
+                self._drop_ghosts(P)
+                s = P.add(pts, kind=INFLOW, mass=self.mass_particle, density=self.rho0)
+                P.pressure[s] = p0
 
     def _bed_at(self, x, j):
         xy = np.array([[x]]) if self.dim == 2 else np.array([[x, self.y[j]]])
@@ -380,6 +437,10 @@ class InflowBuffer:
 
     def __call__(self, t, particles, solver=None):
         P = particles
+        halo = getattr(solver, "halo", None)
+        if halo is not None and halo.comm.size > 1:
+            self.comm, self.grid = halo.comm, halo.grid
+        self._changed = False
         dt = float(t) - self.t_prev
         # 1. the outermost row moved with the velocity imposed last time
         # under seaward flow the virtual row stops at the face's lattice row (x_face - dx/2),
@@ -390,9 +451,10 @@ class InflowBuffer:
         self.t_prev = float(t)
         self._classify(P)
         self._boundary_state(float(t), P, dt)
-        nrem, mrem = _trim(P.position, P.kind, P.mass, P.n, P.dim, self.y0, self.dx, self.ncol,
-                           self.zb, self.hb, self.ub, self._remove)
+        nrem, mrem = _trim(P.position, P.kind, P.mass, P.n_owned, P.dim, self.y0, self.dx,
+                           self.ncol, self.zb, self.hb, self.ub, self._remove)
         if nrem:
+            self._drop_ghosts(P)
             P.remove(self._remove[: P.n])
             self.mass_removed += mrem
             self.removed += nrem
@@ -402,12 +464,17 @@ class InflowBuffer:
             self._remove = np.zeros(P.capacity, dtype=np.bool_)
         # below the floor's wall layers (3 at h = 1.4 dx) and one more spacing: no wall
         # particle is left there to push it back, it only falls
-        nlost, mlost = _sink(P.position, P.kind, P.mass, P.n, P.dim, self.z_min - 4.0 * self.dx,
-                             self._remove)
+        nlost, mlost = _sink(P.position, P.kind, P.mass, P.n_owned, P.dim,
+                             self.z_min - 4.0 * self.dx, self._remove)
         if nlost:
+            self._drop_ghosts(P)
             P.remove(self._remove[: P.n])
             self.mass_lost += mlost
             self.lost += nlost
+        if self.comm is not None:
+            # a changed rank rebuilds the sleeve with every rank; else the imposed velocities
+            # go to the ghosts (the next predictor's viscous term reads them there)
+            halo.settle(self._changed, ("velocity",))
         self.steps += 1
 
     # books and state -------------------------------------------------------------------
@@ -416,13 +483,21 @@ class InflowBuffer:
         return self.width if self.dim == 2 else 1.0
 
     def books(self) -> dict:
+        """The buffer's books; in a distributed run the sums over the ranks (collective)."""
         s = self.volume_scale() / self.rho0
-        return {"mass_created": self.mass_created, "mass_removed": self.mass_removed,
-                "particles_created": self.created, "particles_removed": self.removed,
-                "particles_turned_fluid": self.converted, "mass_lost": self.mass_lost,
-                "particles_lost": self.lost,
-                "volume_entered": self.mass_created * s, "volume_left": self.mass_removed * s,
-                "volume_lost": self.mass_lost * s}
+        m_rem, m_lost = self.mass_removed, self.mass_lost
+        removed, lost, converted = self.removed, self.lost, self.converted
+        if self.comm is not None:
+            from nearshore.mpi import allreduce_sum
+            v = allreduce_sum(np.array([m_rem, m_lost, removed, lost, converted], float), self.comm)
+            m_rem, m_lost = float(v[0]), float(v[1])
+            removed, lost, converted = (int(round(x)) for x in v[2:])
+        return {"mass_created": self.mass_created, "mass_removed": m_rem,
+                "particles_created": self.created, "particles_removed": removed,
+                "particles_turned_fluid": converted, "mass_lost": m_lost,
+                "particles_lost": lost,
+                "volume_entered": self.mass_created * s, "volume_left": m_rem * s,
+                "volume_lost": m_lost * s}
 
     _SCALARS = ("t_prev", "mass_created", "mass_removed", "mass_lost", "created", "removed",
                 "lost", "converted", "steps")

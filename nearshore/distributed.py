@@ -21,7 +21,12 @@ redundant: the second extrapolation recomputes the same wall u* from unchanged f
 Reductions: one ``allreduce_min`` for dt, one ``allreduce_max`` of (max z, -min z) for the
 fluid's vertical extent H (dt limit and artificial viscosity, through
 ``EISPH.fluid_height``), one ``allreduce_max`` of the displacement for the rebuild
-test. Every ``balance_every`` steps one ``Allgather`` of the measured times.
+test, one ``Allgather`` of (id counter, particles made) after the ``on_step`` callbacks
+(:func:`renumber_new`: ids stay unique when callbacks make particles). Every
+``balance_every`` steps one ``Allgather`` of the measured times. With an inflow buffer
+(coupling.inflow) three more per step: its ``Allgather`` of the strip's measure, and
+:meth:`Halo.settle`'s ``allreduce_max`` (did any rank change its particles?) followed
+either by a sleeve rebuild (yes) or by one ``Alltoallv`` of the imposed velocities (no).
 
 Rebuild (:meth:`Halo.rebuild`), every ``rebuild_every`` steps or when a particle may have
 moved ``skin / 2`` since the last one (2 max |x - x_rebuild| >= skin, so two approaching
@@ -204,6 +209,31 @@ class Halo:
         self.sync_s += _time.perf_counter() - t0
         self.sync_cpu += _time.process_time() - c0
 
+    def settle(self, changed: bool, fields=("velocity",)) -> bool:
+        """For an ``on_step`` callback that edits owned particles (an inflow buffer):
+        collective, every rank calls it after the edit, ``changed`` True where this rank
+        removed or added particles or changed a kind (having dropped its ghosts). Where any
+        rank changed, the sleeve is rebuilt now on all ranks; where none did, only the
+        particle arrays ``fields`` the callback set in place (a buffer's imposed velocity,
+        which the next predictor's viscous term reads from the ghosts) are copied to the
+        ghosts with the plan (one ``Alltoallv`` each). Returns whether it rebuilt."""
+        t0, c0 = _time.perf_counter(), _time.process_time()
+        any_changed = _mpi.allreduce_max(1.0 if changed else 0.0, self.comm) > 0.0
+        self.sync_s += _time.perf_counter() - t0
+        self.sync_cpu += _time.process_time() - c0
+        if any_changed:
+            self.rebuild()
+            return True
+        t0, c0 = _time.perf_counter(), _time.process_time()
+        P = self.p
+        no, n = P.n_owned, P.n
+        for name in fields:
+            a = getattr(P, name)
+            refresh_ghosts(self.comm, self.plan, a[:no], out=a[no:n])
+        self.sync_s += _time.perf_counter() - t0
+        self.sync_cpu += _time.process_time() - c0
+        return False
+
     @property
     def n_ghost(self) -> int:
         return self.p.n - self.p.n_owned
@@ -272,6 +302,43 @@ def global_counts(comm, P) -> dict:
     v = np.array([no, np.count_nonzero(f), float(P.mass[:no][f].sum())], dtype=np.float64)
     s = _mpi.allreduce_sum(v, comm) if comm.size > 1 else v
     return {"n": int(round(s[0])), "n_fluid": int(round(s[1])), "fluid_mass": float(s[2])}
+
+
+def renumber_new(comm, P, first_id: int) -> int:
+    """Give the particles this rank made since its id counter stood at ``first_id`` ids
+    unique over all ranks; returns how many were made on all ranks together.
+
+    Every rank's counter ``P.next_id`` stands at the same value B at the start of a step
+    (every rank builds the same particle set, or rank 0's counter is broadcast, and this
+    call keeps them equal); rank r made k_r = P.next_id - B particles, numbered B .. B +
+    k_r - 1 on every rank alike. One ``Allgather`` of (B, k_r) renumbers them B + sum_{q<r}
+    k_q + (0 .. k_r - 1) (ranks in order) and sets every counter to B + sum_q k_q. The new
+    particles must be owned rows (a callback that adds drops the ghosts first: ``P.n =
+    P.n_owned``, ``P.n_owned = None``). Ghost copies made before this call (a callback's
+    own sleeve rebuild, ``Halo.settle``) keep the provisional ids until the next rebuild;
+    nothing reads a ghost's id (the solver, probes and writers use the owned rows)."""
+    k = int(P.next_id - first_id)
+    no = P.n_owned
+    new = np.flatnonzero(P.id[:no] >= first_id) if k else np.zeros(0, dtype=np.int64)
+    if new.size != k:
+        raise RuntimeError(f"{k} particles were made on this rank since id {first_id}, but "
+                           f"{new.size} owned rows carry such ids; a callback that adds "
+                           "particles must drop the ghosts first (P.n = P.n_owned; "
+                           "P.n_owned = None)")
+    if comm.size == 1:
+        return k
+    mine = np.array([first_id, k], dtype=np.int64)
+    got = np.empty(2 * comm.size, dtype=np.int64)
+    comm.Allgather(mine, got)
+    got = got.reshape(comm.size, 2)
+    base = int(got[:, 0].max())
+    total = int(got[:, 1].sum())
+    if k:
+        # in the order they were made (rows may have been sorted by a rebuild since)
+        new = new[np.argsort(P.id[new], kind="stable")]
+        P.id[new] = base + int(got[:comm.rank, 1].sum()) + np.arange(k, dtype=np.int64)
+    P.next_id = base + total
+    return total
 
 
 def front_position(comm, P) -> float:
@@ -592,8 +659,12 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             nf = _count_kind(P.kind, no, FLUID)
             books.win.append((load, load_wall, load_cpu, nf, no - nf, P.n - no))
             t = target if lands else t + dt
+            id0 = P.next_id
             for cb in on_step:
                 cb(t, P, solver)
+            # particles the callbacks made (inflow rows, expanding walls) took ids from this
+            # rank's counter: one Allgather makes them unique over the ranks
+            renumber_new(comm, P, id0)
             books.steps += 1
             steps_here += 1
             toc = _time.perf_counter()

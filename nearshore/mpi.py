@@ -130,6 +130,25 @@ def allreduce_sum(value, c=None):
     return _reduce(value, "SUM", c)
 
 
+def idle_barrier(c=None, poll: float = 0.005) -> None:
+    """A barrier that sleeps while it waits: ``Ibarrier`` tested every ``poll`` seconds.
+
+    MPICH's blocking collectives spin on the CPU while they wait; ranks that wait for rank 0
+    through a serial stage (the offshore grid, the FEM) would take the cores rank 0 needs
+    when the ranks outnumber them (this project's 2-core machine, a cluster node run
+    oversubscribed). Nothing on one rank."""
+    import time as _time
+    c = comm() if c is None else c
+    if c.size == 1:
+        return
+    if not hasattr(c, "Ibarrier"):       # pragma: no cover - a SerialComm has size 1
+        c.Barrier()
+        return
+    req = c.Ibarrier()
+    while not req.Test():
+        _time.sleep(poll)
+
+
 class abort_on_error(contextlib.ContextDecorator):
     """Context manager / decorator: an exception on any rank ends the whole MPI run.
 
