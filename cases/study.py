@@ -71,15 +71,22 @@ def run_study(scene: Scene, varies: list[tuple[str, list]], out: pathlib.Path,
     return rows
 
 
+WARM_UP_LIMIT_S = 60.0
+
+
 def warm_up(variants, out: pathlib.Path) -> None:
     """Run the cheapest variant (by the planner's estimate) once, untimed, so numba's first-call
-    compile and cache loading stay out of every row's wall time."""
+    compile and cache loading (seconds, once the cache=True kernels are compiled) stay out of
+    every row's wall time. Skipped when even the cheapest run is estimated above
+    WARM_UP_LIMIT_S: there the first call's seconds are below the timing noise."""
     import shutil
     from .planner import make_plan
     def estimate(sc):
         return sum(st.get("estimated_wall_s", 0.0) for st in make_plan(sc).stages.values()
                    if st["run"])
     cheapest = min((sc for _, sc in variants), key=estimate)
+    if estimate(cheapest) > WARM_UP_LIMIT_S:
+        return
     run_scene(cheapest, out / "warm_up", force=True, progress=False)
     shutil.rmtree(out / "warm_up", ignore_errors=True)
 
