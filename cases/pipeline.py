@@ -141,6 +141,9 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                     "numba_threads": _numba_threads(), "mpi_ranks": 1 if comm is None else comm.size},
     }
+    warnings = [f"{name}: {st['warning']}" for name, st in plan.stages.items() if "warning" in st]
+    if warnings:
+        summary["warnings"] = warnings
     for name, st in plan.stages.items():
         if not st["run"]:
             summary["stages"][name] = {"ran": False, "reason": st["reason"],

@@ -37,6 +37,8 @@ class Plan:
                     v = st[key]
                     out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
                                else f"           {key:17s} {v}")
+            if "warning" in st:
+                out.append(f"           warning: {st['warning']}")
         out.append("effects:")
         for name, ef in self.effects.items():
             out.append(f"  [{'on ' if ef['on'] else 'off'}] {name:13s} {ef['reason']}")
@@ -212,6 +214,16 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
         p.stages["loads"] = {"run": False, "reason": "the nearshore stage does not run"}
     else:
         p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings)}
+        thin = [f"{b.name} ({b.wall / scene.nearshore.spacing:.2g} spacings)"
+                for b in scene.nearshore.buildings
+                if b.name in scene.loads.buildings and b.wall < 2 * scene.nearshore.spacing]
+        if thin:
+            # a wall one particle thick has one pressure for both sides: its particles are
+            # tagged outer or inner by position alone, so the per-face split is not physical
+            p.stages["loads"]["warning"] = (
+                "walls thinner than 2 particle spacings: " + ", ".join(thin) + "; the split of "
+                "the wall pressure into outer and inner faces is not resolved (refine "
+                "nearshore.spacing)")
 
     if p.runs("offshore"):
         p.effects.update(offshore_effects(scene))

@@ -120,3 +120,12 @@ def test_walls_of_a_building_the_water_never_reaches_are_never_made(tmp_path):
                                    atol=1e-9)
         np.testing.assert_allclose(a["pressure"].values, b["pressure"].values, rtol=1e-7, atol=1e-6)
         np.testing.assert_allclose(a["force"].values, b["force"].values, rtol=1e-7, atol=1e-6)
+
+
+def test_loads_on_walls_one_particle_thick_carry_a_warning():
+    """A wall one particle thick has one pressure for both sides: the plan says so."""
+    from cases.planner import make_plan
+    plan = make_plan(scene("plant"))
+    assert "walls thinner than 2 particle spacings: main" in plan.stages["loads"]["warning"]
+    fine = make_plan(scene("plant", **{"nearshore.spacing": 0.5}))
+    assert "warning" not in fine.stages["loads"]
