@@ -104,13 +104,12 @@ def worker_strong(ratio, steps):
 class Inflow:
     """Adds a lattice plane of fluid at x = x_in moving at u_in whenever the last one has moved dx."""
 
-    def __init__(self, comm, grid, dx, y_max, depth, u_in, x_in, rank_ids=10 ** 9):
+    def __init__(self, comm, grid, dx, y_max, depth, u_in, x_in):
         ny, nz = int(round(y_max / dx)), int(round(depth / dx))
         yy, zz = np.meshgrid((np.arange(ny) + 0.5) * dx, (np.arange(nz) + 0.5) * dx, indexing="ij")
         self.plane = np.c_[np.full(yy.size, x_in), yy.ravel(), zz.ravel()]
         self.comm, self.grid, self.dx, self.u = comm, grid, dx, u_in
         self.travel = 0.0
-        self.rank_ids = rank_ids
         self.added = 0
 
     def __call__(self, t, P, solver):
@@ -123,8 +122,7 @@ class Inflow:
             pts = pts[self.grid.owner(pts) == self.comm.rank]
             P.n = P.n_owned        # drop the ghosts, the halo rebuilds before the next step
             P.n_owned = None
-        if P.next_id < self.rank_ids * (self.comm.rank + 1):
-            P.next_id = max(P.next_id, self.rank_ids * (self.comm.rank + 1))  # ids unique per rank
+        # ids: the run loop renumbers what a step made so they are unique over the ranks
         if pts.shape[0]:
             P.add(pts, velocity=np.array([self.u, 0.0, 0.0]), kind=0, mass=P.rho0 * self.dx ** 3)
         self.added += pts.shape[0]
