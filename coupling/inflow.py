@@ -146,6 +146,15 @@ def _sink(pos, kind, mass, n, dim, z_sink, remove):
     return nrem, mrem
 
 
+@njit(cache=True, inline="always")
+def _column(pos, i, dim, y0, dx, ncol):
+    """The boundary column of particle i: its spacing-wide bin in y (3D), clipped; 0 in 2D."""
+    if dim != 3:
+        return 0
+    j = int(math.floor((pos[i, 1] - y0) / dx))
+    return min(max(j, 0), ncol - 1)
+
+
 @njit(cache=True)
 def _trim(pos, kind, mass, n, dim, y0, dx, ncol, zb, hb, ub, remove):
     """Under seaward flow (u_b > 0) the buffer holds the boundary depth: its particles at
@@ -156,10 +165,7 @@ def _trim(pos, kind, mass, n, dim, y0, dx, ncol, zb, hb, ub, remove):
         remove[i] = False
         if kind[i] != 2:
             continue
-        j = 0
-        if dim == 3:
-            j = int(math.floor((pos[i, 1] - y0) / dx))
-            j = min(max(j, 0), ncol - 1)
+        j = _column(pos, i, dim, y0, dx, ncol)
         if ub[j] > 0.0 and pos[i, dim - 1] >= zb[j] + hb[j]:
             remove[i] = True
             nrem += 1
@@ -173,10 +179,7 @@ def _impose(pos, vel, kind, n, dim, y0, dx, ncol, zb, hb, ub, vb, dzdx, prof):
     for i in range(n):
         if kind[i] != 2:
             continue
-        j = 0
-        if dim == 3:
-            j = int(math.floor((pos[i, 1] - y0) / dx))
-            j = min(max(j, 0), ncol - 1)
+        j = _column(pos, i, dim, y0, dx, ncol)
         h = hb[j]
         zeta = (pos[i, dim - 1] - zb[j]) / h if h > 0 else 1.0
         zeta = min(max(zeta, 0.0), 1.0)

@@ -187,21 +187,28 @@ class ExpandingWalls:
             idx = np.flatnonzero(m)
         if idx.size == 0:
             return 0
-        self.done[idx] = True
-        tiles = np.unique(np.searchsorted(self.start, idx, side="right") - 1)
-        for t in tiles:
-            self.active[t] = bool(self.done[self.start[t]:self.start[t + 1]].all())
+        self._mark_done(idx)
         if c is not None and c.size > 1 and self.grid is not None:
             idx = idx[self.grid.owner(self.pos[idx]) == c.rank]
             P.n = P.n_owned        # drop the ghosts: new particles join the owned range
             P.n_owned = None       # the halo sees the count change and rebuilds
+        self._add(P, idx)
+        self.history.append((float(time), self.created))
+        return int(idx.size)
+
+    def _mark_done(self, idx) -> None:
+        """Candidates idx are made: flag them, and every tile whose candidates are all made."""
+        self.done[idx] = True
+        for t in np.unique(np.searchsorted(self.start, idx, side="right") - 1):
+            self.active[t] = bool(self.done[self.start[t]:self.start[t + 1]].all())
+
+    def _add(self, P, idx) -> None:
+        """Candidates idx become wall particles of P (mass rho0 dx^dim, face tag, normal)."""
         if idx.size:
             P.add(self.pos[idx], kind=WALL, mass=P.rho0 * self.dx ** self.dim,
                   face=self.face[idx], normal=self.normal[idx])
         self.created += int(idx.size)
-        self.history.append((float(time), self.created))
         self._tree = None
-        return int(idx.size)
 
     def make_buildings(self, particles, names) -> int:
         """Make every candidate of the named buildings now (walls whose pressures a loads
@@ -214,13 +221,8 @@ class ExpandingWalls:
         P = particles
         if not P.faces and self.faces:
             P.faces = [dict(f) for f in self.faces]
-        self.done[idx] = True
-        for t in np.unique(np.searchsorted(self.start, idx, side="right") - 1):
-            self.active[t] = bool(self.done[self.start[t]:self.start[t + 1]].all())
-        P.add(self.pos[idx], kind=WALL, mass=P.rho0 * self.dx ** self.dim,
-              face=self.face[idx], normal=self.normal[idx])
-        self.created += int(idx.size)
-        self._tree = None
+        self._mark_done(idx)
+        self._add(P, idx)
         return int(idx.size)
 
     def by_building(self) -> dict:

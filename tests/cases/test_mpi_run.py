@@ -46,6 +46,17 @@ def _sojo(ranks, *args, timeout=300):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def _run_each(base, scene, sets, layouts, timeout=300):
+    """`sojo run scene` once per (key, ranks) of layouts into base/key: key -> (dir, summary, proc)."""
+    out = {}
+    for key, ranks in layouts:
+        d = base / key
+        p = _sojo(ranks, "run", scene, *sets, "--out", str(d), "--quiet", timeout=timeout)
+        assert p.returncode == 0, f"{key}: {p.stdout[-2000:]}\n{p.stderr[-4000:]}"
+        out[key] = (d, json.loads((d / "summary.json").read_text()), p)
+    return out
+
+
 def _contract(out):
     if not CONTRACT.exists():
         pytest.skip(f"{CONTRACT} not found")
@@ -71,12 +82,7 @@ def _last_step_rows(out):
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mpi_run")
-    out = {}
-    for key, ranks in (("serial", None), ("mpi1", 1), ("mpi2", 2)):
-        d = base / key
-        p = _sojo(ranks, "run", "dam_break_2d", *SETS, "--out", str(d), "--quiet")
-        assert p.returncode == 0, f"{key}: {p.stdout[-2000:]}\n{p.stderr[-4000:]}"
-        out[key] = (d, json.loads((d / "summary.json").read_text()), p)
+    out = _run_each(base, "dam_break_2d", SETS, (("serial", None), ("mpi1", 1), ("mpi2", 2)))
     return out
 
 
@@ -160,12 +166,7 @@ def _last_rows_all(out):
 @pytest.fixture(scope="module")
 def coupled_runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mpi_coupled")
-    out = {}
-    for key, ranks in (("serial", None), ("mpi2", 2)):
-        d = base / key
-        p = _sojo(ranks, "run", "coupled_beach", *COUPLED_SETS, "--out", str(d), "--quiet", timeout=600)
-        assert p.returncode == 0, f"{key}: {p.stdout[-2000:]}\n{p.stderr[-4000:]}"
-        out[key] = (d, json.loads((d / "summary.json").read_text()), p)
+    out = _run_each(base, "coupled_beach", COUPLED_SETS, (("serial", None), ("mpi2", 2)), timeout=600)
     # --from the serial run's boundary.nc: no offshore stage, every rank reads the file
     d = base / "mpi2_from"
     p = _sojo(2, "run", "coupled_beach", *COUPLED_SETS, "--from", str(out["serial"][0] / "boundary.nc"),
@@ -231,12 +232,7 @@ def test_coupled_beach_on_two_ranks_is_the_serial_run(coupled_runs):
 @pytest.fixture(scope="module")
 def loads_runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mpi_loads")
-    out = {}
-    for key, ranks in (("serial", None), ("mpi2", 2)):
-        d = base / key
-        p = _sojo(ranks, "run", "flood_building", *LOADS_SETS, "--out", str(d), "--quiet", timeout=600)
-        assert p.returncode == 0, f"{key}: {p.stdout[-2000:]}\n{p.stderr[-4000:]}"
-        out[key] = (d, json.loads((d / "summary.json").read_text()), p)
+    out = _run_each(base, "flood_building", LOADS_SETS, (("serial", None), ("mpi2", 2)), timeout=600)
     return out
 
 
