@@ -154,6 +154,11 @@ def worker_inflow(ratio, steps, balance):
     out = {"ranks": c.size, "balance": balance, "steps": res.steps, "n_end": g["n"],
            "time_per_step": np.asarray(res.time_per_step).tolist(),
            "particles": np.asarray(res.particles_per_step).tolist(), "imbalance": list(res.imbalance)}
+    if c.size > 1:
+        # what the balancer was given (the model clock's T_r) beside the measured CPU time
+        out["imbalance_model"] = [float(np.max(m) / np.mean(m) - 1) for m in np.asarray(res.round_model)]
+        out["round_cpu"] = np.asarray(res.round_cpu).tolist()
+        out["round_model"] = np.asarray(res.round_model).tolist()
     if c.rank == 0:
         print("RESULT " + json.dumps(out), flush=True)
 
@@ -350,6 +355,9 @@ def _inflow(quick, out, strong):
         print(f"inflow, 2 ranks, balance={r['balance']}: n {n[0]} -> {n[-1]}, time/step "
               f"{1e3 * t[:20].mean():.1f} -> {1e3 * t[-20:].mean():.1f} ms, imbalance last "
               f"{r['imbalance'][-3:] if r['imbalance'] else []}", flush=True)
+        print("  imbalance per round (measured CPU) " + " ".join(f"{100 * v:.0f}" for v in r["imbalance"]))
+        if r.get("imbalance_model"):
+            print("  imbalance per round (modelled)     " + " ".join(f"{100 * v:.0f}" for v in r["imbalance_model"]))
     _plot(runs, out / "scaling_inflow.png")
     (out / "scaling.json").write_text(json.dumps({"strong": strong, "inflow": runs}, indent=1))
     print(f"wrote {out / 'scaling_inflow.png'} and {out / 'scaling.json'}")

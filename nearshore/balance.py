@@ -29,6 +29,17 @@ window the bounds act on. Measured on the 3D dam break (benchmarks/bench_scaling
 --front) it overshoots and oscillates (imbalance mean 12 % against 8-10 % without), so
 it is off by default.
 
+With the model clock (``nearshore.distributed``, ``balance_clock="model"``, the default) the
+run loop knows a cost per particle (fluid by its support's fill, wall: fitted to the
+measured CPU times of the last rounds), so F(b) is known at every b, not
+only at the current boundaries: :func:`cost_map_bounds` solves F(b_k) = k/m directly on the
+binned cost map (``placement="map"``, default) at the particles' positions predicted half a
+window ahead, x + u tau -- no damping and no round of lag behind a moving front.
+``placement="secant"`` keeps the damped secant update on the modelled times (the update the
+measured clocks, ``"cpu"`` and ``"wall"``, always use). Measured on the 3D dam break
+(benchmarks/bench_scaling.py --front, 2 ranks, every 20 steps): the secant's modelled work
+imbalance after the first rounds was 7-10 % mean and up to 16 %; the map's ~1 %.
+
 The measure of balance is ``imbalance(T) = max(T) / mean(T) - 1``; :class:`TimeBalancer`
 keeps its history (one value per round, for summary.json). :class:`CountBalancer` runs the
 same update on the particle count per piece instead of the time: the option to compare.
@@ -99,6 +110,55 @@ def secant_bounds(bounds, loads, prev, damping: float, min_width: float, lead: f
     return (new, F, star) if return_star else (new, F)
 
 
+def cost_map_bounds(grid: SliceGrid, x, y, w, reduce_sum, min_width: float, bins: int = 2048):
+    """Bounds that give every piece the same modelled cost sum_i w_i (x first, then y).
+
+    ``x``, ``y``, ``w``: this rank's particles' (predicted) positions and modelled costs;
+    ``reduce_sum(a)`` sums an array over the ranks (``Allreduce``). With a cost per particle
+    the cumulative cost fraction F(b) is known at every b, not only at the current
+    boundaries, so the root of F(b_k) = k/m -- the secant update's fixed point -- is taken
+    directly: the cost map is binned (``bins`` bins over the grid's x range, one
+    ``Allreduce``), X_k interpolated linearly in the cumulative sum; then each particle's new
+    column is found and the same is done for y within every column (one ``Allreduce`` of an
+    (nx, bins) map). No damping is needed: nothing measured is noisy here (the costs were
+    fitted over several rounds). Guarded like the secant update (pieces >= ``min_width``).
+    Returns (x_bounds, y_bounds)."""
+    x = np.asarray(x, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    xb0 = grid.x_bounds
+
+    def _cut(hist, lo, hi, m):
+        cw = np.concatenate([[0.0], np.cumsum(hist)])
+        edges = np.linspace(lo, hi, hist.shape[0] + 1)
+        out = np.linspace(lo, hi, m + 1)
+        if m > 1 and cw[-1] > 0.0:
+            # a tiny floor keeps the cumulative sum strictly increasing (empty bins)
+            cw = cw + 1e-12 * cw[-1] * np.arange(cw.shape[0])
+            out[1:-1] = np.interp(np.arange(1, m) / m * cw[-1], cw, edges)
+        return enforce_min_width(out, min_width)
+
+    def _bin(v, lo, hi):
+        k = np.floor((v - lo) / (hi - lo) * bins).astype(np.int64)
+        return np.clip(k, 0, bins - 1)
+
+    hx = np.bincount(_bin(x, xb0[0], xb0[-1]), weights=w, minlength=bins).astype(np.float64)
+    xb = _cut(np.asarray(reduce_sum(hx), dtype=np.float64), xb0[0], xb0[-1], grid.nx)
+    yb = grid.y_bounds.copy()
+    if grid.ny > 1:
+        y = np.asarray(y, dtype=np.float64)
+        col = np.clip(np.searchsorted(xb, x, side="right") - 1, 0, grid.nx - 1)
+        lo, hi = yb[:, 0], yb[:, -1]
+        k = np.clip(np.floor((y - lo[col]) / (hi[col] - lo[col]) * bins).astype(np.int64), 0, bins - 1)
+        hy = np.bincount(col * bins + k, weights=w, minlength=grid.nx * bins).astype(np.float64)
+        hy = np.asarray(reduce_sum(hy), dtype=np.float64).reshape(grid.nx, bins)
+        for c in range(grid.nx):
+            yb[c] = _cut(hy[c], lo[c], hi[c], grid.ny)
+    return xb, yb
+
+
+PLACEMENTS = ("map", "secant")
+
+
 class TimeBalancer:
     """Moves the slice grid's boundaries to equalise the measured time per rank.
 
@@ -110,12 +170,24 @@ class TimeBalancer:
     balance_every : steps between rounds (see :meth:`due`).
     lead : rounds ahead the balanced boundaries are extrapolated (0: off; 1 for a load that
         moves steadily, e.g. a front), see :func:`secant_bounds`.
+    placement : ``"map"`` (default): with a per-particle cost model the run loop places the
+        bounds by :func:`cost_map_bounds` and records the round with :meth:`place`;
+        ``"secant"``: :meth:`update` on the modelled times. Measured clocks always use
+        :meth:`update`.
+    map_lead : how far ahead, in windows of ``balance_every`` steps, the map's particle
+        positions are predicted (0.5: the middle of the next window).
     """
 
     measure = "time"
 
     def __init__(self, grid: SliceGrid, damping: float = 0.5, min_width: float | None = None,
-                 balance_every: int = 50, lead: float = 0.0):
+                 balance_every: int = 50, lead: float = 0.0, placement: str = "map",
+                 map_lead: float = 0.5):
+        if placement not in PLACEMENTS:
+            raise ValueError(f"placement={placement!r}: allowed are {PLACEMENTS}")
+        if not (np.isfinite(map_lead) and 0.0 <= map_lead <= 2.0):
+            raise ValueError(f"map_lead={map_lead!r}: must be in [0, 2] (windows)")
+        self.placement, self.map_lead = placement, float(map_lead)
         if not isinstance(grid, SliceGrid):
             raise ValueError(f"grid: expected a SliceGrid, got {type(grid).__name__}")
         if not (0.0 < damping <= 1.0):
@@ -182,6 +254,20 @@ class TimeBalancer:
         g.set_bounds(xb, yb, min_width=g.halo)
         return g
 
+    def place(self, x_bounds, y_bounds, values) -> SliceGrid:
+        """A round whose bounds were computed elsewhere (:func:`cost_map_bounds`): the
+        imbalance of ``values`` (measured on the current grid) is recorded, the bounds set,
+        and the secant history dropped (its slopes belong to bounds this round did not make)."""
+        g = self.grid
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape != (g.size,):
+            raise ValueError(f"values: expected one per rank, shape ({g.size},), got {v.shape}")
+        self.history.append(imbalance(v))
+        self._prev_x, self._star_x = None, None
+        self._prev_y, self._star_y = [None] * g.nx, [None] * g.nx
+        g.set_bounds(x_bounds, y_bounds, min_width=g.halo)
+        return g
+
     # -------------------------------------------------------------- state
     def state(self) -> dict:
         """Grid, secant history and imbalance history: a restarted run continues exactly."""
@@ -191,6 +277,7 @@ class TimeBalancer:
             return None if a is None else np.asarray(a).tolist()
         return {"measure": self.measure, "damping": self.damping, "min_width": self.min_width,
                 "balance_every": self.balance_every, "grid": self.grid.state(), "lead": self.lead,
+                "placement": self.placement, "map_lead": self.map_lead,
                 "star_x": arr(self._star_x), "star_y": [arr(a) for a in self._star_y],
                 "prev_x": pair(self._prev_x), "prev_y": [pair(p) for p in self._prev_y],
                 "history": list(self.history)}
@@ -207,6 +294,8 @@ class TimeBalancer:
         self._prev_y = [pair(p) for p in state["prev_y"]]
         self.history = list(state["history"])
         self.lead = float(state.get("lead", 0.0))
+        self.placement = str(state.get("placement", "secant"))
+        self.map_lead = float(state.get("map_lead", 0.5))
         sx = state.get("star_x")
         self._star_x = None if sx is None else np.asarray(sx, float)
         sy = state.get("star_y") or [None] * self.grid.nx
@@ -222,7 +311,7 @@ class CountBalancer(TimeBalancer):
 
     def __init__(self, grid: SliceGrid, damping: float = 1.0, min_width: float | None = None,
                  balance_every: int = 50, lead: float = 0.0):
-        super().__init__(grid, damping, min_width, balance_every, lead)
+        super().__init__(grid, damping, min_width, balance_every, lead, placement="secant")
 
 
 class StepClock:

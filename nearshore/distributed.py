@@ -48,7 +48,7 @@ from . import mpi as _mpi
 from .eisph import fluid_z_bounds
 from .exchange import halo_exchange, migrate, refresh_ghosts, sleeve_rebuild_due
 from .neighbours import CellList, cell_order
-from .particles import FLUID, Particles
+from .particles import FLUID, WALL, Particles
 from .slicegrid import SliceGrid
 
 
@@ -244,9 +244,21 @@ def _meta(P):
     return {"dim": P.dim, "rho0": P.rho0, "next_id": P.next_id, "faces": [dict(f) for f in P.faces]}
 
 
-def make_grid(comm, particles, decomposition, halo, domain=None) -> SliceGrid:
+# Starting weight of a wall particle against a fluid one for the time balancer's first grid:
+# the per-particle step costs fitted on the 3D dam break (benchmarks/bench_scaling.py --front,
+# idle machine, 2 ranks) were fluid 11.1, wall 0.62 us/step. Walls only receive the pressure
+# extrapolation; fluid runs every kernel. A count split puts far too much work on the rank
+# holding the water (first round 55 % imbalance on that run).
+PRIOR_STEP_COSTS = (11.1e-6, 0.62e-6, 5.07e-6)   # s per (fluid, wall, ghost) particle-step
+WALL_COST_WEIGHT = PRIOR_STEP_COSTS[1] / PRIOR_STEP_COSTS[0]
+MAP_MIN_ROUNDS = 3      # rounds before the fitted costs (3 unknowns) replace the prior's ratios
+
+
+def make_grid(comm, particles, decomposition, halo, domain=None, weigh_walls=False) -> SliceGrid:
     """The initial slice grid, computed on rank 0 from its particles (count quantiles of x, then
-    of y per column, pieces at least ``halo`` wide) and broadcast, so every rank has the same."""
+    of y per column, pieces at least ``halo`` wide) and broadcast, so every rank has the same.
+    ``weigh_walls``: wall particles count ``WALL_COST_WEIGHT`` of a fluid one (the estimated
+    cost quantiles the time balancer starts from)."""
     nx, ny = decomposition
     for name, v in (("decomposition[0] (nx)", nx), ("decomposition[1] (ny)", ny)):
         if int(v) != v or v < 1:
@@ -257,7 +269,10 @@ def make_grid(comm, particles, decomposition, halo, domain=None) -> SliceGrid:
     state = None
     if comm.rank == 0:
         pos = particles.position[:particles.n]
-        state = SliceGrid.initial(int(nx), int(ny), pos, halo, domain=domain).state()
+        w = None
+        if weigh_walls:
+            w = np.where(particles.kind[:particles.n] == WALL, WALL_COST_WEIGHT, 1.0)
+        state = SliceGrid.initial(int(nx), int(ny), pos, halo, domain=domain, weights=w).state()
     state = comm.bcast(state, root=0)
     return SliceGrid(state["nx"], state["ny"], state["x_bounds"], state["y_bounds"], state["halo"])
 
@@ -458,6 +473,21 @@ def _count_kind(kind, n, k):
     return c
 
 
+@njit(cache=True)
+def _fluid_work(kind, density, n, inv_rho0):
+    """(count, sum of rho_i / rho0) over the fluid particles in [0, n). The step's gather
+    loops visit every candidate in a particle's kernel support, so its cost follows how full
+    that support is, which the kernel-sum density measures (walls included): ~1 inside and
+    along walls, ~1/2 at a free surface (a thin film's particles cost about half)."""
+    c = 0
+    w = 0.0
+    for i in range(n):
+        if kind[i] == 0:
+            c += 1
+            w += min(density[i] * inv_rho0, 1.5)
+    return c, w
+
+
 def fit_step_costs(features, times):
     """Per-particle step costs c >= 0 (s per particle and step) from measured kernel times.
 
@@ -490,6 +520,31 @@ def fit_step_costs(features, times):
     return c * (t[ok].sum() / (f[ok] @ c).sum())
 
 
+def _cost_map_round(grid, P, costs, balancer, window_s, comm):
+    """The model clock's round: bounds from the cost map of the owned particles (fluid at
+    the fitted fluid cost times its support's fill rho_i / rho0, other kinds at the wall
+    cost; ghosts, a per-boundary overhead alike on both sides of a cut, left out), at the
+    positions predicted ``balancer.map_lead`` of the next window ahead, x + u tau (the
+    window's mean load, for a front that moves across pieces within a window).
+
+    Measured per-piece corrections (each piece's costs times its median measured/modelled
+    ratio of the last rounds) were tried and dropped: on this project's shared 2-core
+    machine one rank's CPU clock runs up to 40 % slow for several windows at a time, and
+    the correction moved the bounds of a still, balanced layer by 8 %."""
+    from .balance import cost_map_bounds
+    no = P.n_owned
+    c_fluid, c_wall = float(costs[0]), float(costs[1])
+    # as the fit counts them: fluid by its support's fill (rho / rho0), every other kind
+    # (walls, inflow buffer) at the wall cost
+    fill = np.minimum(P.density[:no] / P.rho0, 1.5)
+    w = np.where(P.kind[:no] == FLUID, c_fluid * fill, c_wall)
+    tau = balancer.map_lead * float(window_s)
+    pos, vel = P.position[:no], P.velocity[:no]
+    x = pos[:, 0] + tau * vel[:, 0]
+    y = pos[:, 1] + tau * vel[:, 1] if P.dim == 3 else np.zeros(no)
+    return cost_map_bounds(grid, x, y, w, lambda a: _mpi.allreduce_sum(a, comm), balancer.min_width)
+
+
 def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot_every=None,
                     probes=(), fields=None, progress=True, on_step=(), start_time=0.0,
                     solver=None, probe_every=1, max_steps=None, dtype="float32",
@@ -514,7 +569,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     not move the boundaries. The result carries ``round_times`` (what the balancer got,
     rounds x ranks), ``round_cpu``, ``round_wall`` (both clocks) and ``round_counts``
     (owned particles). ``balance_clock="model"`` (default) balances T_r = f_r . c, the
-    counts f_r (owned fluid, owned wall, ghosts) times per-particle costs c fitted to the
+    counts f_r (owned fluid weighted by its support's fill rho_i / rho0, the other owned
+    particles, ghosts) times per-particle costs c fitted to the
     last ``MODEL_ROUNDS`` rounds' measured CPU times (:func:`fit_step_costs`; ``step_costs``
     in the result). Why: the CPU time of a rank on a shared core is inflated too (SMT and
     cache contention), by 20-30 % in single windows on this project's 2-core machine, and
@@ -522,8 +578,13 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     work imbalance 8 % mean, 20 % max, against 0 with the model; benchmarks/bench_scaling.py
     --front --still). The fitted costs follow a change of the machine's speed, but one
     rank's noise no longer moves a boundary. The recorded ``imbalance`` is always the
-    measured one (CPU clock, or wall for ``"wall"``). ``balancer_options`` go to the
-    balancer (``damping``, ``lead``, ``min_width``). ``skin`` defaults to one spacing.
+    measured one (CPU clock, or wall for ``"wall"``). With the model clock the time
+    balancer places the bounds directly on the cost map of the particles (predicted half a
+    window ahead; ``placement="map"``, :func:`nearshore.balance.cost_map_bounds`; the
+    costs of the last ``MODEL_ROUNDS`` rounds, the prior ``PRIOR_STEP_COSTS`` before
+    ``MAP_MIN_ROUNDS``); its first grid weighs walls
+    ``WALL_COST_WEIGHT`` of a fluid particle. ``balancer_options`` go to the
+    balancer (``damping``, ``lead``, ``min_width``, ``placement``, ``map_lead``). ``skin`` defaults to one spacing.
 
     Checkpoints: every ``checkpoint_every`` steps (with ``out_dir``) each rank writes
     ``out_dir/checkpoint_rRRRR.h5`` (its owned particles, solver, grid and balancer, the
@@ -570,7 +631,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             grid = SliceGrid.from_state(meta["grid"])
             P = snap["particles"]
         else:
-            grid = make_grid(comm, particles, decomposition, support + skin, domain)
+            grid = make_grid(comm, particles, decomposition, support + skin, domain,
+                             weigh_walls=balance == "time")
             P = distribute(comm, particles, grid)
         solver = EISPH(P, params)
         if snap is not None:
@@ -656,8 +718,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             load_wall = (_time.perf_counter() - tic) - (halo.sync_s - s0)
             load_cpu = (_time.process_time() - c0) - (halo.sync_cpu - sc0)
             load = load_wall if balance_clock == "wall" else load_cpu   # "model" fits to CPU
-            nf = _count_kind(P.kind, no, FLUID)
-            books.win.append((load, load_wall, load_cpu, nf, no - nf, P.n - no))
+            nf, wf = _fluid_work(P.kind, P.density, no, 1.0 / P.rho0)
+            books.win.append((load, load_wall, load_cpu, wf, no - nf, P.n - no))
             t = target if lands else t + dt
             id0 = P.next_id
             for cb in on_step:
@@ -710,6 +772,12 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 if balancer is not None:
                     if balance == "count":
                         balancer.update(got[:, 6].copy())
+                    elif balance_clock == "model" and balancer.placement == "map":
+                        # two ranks give one ratio per round: three costs need a few rounds
+                        use = books.costs if len(books.round_feats) >= MAP_MIN_ROUNDS \
+                            else PRIOR_STEP_COSTS
+                        xb, yb = _cost_map_round(grid, P, use, balancer, balance_every * dt, comm)
+                        balancer.place(xb, yb, model)
                     else:
                         balancer.update(model if balance_clock == "model" else times)
                     halo.rebuild()

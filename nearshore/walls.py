@@ -22,7 +22,9 @@ through it (a known limit; use wall >= 3 dx where it matters).
 Each building wall particle is tagged with a face id into a face table of dicts
 {"name": "B1.west.outer", "building": "B1", "side": "west", "normal": [...],
  "area_per_particle": dx^(dim-1)}: side is the nearest outer plane (west/east/south/north/
-roof), "outer" within the outer half of the wall thickness, else "inner"; the normal points
+roof), "outer" within the outer half of the wall thickness or within one spacing of the
+outer plane (a wall one layer thick is all outer: its one pressure is the outside water's
+while the flood is outside; the inner face then has no particles), else "inner"; the normal points
 out of the wall into the water that loads that face.  Other wall particles have face -1.
 In 2D points are [x, z] and buildings have sides west, east and roof.
 """
@@ -137,7 +139,10 @@ class Lattice:
             dist.append(hi[d] - p[:, d] if upper else p[:, d] - lo[d])
         dist = np.stack(dist, axis=1)
         which = np.argmin(dist, axis=1)
-        inner = dist[np.arange(p.shape[0]), which] >= 0.5 * wall
+        # a layer deeper than half the wall and than one spacing is inner: a wall one lattice
+        # layer thick (wall < 2 dx) then has its one layer on the outer face, which the
+        # flood outside loads first, rather than wherever the lattice happens to fall
+        inner = dist[np.arange(p.shape[0]), which] >= max(0.5 * wall, dx)
         base = len(self.faces)
         for s, side in enumerate(sides):
             d, upper = self._side_axis(side)

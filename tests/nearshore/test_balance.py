@@ -158,3 +158,44 @@ def test_lead_extrapolates_the_balanced_bound_and_survives_a_restart():
     assert c.lead == 1.0 and np.allclose(c._star_x, b._star_x)
     with pytest.raises(ValueError, match="lead"):
         TimeBalancer(g, lead=-1.0)
+
+
+@pytest.mark.parametrize("nx, ny", [(2, 1), (3, 2)])
+def test_cost_map_bounds_give_every_piece_the_same_modelled_cost(nx, ny):
+    """The model clock's round: with a cost per particle the cut F(b_k) = k/m is solved
+    directly from the binned cost map; each piece then holds 1/m of the cost to within a
+    bin's share, and the guard (pieces >= min_width, in order) holds."""
+    from nearshore.balance import cost_map_bounds
+    rng = np.random.default_rng(3)
+    # a dam-break-like load: dense water at the west, cheap walls everywhere
+    water = np.c_[rng.uniform(0.0, 1.0, 20000), rng.uniform(0.0, 1.0, 20000)]
+    walls = np.c_[rng.uniform(0.0, 4.0, 8000), rng.uniform(0.0, 1.0, 8000)]
+    pos = np.r_[water, walls]
+    pos = np.c_[pos, np.zeros(pos.shape[0])]                 # (x, y, z) points
+    w = np.r_[np.full(20000, 11.1e-6), np.full(8000, 0.62e-6)]
+    grid = SliceGrid.initial(nx, ny, pos, 0.1)              # count quantiles: unbalanced
+    xb, yb = cost_map_bounds(grid, pos[:, 0], pos[:, 1], w, lambda a: a, 0.1)
+    grid.set_bounds(xb, yb)
+    owner = grid.owner(pos)
+    per = np.bincount(owner, weights=w, minlength=nx * ny)
+    print(f"{nx}x{ny}: cost per piece / mean - 1 = {per / per.mean() - 1}")
+    assert imbalance(per) < 0.01
+    assert np.all(np.diff(xb) >= 0.1 - 1e-12)
+    assert np.all(np.diff(yb, axis=1) >= 0.1 - 1e-12)
+
+
+def test_place_records_the_round_and_drops_the_secant_history():
+    grid = SliceGrid(2, 1, [0.0, 2.0, 4.0], [[0.0, 1.0], [0.0, 1.0]], 0.5)
+    b = TimeBalancer(grid)
+    b.update([1.0, 3.0])
+    assert b._prev_x is not None
+    b.place([0.0, 1.5, 4.0], [[0.0, 1.0], [0.0, 1.0]], [2.0, 1.0])
+    assert b.history[-1] == pytest.approx(2.0 / 1.5 - 1.0)
+    assert b._prev_x is None and b.grid.x_bounds[1] == 1.5
+    s = b.state()
+    b2 = TimeBalancer(SliceGrid(2, 1, [0.0, 2.0, 4.0], [[0.0, 1.0], [0.0, 1.0]], 0.5))
+    b2.load_state(s)
+    assert b2.placement == "map" and b2.map_lead == 0.5
+    with pytest.raises(ValueError, match="placement"):
+        TimeBalancer(grid, placement="exact")
+

@@ -40,6 +40,19 @@ def test_building_faces_are_tagged_and_openings_are_empty():
     assert lat.faces[i]["normal"] == [-1.0, 0.0, 0.0]
 
 
+def test_a_wall_one_layer_thick_is_tagged_on_its_outer_face():
+    """A 1.5 m wall at 1.4 m spacing holds one lattice layer, 1.3 m from the outer plane:
+    it is the outer face (the flood outside loads it), not the inner one by position."""
+    dx = 1.4
+    b = {"name": "main", "min": [-40.0, -12.0, 2.0], "max": [-16.0, 12.0, 14.0], "wall": 1.5}
+    lat = Lattice(3, dx, [-60.0, -25.0, -5.0], [90.0, 25.0, 12.0])
+    lat.add_building(b)
+    p = lat.points
+    east = lat.solid & (p[:, 0] > -17.5) & (p[:, 0] < -16.0) & (np.abs(p[:, 1]) < 10) & (p[:, 2] < 13)
+    assert np.unique(np.round(p[east, 0], 6)).size == 1          # one layer across
+    assert {lat.faces[i]["name"] for i in lat.face[east]} == {"main.east.outer"}
+
+
 def test_terrain_slope_and_dem_give_the_same_walls():
     dx = 0.05
     x = np.linspace(-2, 3, 101)                 # covers the lattice and its wall layers
