@@ -20,7 +20,7 @@
 
 3. ``--front [--still] [--dim 3 --ratio 10 --steps 300 --every 20 --ranks 2 --modes M,...]``:
    the balancer on a moving front. The dam break (column a x 2a x 2a at the west wall of a
-   4a x 2a x 3a tank) on 2 ranks, once per mode ``BALANCE:CLOCK[:DAMPING[:LEAD]]`` (default
+   4a x 2a x 3a tank) on 2 ranks, once per mode ``BALANCE:CLOCK[:DAMPING[:LEAD]][:PLACEMENT]`` (default
    off:cpu, count:cpu, time:wall, time:cpu, time:model); per balancing round it prints the
    imbalance max(T)/mean(T) - 1 of the step kernels' CPU time, their wall time, the work
    (per-particle costs fitted to all rounds' CPU times, :func:`nearshore.distributed.fit_step_costs`)
@@ -163,7 +163,7 @@ def worker_inflow(ratio, steps, balance):
         print("RESULT " + json.dumps(out), flush=True)
 
 
-def worker_front(dim, ratio, steps, balance, clock, every, damping=0.0, lead=0.0):
+def worker_front(dim, ratio, steps, balance, clock, every, damping=0.0, lead=0.0, placement="map"):
     """The dam break (column a x 2a [x 2a] at the west wall of a 4a x 3a [x 2a] tank) on the
     ranks: per balancing round every rank's kernel time by both clocks and its count."""
     from nearshore import mpi
@@ -189,6 +189,8 @@ def worker_front(dim, ratio, steps, balance, clock, every, damping=0.0, lead=0.0
         opts["damping"] = damping
     if balance == "time" and lead > 0:
         opts["lead"] = lead
+    if balance == "time" and placement != "map":
+        opts["placement"] = placement
     with mpi.abort_on_error(c):
         res = run_nearshore(P, EISPHParams(dim=dim, spacing=dx), 1e3, max_steps=steps, progress=False,
                             comm=c, decomposition=(c.size, 1), balance=balance, balance_every=every,
@@ -229,14 +231,17 @@ def _front(argv):
     every = int(argv[argv.index("--every") + 1]) if "--every" in argv else 20
     damping = float(argv[argv.index("--damping") + 1]) if "--damping" in argv else 0.0
     runs = []
-    # BALANCE:CLOCK[:DAMPING[:LEAD]]
+    # BALANCE:CLOCK[:DAMPING[:LEAD]][:PLACEMENT] (PLACEMENT: map or secant, model clock)
     modes = argv[argv.index("--modes") + 1].split(",") if "--modes" in argv else \
         ["off:cpu", "count:cpu", "time:wall", "time:cpu", "time:model"]
     for mode in modes:
         parts = mode.split(":")
+        placement = parts.pop() if parts[-1] in ("map", "secant") else "map"
         parts += [str(damping), "0"][len(parts) - 2:]
-        balance, clock, d_, lead = parts[0], parts[1], float(parts[2]), float(parts[3])
-        r = _launch(ranks, "--worker-front", dim, ratio, steps, balance, clock, every, d_, lead)
+        balance, clock = parts[0], parts[1]
+        d_, lead = float(parts[2] or damping), float(parts[3] or 0.0)
+        r = _launch(ranks, "--worker-front", dim, ratio, steps, balance, clock, every, d_, lead,
+                    placement)
         runs.append(r)
         warm = len(r["imbalance_cpu"]) // 4
         tail = lambda v: (float(np.mean(v[warm:])), float(np.max(v[warm:]))) if v else (np.nan, np.nan)
@@ -302,7 +307,7 @@ def main():
         return worker_strong(int(argv[1]), int(argv[2]))
     if argv and argv[0] == "--worker-front":
         return worker_front(int(argv[1]), int(argv[2]), int(argv[3]), argv[4], argv[5], int(argv[6]),
-                            float(argv[7]), float(argv[8]))
+                            float(argv[7]), float(argv[8]), argv[9] if len(argv) > 9 else "map")
     if "--still" in argv:       # the same rounds on a layer at rest: the clocks' noise floor
         os.environ["SOJO_BENCH_STILL"] = "1"
     if "--front" in argv:
