@@ -134,7 +134,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     Every rank reads the boundary series (``context["boundary_path"]``, shared by rank 0
     after the offshore stage, or ``--from``) and runs the inflow buffer over the particles
     it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. The
-    buffer's state is checkpointed on one rank only (``stateful``)."""
+    buffer's and the expanding walls' states are checkpointed per rank (``stateful``)."""
     from nearshore.model import run_nearshore
 
     near = scene.nearshore
@@ -152,8 +152,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     hooks, stateful = [], {}
     if walls is not None:
         hooks.append(walls)
-        if ranks == 1:          # the run loop's checkpoints hold stateful parts on one rank
-            stateful["walls"] = walls
+        stateful["walls"] = walls
     front = FrontTracker(near.spacing, comm)
     hooks.append(front)
     start_time = 0.0
@@ -164,8 +163,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         inflow, start_time, coupling_books = make_inflow(scene, particles, params, context,
                                                          from_boundary)
         hooks.insert(0, inflow)
-        if ranks == 1:
-            stateful["inflow"] = inflow
+        stateful["inflow"] = inflow
         duration = scene.duration - start_time
     probes = [p.as_dict() for p in near.probes]
     load_hooks = None

@@ -550,7 +550,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                     solver=None, probe_every=1, max_steps=None, dtype="float32",
                     decomposition=None, balance="time", balance_every=50, skin=None,
                     rebuild_every=None, domain=None, checkpoint_every=None, restart=None,
-                    balance_clock="model", balancer_options=None):
+                    balance_clock="model", balancer_options=None, stateful=None):
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
@@ -592,7 +592,9 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     out_dir/checkpoint.h5`` (each rank reads its own file) resumes on the same number of
     ranks. A rebuild of the same owned particles is deterministic, so with
     ``balance="count"`` or ``"off"`` the resumed run is bit-identical to the straight one;
-    with ``"time"`` the bounds depend on measured times, as in any run."""
+    with ``"time"`` the bounds depend on measured times, as in any run. ``stateful`` (name ->
+    object with ``state``/``load_state``, e.g. the inflow buffer or expanding walls) go into
+    each rank's checkpoint as that rank's state and come back from it on restart."""
     import pathlib
 
     from . import checkpoint as ckpt
@@ -603,6 +605,10 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     from .probes import Probes
 
     fields = DEFAULT_FIELDS if fields is None else fields
+    stateful = dict(stateful or {})
+    for name in stateful:
+        _check("stateful", name, name not in ("run", "mpi", "balancer", "probes", "snapshots"),
+               "a name the run loop keeps for its own state")
     _check("balance", balance, balance in BALANCE_MODES, f"allowed are {BALANCE_MODES}")
     _check("balance_clock", balance_clock, balance_clock in BALANCE_CLOCKS,
            f"allowed are {BALANCE_CLOCKS}")
@@ -657,7 +663,9 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         books = _Books(global_counts(comm, P)["fluid_mass"])
         t = float(start_time)
         if snap is not None:
-            parts = {"run": books}
+            missing = [k for k in stateful if k not in snap["extra"]]
+            _check("restart", restart, not missing, f"the checkpoint lacks the state of {missing}")
+            parts = {"run": books, **stateful}
             if balancer is not None and "balancer" in snap["extra"]:
                 parts["balancer"] = balancer
             if writer is not None and "snapshots" in snap["extra"]:
@@ -679,7 +687,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
 
         def write_checkpoint(tt):
             halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
-            extra = {"run": books, "mpi": {"ranks": comm.size, "rank": comm.rank, "grid": grid.state()}}
+            extra = {"run": books, "mpi": {"ranks": comm.size, "rank": comm.rank, "grid": grid.state()},
+                     **stateful}
             if balancer is not None:
                 extra["balancer"] = balancer
             if writer is not None:

@@ -221,11 +221,11 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     costs fitted to the measured CPU times; see ``run_distributed``), "cpu" or "wall", ``balancer_options`` (``damping``,
     ``lead``) for the balancer, sleeve ``skin`` (m, default one spacing); ``particles`` the full set on rank 0
     (others None) or on every rank; checkpoints are per rank (``checkpoint_rRRRR.h5``) and
-    ``restart=out_dir/checkpoint.h5`` resumes on the same number of ranks. With ``comm``
+    ``restart=out_dir/checkpoint.h5`` resumes on the same number of ranks (each rank's
+    ``stateful`` parts, e.g. its inflow buffer, in its own file). With ``comm``
     None or of one rank nothing changes.
     """
     if comm is not None and comm.size > 1:
-        _check("stateful", stateful, not stateful, "stateful parts are not supported on several ranks yet")
         from .distributed import run_distributed
         return run_distributed(comm, particles, params, duration, out_dir=out_dir,
                                snapshot_every=snapshot_every, probes=probes, fields=fields,
@@ -233,7 +233,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                                solver=solver, probe_every=probe_every, max_steps=max_steps,
                                dtype=dtype, decomposition=decomposition, balance=balance,
                                balance_every=balance_every, skin=skin, balance_clock=balance_clock,
-                               balancer_options=balancer_options, checkpoint_every=checkpoint_every, restart=restart)
+                               balancer_options=balancer_options, checkpoint_every=checkpoint_every,
+                               restart=restart, stateful=stateful)
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
     _check("start_time", start_time, np.isfinite(start_time), "must be finite")
     _check("snapshot_every", snapshot_every,

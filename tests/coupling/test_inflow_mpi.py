@@ -1,0 +1,34 @@
+"""The inflow buffer under MPI: a coupled run split by a restart equals the unbroken one."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = Path(__file__).parent / "mpi_scripts"
+
+
+def _mpiexec():
+    here = Path(sys.executable).parent / "mpiexec"
+    return str(here) if here.exists() else shutil.which("mpiexec")
+
+
+@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+def test_restart_on_two_ranks_covers_the_inflow_buffer_bit_for_bit(tmp_path):
+    """120 steps straight against 60 + per-rank checkpoints + 60 resumed with fresh particles
+    and a fresh buffer, 2 ranks (a balancing round falls after the restart): every fluid and
+    buffer particle and the buffer's books are the same."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "inflow_restart_ranks.py"),
+                        "60", str(tmp_path)], capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 0, p.stdout + p.stderr
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert len(lines) == 1, p.stdout
+    r = json.loads(lines[0][7:])
+    assert r["books_a"]["particles_created"] > 0          # the buffer made rows in both halves
+    assert all(r["same"].values()), r
+    assert r["books_a"] == r["books_b"]
+    assert r["time_a"] == r["time_b"]
