@@ -4,7 +4,7 @@ The buffer is a strip ``layers`` spacings thick at the nearshore model's seaward
 (the +x face of the nearshore frame; shoreward is -x), x in [x_in, x_face] with
 x_in = x_face - layers dx. Its particles (kind 2) are kinematic: EISPH counts them as
 fluid in the density and the pressure sweep, but its predictor and corrector move them
-with the velocity set here (``nearshore/_sph_loops.py``: ``predict`` takes u* = u and
+with the velocity set here (``nearshore/momentum.py``: ``predict`` takes u* = u and
 r* = r + dt u for kind != 0, 1; ``correct`` sets r = r* and leaves u alone). After each
 solver step, ``InflowBuffer.__call__(t, particles, solver)``:
 

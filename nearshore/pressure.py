@@ -1,0 +1,458 @@
+"""The EISPH step's density and pressure loops (numba gathers): the kernel-sum density and
+free-surface test, the neighbour-list refill, the wall pressure extrapolation, the inflow
+buffer's hydrostatic pressure and the explicit pressure sweep, eq. (6).
+
+Gathers like :mod:`nearshore.momentum` (prange over receivers, neighbours from
+``cells_of``); the equations and the choices behind them are in :mod:`nearshore.eisph`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import f_q, kernel_norm, w_q
+from .momentum import FM_CONTRACT as _FM
+from .momentum import cells_of
+from .particles import FLUID, INFLOW, WALL
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, thr, inv_lat,
+            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list):
+    """<rho_i> = sum_j m_j W_ij / S (walls included), S = dx^dim sum_lattice W the kernel sum
+    of a full lattice (1.0105 for Wendland C2, h = 1.3 dx, 2D), so that water at rest on the
+    initial lattice has rho = rho0 exactly; free[i] = 1 where rho_i < thr rho0.
+    want_c = 1 (only the "corrected" gradient reads it): cmat[i] = C_i^-1 for non-wall i,
+    C_i = -sum_j m_j/rho0 dW/dr / r  r_ij (x) r_ij (Bonet & Lok 1999 kernel
+    gradient correction), so that C_i^-1 sum_j V_j (p_j - p_i) grad W_ij is exact for a linear
+    p even where the support is cut by the free surface; where C_i is near singular
+    (det < 0.05 M^dim, isolated spray) C_i^-1 = I / M.
+    Neighbour list (read by the wall extrapolation, the sweep and the corrector, which see
+    the same r*): the j != i within 2h in search order -- for a wall i only the non-wall j --
+    at nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
+    nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
+    its list: list_refill)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    sf = sg * ih * ih
+    irho0 = 1.0 / rho0
+    r2max = 4.0 * h * h
+    for i in prange(n):
+        s = 0.0
+        c00 = 0.0
+        c01 = 0.0
+        c02 = 0.0
+        c11 = 0.0
+        c12 = 0.0
+        c22 = 0.0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        wall_i = kind[i] == WALL
+        wc = want_c and not wall_i
+        k0 = nst[i] if use_list else 0
+        room = nst[i + 1] - k0 if use_list else 0
+        m = 0
+        x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
+        for cz in range(z0, z1):
+            for cy in range(y0, y1):
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max:
+                        if use_list and j != i and not (wall_i and kind[j] == WALL):
+                            if m < room:
+                                nidx[k0 + m] = j
+                            m += 1
+                        q = math.sqrt(r2) * ih
+                        s += mass[j] * w_q(q, kid, sg)
+                        if wc and r2 > 0.0:
+                            f = -mass[j] * irho0 * f_q(q, kid, sf)
+                            c00 += f * a0 * a0
+                            c01 += f * a0 * a1
+                            c11 += f * a1 * a1
+                            if dim == 3:
+                                c02 += f * a0 * a2
+                                c12 += f * a1 * a2
+                                c22 += f * a2 * a2
+        if use_list:
+            ncnt[i] = m
+        s *= inv_lat
+        rho[i] = s
+        free[i] = free_code if (kind[i] != WALL and s < thr * rho0) else 0
+        if not wc:
+            continue
+        for k in range(dim * dim):
+            cmat[i, k] = 0.0
+        if dim == 2:
+            det = c00 * c11 - c01 * c01
+            if det > 0.05 * m_lat * m_lat:
+                cmat[i, 0] = c11 / det
+                cmat[i, 1] = -c01 / det
+                cmat[i, 2] = -c01 / det
+                cmat[i, 3] = c00 / det
+            else:
+                cmat[i, 0] = 1.0 / m_lat
+                cmat[i, 3] = 1.0 / m_lat
+        else:
+            i00 = c11 * c22 - c12 * c12
+            i01 = c02 * c12 - c01 * c22
+            i02 = c01 * c12 - c02 * c11
+            det = c00 * i00 + c01 * i01 + c02 * i02
+            if det > 0.05 * m_lat * m_lat * m_lat:
+                cmat[i, 0] = i00 / det
+                cmat[i, 1] = i01 / det
+                cmat[i, 2] = i02 / det
+                cmat[i, 3] = i01 / det
+                cmat[i, 4] = (c00 * c22 - c02 * c02) / det
+                cmat[i, 5] = (c02 * c01 - c00 * c12) / det
+                cmat[i, 6] = i02 / det
+                cmat[i, 7] = (c02 * c01 - c00 * c12) / det
+                cmat[i, 8] = (c00 * c11 - c01 * c01) / det
+            else:
+                cmat[i, 0] = 1.0 / m_lat
+                cmat[i, 4] = 1.0 / m_lat
+                cmat[i, 8] = 1.0 / m_lat
+
+
+
+@njit(cache=True, parallel=True)
+def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx):
+    """The neighbour lists of the particles over[:k] (moved to new rooms by
+    NeighbourList.overflowed), written as the density pass writes them: same search order,
+    same rule (j != i within 2h; a wall keeps only non-wall j)."""
+    r2max = 4.0 * h * h
+    for m in prange(k):
+        i = over[m]
+        wall_i = kind[i] == WALL
+        k0 = nst[i]
+        c_ = 0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
+        for cz in range(z0, z1):
+            for cy in range(y0, y1):
+                c = x0 + nc[0] * (cy + nc[1] * cz)
+                for kk in range(cs[c], cs[c + x1 - x0]):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max and j != i and not (wall_i and kind[j] == WALL):
+                        nidx[k0 + c_] = j
+                        c_ += 1
+
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
+                     nst, ncnt, nidx, use_list, h, kid, rho0, dt,
+                     g, adami, nrm, wall_suction, free, p_out):
+    """Wall pressure and velocity from the fluid around each wall particle w
+    (Adami et al. 2012 with the required acceleration (u*_f - u_w^{n+1})/dt in place of
+    g - a_w, u_w^{n+1} = 0 for fixed walls):
+        p_w  = max(0, sum_f W_wf [p_f + rho0 g.(r_w - r_f)
+                                   + rho0/dt ((u*_f - g dt).n_w)(n_w.(r_w - r_f))] / sum_f W_wf)
+    (for a kinematic neighbour f -- kind 2, 3: u*_f = u_f imposed, no g dt in it -- the
+    velocity term is rho0/dt (u*_f.n_w)(n_w.(r_w - r_f)), so at rest the wall keeps the
+    hydrostatic increment) with n_w the wall normal: the hydrostatic part in every
+    direction (Adami: wall particles above the water get less pressure, not the pressure
+    of the water beside them), and the normal velocity the wall must remove in the normal
+    direction only (tangential flow along a wall must not raise its pressure)
+        u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    r2max = 4.0 * h * h
+    rdt = rho0 / dt
+    g2 = g[2] if dim == 3 else 0.0
+    for i in prange(n):
+        if kind[i] != WALL:
+            continue
+        sw = 0.0
+        sp = 0.0
+        sws = 0.0
+        sps = 0.0
+        u0 = 0.0
+        u1 = 0.0
+        u2 = 0.0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        n0 = nrm[i, 0]
+        n1 = nrm[i, 1]
+        n2 = nrm[i, 2] if dim == 3 else 0.0
+        # neighbours: the density pass's list (one range of nidx), or the cell rows
+        # around i (ranges of srt) when the list is off
+        x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
+        if use_list:
+            nrow = 1
+            ids = nidx
+        else:
+            x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
+            nrow = (z1 - z0) * (y1 - y0)
+            ids = srt
+        for row in range(nrow):
+            if use_list:
+                k_lo = nst[i]
+                k_hi = k_lo + ncnt[i]
+            else:
+                cz = z0 + row // (y1 - y0)
+                c = x0 + nc[0] * (y0 + row % (y1 - y0) + nc[1] * cz)
+                k_lo = cs[c]
+                k_hi = cs[c + x1 - x0]
+            for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if kind[j] == WALL:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    uj0 = us[j, 0]
+                    uj1 = us[j, 1]
+                    uj2 = us[j, 2] if dim == 3 else 0.0
+                    gt = g[0] * e0 + g[1] * e1 + g2 * e2
+                    ud = gt * dt
+                    if not adami:
+                        if kind[j] == FLUID:
+                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                                  + (uj2 - g2 * dt) * n2)
+                        else:
+                            # kinematic (buffer) j: u* is the imposed velocity, no g dt
+                            # in it, so nothing to take off (else the wall loses its
+                            # hydrostatic increment g.(r_w - r_j) under the strip)
+                            un = uj0 * n0 + uj1 * n1 + uj2 * n2
+                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                    wv = w_q(math.sqrt(r2) * ih, kid, sg)
+                    sw += wv
+                    sp += wv * (p[j] + rdt * ud)
+                    if free[j] == 1:
+                        sws += wv
+                        sps += wv * p[j]
+                    u0 += wv * uj0
+                    u1 += wv * uj1
+                    u2 += wv * uj2
+        if sw > 0.0:
+            # walls above the water hold the mirror value -p_s of the surface ghosts (a
+            # wall next to the top layer must look like the ghosts beside it); elsewhere
+            # no suction
+            ng = 0.0
+            gg = 0.0
+            for d in range(dim):
+                ng += nrm[i, d] * g[d]
+                gg += g[d] * g[d]
+            side = ng * ng < 0.25 * gg
+            fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
+            p_out[i] = max(fl, sp / sw)
+            if adami != 2:
+                us[i, 0] = u0 / sw
+                us[i, 1] = u1 / sw
+                if dim == 3:
+                    us[i, 2] = u2 / sw
+            if adami == 3:
+                # the wall moves, in the PPE, normal to itself as water at rest would
+                # (u* = g dt): only the dynamic normal velocity of the water is a source
+                un = 0.0
+                gn = 0.0
+                for d in range(dim):
+                    un += us[i, d] * nrm[i, d]
+                    gn += g[d] * dt * nrm[i, d]
+                for d in range(dim):
+                    us[i, d] += (gn - un) * nrm[i, d]
+        else:
+            p_out[i] = 0.0
+            for d in range(dim):
+                us[i, d] = 0.0
+
+
+
+@njit(cache=True)
+def buffer_bins(x, kind, n, dim, inv_dx):
+    """The bins (spacing-wide in x, and y in 3D: floor(x/dx), floor(y/dx), as
+    setup.hydrostatic_pressure bins its columns) the inflow buffer (kind 2) of rows [0, n)
+    occupies: returns (count, bx0, nbx, by0, nby), the buffer count and the bin ranges
+    [bx0, bx0 + nbx) x [by0, by0 + nby) (nby = 1 in 2D)."""
+    cnt = 0
+    bx0 = 0
+    bx1 = -1
+    by0 = 0
+    by1 = 0
+    for i in range(n):
+        if kind[i] != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx))
+        by = int(math.floor(x[i, 1] * inv_dx)) if dim == 3 else 0
+        if cnt == 0:
+            bx0 = bx
+            bx1 = bx
+            by0 = by
+            by1 = by
+        else:
+            bx0 = min(bx0, bx)
+            bx1 = max(bx1, bx)
+            by0 = min(by0, by)
+            by1 = max(by1, by)
+        cnt += 1
+    return cnt, bx0, bx1 - bx0 + 1, by0, by1 - by0 + 1
+
+
+
+@njit(cache=True)
+def buffer_hydrostatic(x, kind, n, dim, inv_dx, dx, rho0g, bx0, nbx, by0, nby, top, p):
+    """Hydrostatic pressure of the inflow buffer (kind 2):
+        p_i = rho0 g (z_top,i - z_i) + rho0 g dx/2,
+    z_top,i the highest fluid or buffer particle in i's bin (buffer_bins; the column's top
+    layer then carries the rho0 g dx/2 of its own half layer, as the fluid's does and as
+    setup.hydrostatic_pressure starts it).  The buffer's kernel support is cut off at the
+    outer face, so a solved buffer pressure falls to ~0.1 rho0 g h there, and the bed under
+    the strip with it: the fluid at the inner face then sank through the bed (module
+    docstring of coupling.inflow, step 5).  Rows [0, n); top (>= nbx nby) is work space.
+    Serial (a max over bins): the loop is a scatter."""
+    nb = nbx * nby
+    for b in range(nb):
+        top[b] = -np.inf
+    zc = dim - 1
+    for i in range(n):
+        k = kind[i]
+        if k != FLUID and k != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx)) - bx0
+        if bx < 0 or bx >= nbx:
+            continue
+        by = int(math.floor(x[i, 1] * inv_dx)) - by0 if dim == 3 else 0
+        if by < 0 or by >= nby:
+            continue
+        b = bx + nbx * by
+        if x[i, zc] > top[b]:
+            top[b] = x[i, zc]
+    for i in range(n):
+        if kind[i] != INFLOW:
+            continue
+        bx = int(math.floor(x[i, 0] * inv_dx)) - bx0
+        by = int(math.floor(x[i, 1] * inv_dx)) - by0 if dim == 3 else 0
+        p[i] = rho0g * (top[bx + nbx * by] - x[i, zc] + 0.5 * dx)
+
+
+
+@njit(cache=True, parallel=True, fastmath=_FM)
+def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, nr, cs, srt,
+                   nst, ncnt, nidx, use_list,
+                   h, kid, rho0, alpha, eta2, dt, inv_m, inv_k, a_full, free_virtual, omega,
+                   p_new):
+    """One explicit sweep of the PPE (Ogasawara et al. 2017, eq. 6):
+        p_i^{n+1} = (B_i + sum_j A_ij p_j^n) / sum_j A_ij,
+        A_ij = m_j (2/rho0) (r_ij . grad W_ij) / (r_ij^2 + eta^2)   (< 0),
+        B_i  = rho0/dt <div u*_i> + alpha (rho0 - <rho_i>)/dt^2,
+        <div u*_i> = sum_j m_j/rho0 (u*_j - u*_i) . grad_i W_ij.
+    The divergence is divided by the lattice gradient moment M and A_ij by the lattice
+    Laplacian constant K (both exact on the initial lattice, see eisph.lattice_moments):
+    scaling A by K is the same as dividing B by K.
+    Free surface: for a free-surface particle (free[i] = 1) the empty part of its kernel
+    support counts as neighbours at p = 0, i.e. the diagonal sum_j A_ij is replaced by its
+    full-lattice value a_full (< 0); so p = 0 holds on the virtual particles just outside the
+    water, half a spacing above the top layer, and the top layer carries the ~rho0 g dx/2 of
+    its own half-layer (free[i] = 2: strict p_i = 0 instead, Asai et al. 2012).
+    Negative pressures are cut to 0, walls and inflow buffers (kind 2, hydrostatic:
+    buffer_hydrostatic) keep p_old.  omega < 1 under-relaxes the sweep,
+    p_new = omega p_sweep + (1 - omega) p_old (damped Jacobi: the checkerboard mode of the
+    lagged sweep, eigenvalue 1 - L/D -> -1, becomes 1 - omega L/D >= 1 - 2 omega)."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    sf = sg * ih * ih
+    irho0 = 1.0 / rho0
+    r2max = 4.0 * h * h
+    for i in prange(n):
+        if kind[i] == WALL or kind[i] == INFLOW:
+            # walls: extrapolated; inflow buffer: hydrostatic (buffer_hydrostatic)
+            p_new[i] = p_old[i]
+            continue
+        if free[i] == 2:
+            p_new[i] = 0.0
+            continue
+        aii = 0.0
+        s = 0.0
+        div = 0.0
+        sws = 0.0
+        sps = 0.0
+        if free[i] == 1:
+            w0 = w_q(0.0, kid, sg)
+            sws = w0
+            sps = w0 * p_old[i]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2] if dim == 3 else 0.0
+        ui0 = us[i, 0]
+        ui1 = us[i, 1]
+        ui2 = us[i, 2] if dim == 3 else 0.0
+        # neighbours: the density pass's list (one range of nidx), or the cell rows
+        # around i (ranges of srt) when the list is off
+        x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
+        if use_list:
+            nrow = 1
+            ids = nidx
+        else:
+            x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
+            nrow = (z1 - z0) * (y1 - y0)
+            ids = srt
+        for row in range(nrow):
+            if use_list:
+                k_lo = nst[i]
+                k_hi = k_lo + ncnt[i]
+            else:
+                cz = z0 + row // (y1 - y0)
+                c = x0 + nc[0] * (y0 + row % (y1 - y0) + nc[1] * cz)
+                k_lo = cs[c]
+                k_hi = cs[c + x1 - x0]
+            for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    q = math.sqrt(r2) * ih
+                    f = mass[j] * irho0 * f_q(q, kid, sf)      # V_j (dW/dr)/r
+                    a = 2.0 * f * r2 / (r2 + eta2)
+                    aii += a
+                    s += a * p_old[j]
+                    if free_virtual == 3 and free[j] == 1:
+                        wv = w_q(q, kid, sg)
+                        sws += wv
+                        sps += wv * p_old[j]
+                    du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
+                    if dim == 3:
+                        du += (us[j, 2] - ui2) * e2
+                    div += f * du
+        if free_virtual == 3:
+            # surface mirror: the support the free surface cuts off holds p = -p_s, p_s the
+            # W-weighted pressure of the flagged (top-layer) particles around i: the
+            # antisymmetric image of the top layer about the surface, exact for the first
+            # ghost row of every particle within 2h of the surface
+            if sws > 0.0 and aii > a_full:
+                s -= (a_full - aii) * (sps / sws)
+                aii = a_full
+        elif free_virtual and aii > a_full:
+            if free_virtual == 2:
+                # mirror ghosts: the missing support holds p = -p_i^n, so p = 0 lies half a
+                # spacing above the top layer, where the water surface is
+                s -= (a_full - aii) * p_old[i]
+            aii = a_full
+        if aii == 0.0:
+            p_new[i] = 0.0
+            continue
+        b = rho0 / dt * div * inv_m + alpha * (rho0 - rho[i]) / (dt * dt)
+        p_new[i] = omega * max(0.0, (b * inv_k + s) / aii) + (1.0 - omega) * p_old[i]
+
