@@ -129,6 +129,11 @@ Findings (issue 3; each measured with the scripts' numbers in the report):
    a/10, a/20, a/40) towards the inviscid tongue.  Never ahead of Ritter.  The data's early
    lag (gate lift, lab-scale friction and surface tension at a = 5.7 cm) is outside an
    inviscid model at a = 0.2 m; the check keeps its 10% tolerance and is marked xfail.
+   An independent code agrees with this model, not with the data: PySPH 1.0b2's own
+   dam_break_2d example (column L x 2L, 4L tank, dx = L/33), front read the same way, is
+   +13.1/+16.5/+13.5/+11.4% ahead at T = 0.83/1.22/2.0/2.55 with its WCSPH scheme and
+   +15.2/+20.4/+17.0/+14.7% with EDAC, against +10.8/+16.6/+12.3/+9.7% here at a/20
+   (benchmarks/peer_pysph_dam_break.py).
 
 Performance (issue 3; old and new timed back to back in one script by CPU time -- the
 2-core machine was shared, wall times meaningless -- 1 thread, the benchmark's cases:

@@ -14,8 +14,10 @@ def test_dam_break_front_never_ahead_of_ritter_and_no_leak():
 
 @pytest.mark.xfail(reason="converged front runs 10-17% ahead of Martin & Moyce for T = 0.8-2.6 "
                           "(Z(1.22) = 1.63/1.73/1.75 at a/10, a/20, a/40; robust to start, dt, "
-                          "gradient form, wall model, wall friction): the data's early lag is "
-                          "outside an inviscid model; tolerance kept at 10% (eisph docstring)",
+                          "gradient form, wall model, wall friction); PySPH's own dam_break_2d "
+                          "runs as far ahead (WCSPH +16.5%, EDAC +20.4% at T = 1.22, L/33; "
+                          "benchmarks/peer_pysph_dam_break.py): the data's early lag is outside "
+                          "an inviscid model; tolerance kept at 10% (eisph docstring)",
                    strict=True)
 def test_dam_break_front_within_10_percent_of_martin_moyce():
     r = dam_break_2d(a=0.2, spacing=0.01)
