@@ -61,7 +61,7 @@ def main(argv=None):
     from nearshore.checks import _read_csv, dam_break_2d
     out = pathlib.Path(a.out or tempfile.mkdtemp(prefix="pysph_db_"))
     L, g = 1.0, 9.81
-    t_end = 3.4 / math.sqrt(2 * g / L)
+    t_end = 3.35 / math.sqrt(2 * g / L)
     run = subprocess.run([a.pysph_python, _example(a.pysph_python), "--scheme", a.scheme,
                           "--dx", str(a.dx), "--tf", f"{t_end:.4f}", "--pfreq", "50", "-d",
                           str(out / f"{a.scheme}_{a.dx:g}")], capture_output=True, text=True)
@@ -75,7 +75,7 @@ def main(argv=None):
     T = np.asarray(s["t"]) * math.sqrt(2 * g / L)
     Z = (np.asarray(s["x_max"]) - wall + a.dx / 2) / L
     ref = _read_csv("martin_moyce_1952.csv")
-    sel = (ref["a_in"] == 2.25) & (ref["T"] <= 3.4)
+    sel = (ref["a_in"] == 2.25) & (ref["T"] <= 3.3 + 1e-9)       # the check's range (tank 4L: Z <= 4)
     ours = dam_break_2d(a=0.2, spacing=0.01)
     print(f"PySPH {a.scheme} dx = L/{L / a.dx:.0f} against Martin & Moyce (a = 2.25 in) and sojo EISPH (a/20)")
     print("    T    Z_data  Z_pysph   vs data   Z_eisph   vs data")
