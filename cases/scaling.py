@@ -80,9 +80,10 @@ def predict_ranks(scene, ranks: int) -> list[str]:
              "per-class costs: nearshore.balance_sim.CostModel"]
     lines.append(f"  equal particle counts: imbalance {100 * start['imbalance']:.1f} %, "
                  f"time per step {start['time_per_step']:.3g} s")
-    for name in ("count", "time"):
+    for name, label in (("count", "count balancer"), ("time", "time balancer (secant)"),
+                        ("map", "time balancer (cost map, the default)")):
         r = run_balancer(base.copy(), sim, cost, name, 20)
-        lines.append(f"  {name} balancer, 20 rounds: imbalance {100 * r['imbalance'][-1]:.1f} %, "
+        lines.append(f"  {label}, 20 rounds: imbalance {100 * r['imbalance'][-1]:.1f} %, "
                      f"time per step {r['time_per_step'][-1]:.3g} s")
     mem = est * 300 / 1e9
     lines.append(f"  memory: {mem:.3g} GB in all, {mem / ranks:.3g} GB per rank (300 bytes/particle)")

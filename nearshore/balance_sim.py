@@ -15,9 +15,9 @@ where S_r and R_r are the particles rank r sends and receives as sleeve ghosts (
 exchanges per step (3, see ``nearshore.exchange``). The time per step is max_r T_r (every
 rank waits for the slowest at the dt reduction) and the imbalance max(T)/mean(T) - 1.
 
-:func:`run_balancer` runs a :class:`~nearshore.balance.TimeBalancer` (fed T_r) or a
-:class:`~nearshore.balance.CountBalancer` (fed particle counts) for some rounds on a static
-scene; :func:`seed_case` models the seed's site (326 m x 537 m, 0.30 m particles, ~53 M
+:func:`run_balancer` runs a :class:`~nearshore.balance.TimeBalancer` (fed T_r), a
+:class:`~nearshore.balance.CountBalancer` (fed particle counts) or the cost-map placement
+of the model clock (``"map"``, the run loop's default) for some rounds on a static scene; :func:`seed_case` models the seed's site (326 m x 537 m, 0.30 m particles, ~53 M
 particles, 100 pieces) with a synthetic water/terrain layout.
 """
 from __future__ import annotations
@@ -200,10 +200,12 @@ def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str =
 
     Returns the time imbalance and time per step before each round and after the last
     (``rounds + 1`` values each), and the final per-rank times."""
-    if balancer not in ("time", "count"):
-        raise ValueError(f"balancer={balancer!r}: allowed are 'time' and 'count'")
+    if balancer not in ("time", "count", "map"):
+        raise ValueError(f"balancer={balancer!r}: allowed are 'time', 'count' and 'map'")
     if int(rounds) != rounds or rounds < 0:
         raise ValueError(f"rounds={rounds!r}: must be an integer >= 0")
+    if balancer == "map":
+        return _run_map(grid, scene, cost, rounds)
     cls = TimeBalancer if balancer == "time" else CountBalancer
     b = cls(grid) if damping is None else cls(grid, damping=damping)
     imb, tps = [], []
@@ -214,6 +216,28 @@ def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str =
         if len(imb) <= rounds:
             b.update(t["total"] if balancer == "time" else t["count"])
     return {"balancer": balancer, "imbalance": imb, "time_per_step": tps, "final": t,
+            "state": b.state()}
+
+
+def _run_map(grid: SliceGrid, scene: Scene, cost: CostModel, rounds: int) -> dict:
+    """The run loop's default with the model clock: bounds on the cost map of the points
+    (:func:`nearshore.balance.cost_map_bounds`, the per-class compute costs as the fitted
+    model; the ghost and message costs, which the map leaves out, stay in the piece times)."""
+    from nearshore.balance import cost_map_bounds
+    if not isinstance(scene, Scene):
+        raise ValueError("balancer='map' needs a Scene of points (a raster scene has no positions)")
+    b = TimeBalancer(grid)
+    w = scene.counts @ cost.per_class()
+    x, y = scene.positions[:, 0], scene.positions[:, 1]
+    imb, tps = [], []
+    for _ in range(rounds + 1):
+        t = piece_times(grid, scene, cost)
+        imb.append(t["imbalance"])
+        tps.append(t["time_per_step"])
+        if len(imb) <= rounds:
+            xb, yb = cost_map_bounds(grid, x, y, w, lambda a: a, b.min_width)
+            b.place(xb, yb, t["total"])
+    return {"balancer": "map", "imbalance": imb, "time_per_step": tps, "final": t,
             "state": b.state()}
 
 

@@ -77,8 +77,10 @@ def test_plan_with_ranks_predicts_the_balance_without_running():
     assert "slice grid on 4 ranks" in proc.stdout and "time balancer" in proc.stdout
     # the time balancer's predicted imbalance is below equal-count pieces' (per-class costs)
     eq = float(proc.stdout.split("equal particle counts: imbalance ")[1].split(" %")[0])
-    tb = float(proc.stdout.split("time balancer, 20 rounds: imbalance ")[1].split(" %")[0])
-    assert tb < eq
+    tb = float(proc.stdout.split("time balancer (secant), 20 rounds: imbalance ")[1].split(" %")[0])
+    tm = float(proc.stdout.split("time balancer (cost map, the default), 20 rounds: imbalance ")[1]
+               .split(" %")[0])
+    assert tb < eq and tm < eq
 
 
 def test_fem_study_shows_second_order_elements_beat_locking_first_order(tmp_path):

@@ -199,3 +199,15 @@ def test_place_records_the_round_and_drops_the_secant_history():
     with pytest.raises(ValueError, match="placement"):
         TimeBalancer(grid, placement="exact")
 
+
+
+@pytest.mark.parametrize("nx, ny", [(2, 2), (4, 1)])
+def test_cost_map_balances_an_uneven_static_field_in_one_round(nx, ny):
+    """The simulator's model of the default placement: one round on the cost map brings the
+    uneven static field below the 5 % the secant needs up to 20 rounds for (what is left
+    is the ghost and message cost the map does not weigh)."""
+    scene = _uneven_scene()
+    grid = SliceGrid.initial(nx, ny, scene.positions, 0.5, weights=scene.counts.sum(axis=1))
+    r = run_balancer(grid, scene, COST, "map", rounds=1)
+    print(f"{nx}x{ny}: {r['imbalance']}")
+    assert r["imbalance"][0] > 0.3 and r["imbalance"][1] < 0.05
