@@ -3,7 +3,10 @@
 On the offshore grid: land is where the bed is above still water (z > 0); there
 max_depth = max over t of h and max_speed = max over t of |u|, from the offshore model.
 Inside the nearshore domain (when the nearshore stage ran) the cells take the nearshore
-model's maxima instead, since it resolves the site (`model` = 1 there, 0 elsewhere).
+model's maxima instead, since it resolves the site (`model` = 1 there, 0 elsewhere;
+cases.site_inundation: each offshore node takes the largest of the site cells on it), and
+the site raster itself is kept as ``site_max_depth(y_site, x_site)``, ``site_max_speed``,
+``site_z`` in the nearshore frame (cells of two particle spacings).
 Sea cells are NaN: inundation is a statement about land.
 """
 from __future__ import annotations
@@ -29,12 +32,18 @@ def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
         x, y, z = n["x"], n["y"], n["z"]
         depth, speed = n["max_depth"].copy(), n["max_speed"].copy()
         model = np.full(z.shape, NEARSHORE, dtype=np.int8)
+    site = None
     if "offshore" in context and "nearshore_inundation" in context:
-        n = context["nearshore_inundation"]
-        # nearshore maxima sampled onto the offshore nodes that lie inside its domain
-        inside = n["mask_on_offshore"]
-        depth[inside] = n["depth_on_offshore"][inside]
-        speed[inside] = n["speed_on_offshore"][inside]
+        from coupling.handover import Frame
+
+        from .site_inundation import on_offshore_nodes
+        site = context["nearshore_inundation"]
+        c = scene.coupling
+        frame = Frame(c.origin, c.rotation) if c is not None else Frame()
+        # the site's maxima carried onto the offshore nodes its cells fall on
+        inside, d_n, s_n = on_offshore_nodes(site, frame, x, y)
+        depth[inside] = d_n[inside]
+        speed[inside] = s_n[inside]
         model[inside] = NEARSHORE
     land = z > 0
     depth = np.where(land, depth, np.nan)
@@ -52,6 +61,20 @@ def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
                                                   "standard_name": "height_above_mean_sea_level"})},
         coords={"x": ("x", x, {"units": "m", "axis": "X"}), "y": ("y", y, {"units": "m", "axis": "Y"})},
         attrs={"Conventions": "CF-1.11", "title": f"sojo inundation: {scene.name}"})
+    if site is not None:
+        # the site raster itself, in the nearshore frame: what the site-scale map is drawn from
+        land_s = site["z"] > 0
+        ds["site_max_depth"] = (("y_site", "x_site"),
+                                np.where(land_s, site["max_depth"], np.nan).astype(np.float32),
+                                {"units": "m", "long_name": "maximum flow depth on the site's land "
+                                 "(nearshore model, nearshore frame)"})
+        ds["site_max_speed"] = (("y_site", "x_site"),
+                                np.where(land_s, site["max_speed"], np.nan).astype(np.float32),
+                                {"units": "m s-1", "long_name": "maximum flow speed on the site's land"})
+        ds["site_z"] = (("y_site", "x_site"), site["z"].astype(np.float32),
+                        {"units": "m", "long_name": "ground elevation on the site raster"})
+        ds = ds.assign_coords(x_site=("x_site", site["x"], {"units": "m", "long_name": "nearshore x"}),
+                              y_site=("y_site", site["y"], {"units": "m", "long_name": "nearshore y"}))
     enc = {v: {"zlib": True, "complevel": 4} for v in ds.data_vars}
     with atomic_path(out / "inundation.nc") as part:
         ds.to_netcdf(part, engine="netcdf4", encoding=enc)

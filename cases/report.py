@@ -396,6 +396,11 @@ def _fig_inundation(scene, out, summary):
         x, y = ds["x"].values, ds["y"].values
         d = ds["max_depth"].values.astype(float)
         z = ds["z"].values.astype(float) if "z" in ds else None
+        site = None
+        if "site_max_depth" in ds:
+            site = (ds["x_site"].values, ds["y_site"].values,
+                    ds["site_max_depth"].values.astype(float), ds["site_z"].values.astype(float))
+    figs = [] if site is None else _fig_site_inundation(scene, *site)
     land = np.isfinite(d)
     if not land.any():
         return [Table("Inundation", ["note"], [["inundation.nc has no land cell (all NaN)"]])]
@@ -439,9 +444,47 @@ def _fig_inundation(scene, out, summary):
     wet = np.nansum(d > 0)
     ax.set_title("maximum flow depth on land")
     fig.tight_layout()
-    return [Figure("inundation", "Inundation depth", f"inundation.nc max_depth, {kind}. "
-                   f"{int(wet)} of {int(land.sum())} land cells were flooded, deepest "
-                   f"{np.nanmax(d):.3g} m.", _png(fig))]
+    return figs + [Figure("inundation", "Inundation depth", f"inundation.nc max_depth, {kind}. "
+                          f"{int(wet)} of {int(land.sum())} land cells were flooded, deepest "
+                          f"{np.nanmax(d):.3g} m.", _png(fig))]
+
+
+def _fig_site_inundation(scene, x, y, d, z):
+    """The nearshore model's map of the site (inundation.nc site_max_depth), buildings drawn."""
+    plt = _plt()
+    land = np.isfinite(d)
+    if not land.any():
+        return [Table("Inundation of the site", ["note"], [["the site raster has no land cell"]])]
+    ex = _extent(x, y)
+    size, equal = _map_size(ex)
+    fig, ax = plt.subplots(figsize=size)
+    vmax = float(np.nanmax(d)) or 1.0
+    from matplotlib.colors import ListedColormap
+    ax.imshow(np.ma.masked_invalid(np.where(land, np.nan, 1.0)), origin="lower", extent=ex,
+              cmap=ListedColormap(["#c9d3d9"]), interpolation="nearest",
+              aspect="equal" if equal else "auto")
+    im = ax.imshow(np.ma.masked_invalid(np.where(d > 0, d, np.nan)), origin="lower", extent=ex,
+                   cmap="Blues", vmin=0, vmax=vmax, interpolation="nearest",
+                   aspect="equal" if equal else "auto")
+    ax.set_facecolor("#f1ead8")
+    fig.colorbar(im, ax=ax, label="max depth (m)", shrink=0.9)
+    if z.max() > z.min():
+        ax.contour(x, y, z, levels=8, colors="0.4", linewidths=0.4)
+    for name, poly in _building_outlines(scene, "near"):
+        ax.plot(poly[:, 0], poly[:, 1], "r-", lw=1)
+        ax.annotate(name, poly[2], fontsize=7, color="r")
+    ax.set_xlim(ex[0], ex[1])
+    ax.set_ylim(ex[2], ex[3])
+    _label_map_axes(ax, ex)
+    ax.set_title("maximum flow depth on the site (nearshore model)")
+    fig.tight_layout()
+    wet = int(np.nansum(d > 0))
+    return [Figure("site_inundation", "Inundation of the site",
+                   f"inundation.nc site_max_depth: the nearshore model's maxima on cells of "
+                   f"{x[1] - x[0] if len(x) > 1 else 0:.3g} m (grey: sea, tan: dry land; lines: "
+                   f"ground contours; red: buildings), nearshore frame. {wet} of "
+                   f"{int(land.sum())} land cells were flooded, deepest {np.nanmax(d):.3g} m.",
+                   _png(fig))]
 
 
 def _particle_files(out: pathlib.Path) -> list[list[pathlib.Path]]:

@@ -165,6 +165,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         hooks.insert(0, inflow)
         stateful["inflow"] = inflow
         duration = scene.duration - start_time
+    site = None
+    if "inundation" in scene.outputs and near.dimension == 3 and scene.offshore is not None:
+        from .site_inundation import SiteInundation
+        site = SiteInundation(near, comm=comm)
+        hooks.append(site)
     probes = [p.as_dict() for p in near.probes]
     load_hooks = None
     if scene.loads is not None and "loads" in scene.outputs:
@@ -209,6 +214,8 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         # new walls changed some rank's particles (the cost the coupling adds under MPI)
         st["sleeve_rebuilds"] = int(res.halo.rebuilds)
     context["nearshore"] = {"result": res, "front": front, "load_hooks": load_hooks}
+    if site is not None:
+        context["nearshore_inundation"] = site.result()      # collective under MPI
     if coupling_books is not None:
         books = coupling_books()
         summary["coupling"] = books
