@@ -464,13 +464,7 @@ class _Books:
         self.costs = np.asarray(d.get("costs", []), dtype=np.float64).tolist()
 
 
-@njit(cache=True)
-def _count_kind(kind, n, k):
-    c = 0
-    for i in range(n):
-        if kind[i] == k:
-            c += 1
-    return c
+FILL_CAP = 1.5          # rho_i / rho0 above this (a compressed impact) costs no more
 
 
 @njit(cache=True)
@@ -484,7 +478,7 @@ def _fluid_work(kind, density, n, inv_rho0):
     for i in range(n):
         if kind[i] == 0:
             c += 1
-            w += min(density[i] * inv_rho0, 1.5)
+            w += min(density[i] * inv_rho0, FILL_CAP)
     return c, w
 
 
@@ -536,7 +530,7 @@ def _cost_map_round(grid, P, costs, balancer, window_s, comm):
     c_fluid, c_wall = float(costs[0]), float(costs[1])
     # as the fit counts them: fluid by its support's fill (rho / rho0), every other kind
     # (walls, inflow buffer) at the wall cost
-    fill = np.minimum(P.density[:no] / P.rho0, 1.5)
+    fill = np.minimum(P.density[:no] / P.rho0, FILL_CAP)
     w = np.where(P.kind[:no] == FLUID, c_fluid * fill, c_wall)
     tau = balancer.map_lead * float(window_s)
     pos, vel = P.position[:no], P.velocity[:no]
