@@ -198,46 +198,40 @@ def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str =
                  rounds: int = 20, damping: float | None = None) -> dict:
     """Run ``rounds`` balancing rounds on a static scene (the grid is changed in place).
 
-    Returns the time imbalance and time per step before each round and after the last
-    (``rounds + 1`` values each), and the final per-rank times."""
+    ``balancer``: ``"time"`` (the secant fed T_r), ``"count"`` (fed particle counts) or
+    ``"map"``, the run loop's default with the model clock: bounds on the cost map of the
+    points (:func:`nearshore.balance.cost_map_bounds`, the per-class compute costs as the
+    fitted model; the ghost and message costs, which the map leaves out, stay in the piece
+    times). Returns the time imbalance and time per step before each round and after the
+    last (``rounds + 1`` values each), and the final per-rank times."""
     if balancer not in ("time", "count", "map"):
         raise ValueError(f"balancer={balancer!r}: allowed are 'time', 'count' and 'map'")
     if int(rounds) != rounds or rounds < 0:
         raise ValueError(f"rounds={rounds!r}: must be an integer >= 0")
     if balancer == "map":
-        return _run_map(grid, scene, cost, rounds)
-    cls = TimeBalancer if balancer == "time" else CountBalancer
-    b = cls(grid) if damping is None else cls(grid, damping=damping)
-    imb, tps = [], []
-    for _ in range(rounds + 1):
-        t = piece_times(grid, scene, cost)
-        imb.append(t["imbalance"])
-        tps.append(t["time_per_step"])
-        if len(imb) <= rounds:
+        from nearshore.balance import cost_map_bounds
+        if not isinstance(scene, Scene):
+            raise ValueError("balancer='map' needs a Scene of points (a raster scene has no positions)")
+        b = TimeBalancer(grid)
+        w = scene.counts @ cost.per_class()
+        x, y = scene.positions[:, 0], scene.positions[:, 1]
+
+        def act(t):
+            b.place(*cost_map_bounds(grid, x, y, w, lambda a: a, b.min_width), t["total"])
+    else:
+        cls = TimeBalancer if balancer == "time" else CountBalancer
+        b = cls(grid) if damping is None else cls(grid, damping=damping)
+
+        def act(t):
             b.update(t["total"] if balancer == "time" else t["count"])
-    return {"balancer": balancer, "imbalance": imb, "time_per_step": tps, "final": t,
-            "state": b.state()}
-
-
-def _run_map(grid: SliceGrid, scene: Scene, cost: CostModel, rounds: int) -> dict:
-    """The run loop's default with the model clock: bounds on the cost map of the points
-    (:func:`nearshore.balance.cost_map_bounds`, the per-class compute costs as the fitted
-    model; the ghost and message costs, which the map leaves out, stay in the piece times)."""
-    from nearshore.balance import cost_map_bounds
-    if not isinstance(scene, Scene):
-        raise ValueError("balancer='map' needs a Scene of points (a raster scene has no positions)")
-    b = TimeBalancer(grid)
-    w = scene.counts @ cost.per_class()
-    x, y = scene.positions[:, 0], scene.positions[:, 1]
     imb, tps = [], []
     for _ in range(rounds + 1):
         t = piece_times(grid, scene, cost)
         imb.append(t["imbalance"])
         tps.append(t["time_per_step"])
         if len(imb) <= rounds:
-            xb, yb = cost_map_bounds(grid, x, y, w, lambda a: a, b.min_width)
-            b.place(xb, yb, t["total"])
-    return {"balancer": "map", "imbalance": imb, "time_per_step": tps, "final": t,
+            act(t)
+    return {"balancer": balancer, "imbalance": imb, "time_per_step": tps, "final": t,
             "state": b.state()}
 
 
