@@ -420,25 +420,10 @@ def _fig_inundation(scene, out, summary):
         ex = _extent(xs, ys)
         size, equal = _map_size(ex)
         fig, ax = plt.subplots(figsize=size)
-        vmax = float(np.nanmax(dd)) or 1.0
-        im = ax.imshow(np.ma.masked_invalid(np.where(dd > 0, dd, np.nan)), origin="lower",
-                       extent=ex, cmap="Blues", vmin=0, vmax=vmax, interpolation="nearest",
-                       aspect="equal" if equal else "auto")
-        ax.set_facecolor("#f1ead8")
-        fig.colorbar(im, ax=ax, label="max depth (m)", shrink=0.9)
-        if z is not None:
-            zz = z[sy, sx]
-            if zz.max() > zz.min():
-                ax.contour(xs, ys, zz, levels=6, colors="0.4", linewidths=0.4)
         frame = "off" if "offshore" in (summary.get("stages") or {}) and \
             summary["stages"]["offshore"].get("ran") else "near"
         outlines = _building_outlines(scene, frame)
-        for name, poly in outlines:
-            ax.plot(poly[:, 0], poly[:, 1], "r-", lw=1)
-            ax.annotate(name, poly[2], fontsize=7, color="r")
-        ax.set_xlim(ex[0], ex[1])
-        ax.set_ylim(ex[2], ex[3])
-        _label_map_axes(ax, ex)
+        _depth_map(fig, ax, xs, ys, dd, None if z is None else z[sy, sx], outlines, ex, equal, 6)
         kind = ("map of the land cells (sea masked, tan: dry land); grey: bed contours"
                 + ("; red: buildings" if outlines else ""))
     wet = np.nansum(d > 0)
@@ -447,6 +432,29 @@ def _fig_inundation(scene, out, summary):
     return figs + [Figure("inundation", "Inundation depth", f"inundation.nc max_depth, {kind}. "
                           f"{int(wet)} of {int(land.sum())} land cells were flooded, deepest "
                           f"{np.nanmax(d):.3g} m.", _png(fig))]
+
+
+def _depth_map(fig, ax, x, y, d, z, outlines, ex, equal, levels, sea=None):
+    """A max-depth map: wet cells in blues over tan dry land (``sea`` cells grey), ground
+    contours, building outlines in red."""
+    aspect = "equal" if equal else "auto"
+    if sea is not None:
+        from matplotlib.colors import ListedColormap
+        ax.imshow(np.ma.masked_invalid(np.where(sea, 1.0, np.nan)), origin="lower", extent=ex,
+                  cmap=ListedColormap(["#c9d3d9"]), interpolation="nearest", aspect=aspect)
+    vmax = float(np.nanmax(d)) or 1.0
+    im = ax.imshow(np.ma.masked_invalid(np.where(d > 0, d, np.nan)), origin="lower", extent=ex,
+                   cmap="Blues", vmin=0, vmax=vmax, interpolation="nearest", aspect=aspect)
+    ax.set_facecolor("#f1ead8")
+    fig.colorbar(im, ax=ax, label="max depth (m)", shrink=0.9)
+    if z is not None and z.max() > z.min():
+        ax.contour(x, y, z, levels=levels, colors="0.4", linewidths=0.4)
+    for name, poly in outlines:
+        ax.plot(poly[:, 0], poly[:, 1], "r-", lw=1)
+        ax.annotate(name, poly[2], fontsize=7, color="r")
+    ax.set_xlim(ex[0], ex[1])
+    ax.set_ylim(ex[2], ex[3])
+    _label_map_axes(ax, ex)
 
 
 def _fig_site_inundation(scene, x, y, d, z):
@@ -458,24 +466,7 @@ def _fig_site_inundation(scene, x, y, d, z):
     ex = _extent(x, y)
     size, equal = _map_size(ex)
     fig, ax = plt.subplots(figsize=size)
-    vmax = float(np.nanmax(d)) or 1.0
-    from matplotlib.colors import ListedColormap
-    ax.imshow(np.ma.masked_invalid(np.where(land, np.nan, 1.0)), origin="lower", extent=ex,
-              cmap=ListedColormap(["#c9d3d9"]), interpolation="nearest",
-              aspect="equal" if equal else "auto")
-    im = ax.imshow(np.ma.masked_invalid(np.where(d > 0, d, np.nan)), origin="lower", extent=ex,
-                   cmap="Blues", vmin=0, vmax=vmax, interpolation="nearest",
-                   aspect="equal" if equal else "auto")
-    ax.set_facecolor("#f1ead8")
-    fig.colorbar(im, ax=ax, label="max depth (m)", shrink=0.9)
-    if z.max() > z.min():
-        ax.contour(x, y, z, levels=8, colors="0.4", linewidths=0.4)
-    for name, poly in _building_outlines(scene, "near"):
-        ax.plot(poly[:, 0], poly[:, 1], "r-", lw=1)
-        ax.annotate(name, poly[2], fontsize=7, color="r")
-    ax.set_xlim(ex[0], ex[1])
-    ax.set_ylim(ex[2], ex[3])
-    _label_map_axes(ax, ex)
+    _depth_map(fig, ax, x, y, d, z, _building_outlines(scene, "near"), ex, equal, 8, sea=~land)
     ax.set_title("maximum flow depth on the site (nearshore model)")
     fig.tight_layout()
     wet = int(np.nansum(d > 0))
