@@ -9,6 +9,11 @@ with a Gaussian hump (every cell wet and moving), walls around; numba compiled a
 first, threads set with ``numba.set_num_threads``; the best of ``--repeat`` runs of ``--steps``
 steps (the least disturbed by other work on the machine).  The Ritter table gives each scheme's L1
 relative depth error and the wall time of the run (1 thread) along dx.
+
+Variants: ``nonlinear h_nl=0`` is the nonlinear scheme with every face in its linear region (the
+cost of a masked face, ``cases.costs.OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S``); ``+coriolis``
+rows run with f = 1e-4 s^-1 (``cases.costs.OFFSHORE_CORIOLIS_OVERHEAD``), ``+manning`` rows with
+n = 0.025 s m^-1/3 on every face (``cases.costs.OFFSHORE_FRICTION_OVERHEAD``).
 """
 
 from __future__ import annotations
@@ -25,21 +30,27 @@ from offshore.checks import run_dam_break
 from offshore.shallow_water import SCHEMES, ShallowWater
 
 
-def _model(n, scheme):
+VARIANTS = ([(s, s, {}) for s in SCHEMES]
+            + [("nonlinear h_nl=0", "nonlinear", {"nonlinear_depth": 0.0})]
+            + [(f"{s} +coriolis", s, {"coriolis_f": 1e-4}) for s in SCHEMES]
+            + [(f"{s} +manning", s, {"manning_n": 0.025}) for s in SCHEMES])
+
+
+def _model(n, scheme, **kw):
     grid = make_grid((0.0, n - 1.0, 0.0, n - 1.0), 1.0, {"profile": "flat", "depth": 50.0})
     x, y = grid.x_of_node, grid.y_of_node
     c = 0.5 * (n - 1)
     grid.add_field("surface_water__depth",
                    50.0 + np.exp(-((x - c) ** 2 + (y - c) ** 2) / (0.05 * n) ** 2), at="node")
-    return ShallowWater(grid, scheme=scheme)
+    return ShallowWater(grid, scheme=scheme, **kw)
 
 
-def throughput(scheme, n, steps, threads, repeat=1):
+def throughput(scheme, n, steps, threads, repeat=1, **kw):
     numba.set_num_threads(threads)
-    warm = _model(16, scheme)
+    warm = _model(16, scheme, **kw)
     for _ in range(3):
         warm.run_one_step(warm.calc_time_step())
-    sw = _model(n, scheme)
+    sw = _model(n, scheme, **kw)
     dt = 0.9 * sw.calc_time_step()  # fixed dt, safely below the limit as the hump spreads
     sw.run_one_step(dt)
     wall = math.inf
@@ -62,10 +73,10 @@ def main(argv=None):
     threads = [t for t in a.threads if t <= numba.config.NUMBA_NUM_THREADS]
     print(f"cell-updates per second, {a.n} x {a.n} grid, best of {a.repeat} x {a.steps} steps "
           f"(numba max threads {numba.config.NUMBA_NUM_THREADS})")
-    print(f"{'scheme':<10}" + "".join(f"{f'{t} thread(s)':>16}" for t in threads))
-    for scheme in SCHEMES:
-        rates = [throughput(scheme, a.n, a.steps, t, a.repeat) for t in threads]
-        print(f"{scheme:<10}" + "".join(f"{r / 1e6:>14.1f} M" for r in rates))
+    print(f"{'scheme':<20}" + "".join(f"{f'{t} thread(s)':>16}" for t in threads))
+    for label, scheme, kw in VARIANTS:
+        rates = [throughput(scheme, a.n, a.steps, t, a.repeat, **kw) for t in threads]
+        print(f"{label:<20}" + "".join(f"{r / 1e6:>14.1f} M" for r in rates))
     if a.no_ritter:
         return
     numba.set_num_threads(1)

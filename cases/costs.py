@@ -8,6 +8,17 @@ the benchmarks change.
 
 # bench_offshore.py, 1000 x 1000, one thread, idle machine (2026-12-14)
 OFFSHORE_CELL_UPDATES_PER_S = {"linear": 93e6, "nonlinear": 20.1e6, "fv2": 21.1e6}
+# `bench_offshore.py --n 700 --repeat 7 --threads 1` (2026-12-15, machine shared, so taken as
+# ratios to the plain scheme of the same run and applied to the figures above):
+# the nonlinear scheme with every face in its linear region ("nonlinear h_nl=0"), 24.2 M against
+# 15.7 M nonlinear: x 1.54
+OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S = 31.0e6
+# extra wall time, as a fraction of the plain scheme's, of Coriolis ("+coriolis", f = 1e-4:
+# linear 123.3 -> 102.3 M, nonlinear 15.7 -> 15.4 M, fv2 within the noise, taken as 2 %) and of
+# Manning friction on every face ("+manning", n = 0.025: 123.3 -> 24.3 M, 15.7 -> 10.0 M,
+# 17.8 -> 13.7 M; the D^(7/3) power is most of it)
+OFFSHORE_CORIOLIS_OVERHEAD = {"linear": 0.21, "nonlinear": 0.02, "fv2": 0.02}
+OFFSHORE_FRICTION_OVERHEAD = {"linear": 4.1, "nonlinear": 0.57, "fv2": 0.30}
 OFFSHORE_BYTES_PER_CELL = 8 * 24          # float64 fields and work arrays per cell
 DEFAULT_CFL = {"linear": 0.7, "nonlinear": 0.7, "fv2": 0.45}
 
@@ -23,3 +34,11 @@ WALL_LAYERS = 3
 
 # the loads stage of `sojo run plant` (scikit-fem, order 2, 12 k dofs, one building; 2026-12-14)
 FEM_WALL_S_PER_BUILDING = 5.4
+
+# linear Boussinesq dispersion (offshore.dispersion), extra seconds per cell update, one thread:
+# the CG Helmholtz solve at d/dx = 2 (22 iterations) costs 85-95 ns a cell on 200^2 .. 1000^2
+# grids, 10.4-10.9x the hydrostatic linear step; a 1D channel's Thomas solve ~6 ns
+# (`python -c "from offshore.dispersion import benchmark; print(benchmark(N, 20, solver='cg'))"`,
+# 2026-12-18, machine shared: taken as ratios to the hydrostatic step of the same run). CG
+# iterations grow with d/dx (14 at 1, 38 at 5).
+OFFSHORE_DISPERSION_S_PER_CELL = {"2d": 9.0e-8, "1d": 6.0e-9}

@@ -42,7 +42,19 @@ class Plan:
         out.append("effects:")
         for name, ef in self.effects.items():
             out.append(f"  [{'on ' if ef['on'] else 'off'}] {name:13s} {ef['reason']}")
+            if "criterion" in ef:
+                out.append(f"           criterion         {ef['criterion']}")
+            for key in EFFECT_FIGURES:
+                if key in ef:
+                    v = ef[key]
+                    out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
+                               else f"           {key:17s} {v}")
         return out
+
+
+EFFECT_FIGURES = ("threshold_depth_m", "fraction_cells", "leapfrog_fraction_cells",
+                  "rossby_radius_m", "domain_over_rossby", "coriolis_f", "estimated_saving_s",
+                  "estimated_cost_s")
 
 
 def _max_depth(scene: Scene) -> float:
@@ -82,7 +94,8 @@ def _source_width(scene: Scene) -> float:
     return float("inf")
 
 
-def offshore_estimate(scene: Scene) -> dict:
+def _updates(scene: Scene) -> tuple[int, int, float]:
+    """(cells, time steps, dt) of the offshore run at the planner's CFL step dt."""
     off = scene.offshore
     depth = _max_depth(scene)
     a = _amplitude(scene)
@@ -90,12 +103,33 @@ def offshore_estimate(scene: Scene) -> dict:
         math.sqrt(G * depth) if off.source.kind == "dam_break" else 0.0)
     cfl = off.cfl or costs.DEFAULT_CFL[off.scheme]
     dt = cfl * off.dx / max(speed, 1e-9)
-    steps = math.ceil(scene.duration / dt)
-    cells = off.cells
-    rate = costs.OFFSHORE_CELL_UPDATES_PER_S[off.scheme]
-    return {"cells": cells, "shape": list(off.shape), "dt": dt, "steps": steps,
-            "memory_mb": cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
-            "estimated_wall_s": cells * steps / rate}
+    return off.cells, math.ceil(scene.duration / dt), dt
+
+
+def offshore_estimate(scene: Scene) -> dict:
+    off = scene.offshore
+    cells, steps, dt = _updates(scene)
+    terms = offshore_terms(scene)
+    return {"cells": cells, "shape": list(off.shape), "dt": dt, "steps": steps, "memory_mb": cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
+            "estimated_wall_s": cells * steps * _seconds_per_update(off.scheme, terms)}
+
+
+def _seconds_per_update(scheme: str, terms: dict) -> float:
+    """Wall seconds per cell update (costs.py's measured rates): the nonlinear scheme's linear
+    faces at the masked rate, plus the Coriolis and friction work where they run."""
+    rate = costs.OFFSHORE_CELL_UPDATES_PER_S[scheme]
+    base = 1.0 / rate
+    if scheme == "nonlinear":
+        phi = terms["nonlinear_fraction"]
+        base = phi / rate + (1.0 - phi) / costs.OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S
+    extra = 0.0
+    if terms.get("dispersion"):
+        base += costs.OFFSHORE_DISPERSION_S_PER_CELL[terms["dispersion_kind"]]
+    if terms["coriolis_f"] != 0.0:
+        extra += costs.OFFSHORE_CORIOLIS_OVERHEAD[scheme]
+    if terms["friction_fraction"] > 0.0:
+        extra += costs.OFFSHORE_FRICTION_OVERHEAD[scheme] * terms["friction_fraction"]
+    return base * (1.0 + extra)
 
 
 def _source_x(scene: Scene) -> float | None:
@@ -230,20 +264,164 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
     return p
 
 
+def _source_point(scene: Scene) -> tuple[float, float] | None:
+    s, (x0, x1, y0, y1) = scene.offshore.source, scene.offshore.extent
+    if s.kind == "okada":
+        f = max(s["faults"], key=lambda f: f["slip"])
+        return f["x"], f["y"]
+    if s.kind == "gaussian":
+        return s["x0"], s["y0"]
+    if s.kind == "solitary":
+        return s["x0"], 0.5 * (y0 + y1)
+    return None
+
+
+def _source_depth(scene: Scene) -> float:
+    """Still depth h0 under the source (the deepest water when the source has no one point)."""
+    pt = _source_point(scene)
+    if pt is not None:
+        from offshore.bathymetry import bed_at
+        z = bed_at(scene.offshore.bathymetry.as_dict(), [pt[0]], [pt[1]],
+                   base_dir=str(scene.base_dir))
+        if -z[0] > 0:
+            return float(-z[0])
+    return _max_depth(scene)
+
+
+def _still_depths(scene: Scene, max_points: int = 250_000):
+    """Still depths max(0, -z) on the grid's nodes, every s-th node in x and y so that at most
+    ``max_points`` are read (the fractions of cells below are those of this sample)."""
+    import numpy as np
+
+    from offshore.bathymetry import bed_at
+    off = scene.offshore
+    ny, nx = off.shape
+    step = max(1, math.ceil(math.sqrt(ny * nx / max_points)))
+    x0, _, y0, _ = off.extent
+    xs = x0 + off.dx * np.arange(0, nx, step)
+    ys = y0 + off.dx * np.arange(0, ny, step)
+    X, Y = np.meshgrid(xs, ys)
+    z = bed_at(off.bathymetry.as_dict(), X.ravel(), Y.ravel(), base_dir=str(scene.base_dir))
+    return np.maximum(-z, 0.0)
+
+
+def _depth_setting(value, auto: float) -> float:
+    if value == "auto":
+        return auto
+    return math.inf if value == "everywhere" else float(value)
+
+
+def offshore_terms(scene: Scene) -> dict:
+    """Which terms the offshore solver runs, and where (criteria: ``offshore.effects``).
+
+    Returns the solver's switches, ``coriolis_f`` (s^-1, 0 = off), ``nonlinear_depth`` h_nl and
+    ``friction_depth`` h_f (m, inf = everywhere; applied by the ``nonlinear`` scheme only), and
+    the figures behind them: source amplitude a0, its still depth h0, wavenumber k0 = 2 pi /
+    (source length scale), the auto thresholds, the fractions of cells under each (land
+    included), the Rossby radius."""
+    from offshore import effects as fx
+
+    off = scene.offshore
+    depth, a0, width = _max_depth(scene), _amplitude(scene), _source_width(scene)
+    h0 = _source_depth(scene)
+    k0 = 2 * math.pi / width if math.isfinite(width) and width > 0 else float("nan")
+    # fractions over all cells: land cells count as nonlinear (their faces run the wet/dry rule)
+    d = _still_depths(scene)
+
+    f = fx.coriolis_parameter(off.latitude)
+    x0, x1, y0, y1 = off.extent
+    size = max(x1 - x0, y1 - y0)
+    rossby = fx.rossby_radius(max(depth, 1e-9), f)
+    ratio_c = size / rossby
+    cor_on = ratio_c > fx.EPS_CORIOLIS if off.coriolis == "auto" else bool(off.coriolis)
+
+    h_nl_auto = fx.nonlinear_depth(a0, h0)
+    h_nl = _depth_setting(off.nonlinear_depth, h_nl_auto)
+    h_f_auto = fx.friction_depth(a0, h0, k0, off.manning_n)
+    h_f = _depth_setting(off.friction_depth, h_f_auto) if off.manning_n > 0 else 0.0
+    # what the leapfrog would run nonlinear (fv2, linear: reported, not applied)
+    leap_nl = float((d <= h_nl).mean())
+    regions = off.scheme == "nonlinear"
+    nl_frac = {"linear": 0.0, "fv2": 1.0}.get(off.scheme, leap_nl)
+    fr_frac = (float((d < h_f).mean()) if regions else 1.0) if off.manning_n > 0 else 0.0
+    # dispersion: the long-wave phase-speed error at the source's length scale
+    kh = 2 * math.pi * depth / width if math.isfinite(width) and width > 0 else 0.0
+    disp_err = 1 - math.sqrt(math.tanh(kh) / kh) if kh > 0 else 0.0
+    disp_matters = disp_err >= fx.EPS_DISPERSION
+    disp_on = ((disp_matters and off.scheme != "fv2") if off.dispersion == "auto"
+               else bool(off.dispersion))
+    ny, nx = off.shape
+    return {"dispersion": disp_on, "dispersion_error": disp_err, "kh": kh,
+            "dispersion_matters": disp_matters, "dispersion_kind": "1d" if ny <= 2 else "2d",
+            "coriolis_f": f if cor_on else 0.0, "coriolis_on": cor_on, "latitude": off.latitude,
+            "f_at_latitude": f, "rossby_radius_m": rossby, "domain_m": size,
+            "domain_over_rossby": ratio_c,
+            "nonlinear_depth": h_nl if regions else math.inf,
+            "friction_depth": (h_f if regions else math.inf) if off.manning_n > 0 else math.inf,
+            "h_nl": h_nl, "h_nl_auto": h_nl_auto, "h_f": h_f, "h_f_auto": h_f_auto,
+            "a0": a0, "h0": h0, "k0": k0, "nonlinear_fraction": nl_frac,
+            "leapfrog_nonlinear_fraction": leap_nl, "friction_fraction": fr_frac}
+
+
+def _m(v: float) -> str:
+    return "everywhere (inf)" if v == math.inf else f"{v:.3g} m"
+
+
 def offshore_effects(scene: Scene) -> dict:
     off = scene.offshore
     depth, a, width = _max_depth(scene), _amplitude(scene), _source_width(scene)
+    t = offshore_terms(scene)
+    cells, steps, _ = _updates(scene)
+    rate = costs.OFFSHORE_CELL_UPDATES_PER_S[off.scheme]
+    wall = cells * steps / rate            # the scheme with every term everywhere
     eff = {}
     ratio = a / depth if depth > 0 else float("inf")
+    nl_crit = (f"a(h)/h > 0.01 with Green's law a(h) = a0 (h0/h)^(1/4), a0 = {a:.3g} m at "
+               f"h0 = {t['h0']:.3g} m: h < h_nl = (100 a0 h0^(1/4))^(4/5) = {_m(t['h_nl_auto'])}")
     if off.scheme == "linear":
         eff["nonlinearity"] = {"on": False, "reason": f"scheme = linear (a/h = {ratio:.3g}; the "
                                "linear long-wave equations are accurate for a/h << 0.1)"}
+    elif off.scheme == "fv2":
+        eff["nonlinearity"] = {"on": True, "reason": f"scheme = fv2: every cell (a conservative "
+                               f"Riemann solver has no linear region); a/h = {ratio:.3g}; the "
+                               f"nonlinear leapfrog would run nonlinear in "
+                               f"{100 * t['leapfrog_nonlinear_fraction']:.3g}% of the cells",
+                               "fraction_cells": 1.0,
+                               "leapfrog_fraction_cells": t["leapfrog_nonlinear_fraction"]}
     else:
-        eff["nonlinearity"] = {"on": True, "reason": f"scheme = {off.scheme}; a/h = {ratio:.3g} "
-                               + ("(> 0.01: nonlinear terms matter)" if ratio > 0.01
-                                  else "(<= 0.01: 'linear' would do offshore)")}
-    eff["friction"] = ({"on": True, "reason": f"manning_n = {off.manning_n:g}"} if off.manning_n > 0
-                       else {"on": False, "reason": "manning_n = 0"})
+        phi = t["nonlinear_fraction"]
+        saved = cells * steps * (1 - phi) * (
+            1 / rate - 1 / costs.OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S)
+        setting = ("auto" if off.nonlinear_depth == "auto" else
+                   f"nonlinear_depth = {off.nonlinear_depth}")
+        eff["nonlinearity"] = {"on": phi > 0, "reason": f"scheme = nonlinear, {setting}: "
+                               f"nonlinear terms in {100 * phi:.3g}% of the cells (still "
+                               f"depth <= {_m(t['h_nl'])}), linear long-wave update deeper",
+                               "threshold_depth_m": t["h_nl"], "fraction_cells": phi,
+                               "estimated_saving_s": saved}
+    if math.isfinite(t["h_nl_auto"]) or off.scheme != "linear":
+        eff["nonlinearity"]["criterion"] = nl_crit
+
+    fr_over = costs.OFFSHORE_FRICTION_OVERHEAD[off.scheme]
+    if off.manning_n <= 0:
+        eff["friction"] = {"on": False, "reason": "manning_n = 0", "estimated_saving_s":
+                           wall * fr_over}
+    else:
+        phi = t["friction_fraction"]
+        crit = (f"g n^2 a(h) c / (w h^(7/3)) > 0.01 (Manning against the inertia, w = k0 "
+                f"sqrt(g h0) kept, k0 = {t['k0']:.3g} 1/m from the source's length scale): h < "
+                f"h_f = (g n^2 a0 / (0.01 k0 h0^(1/4)))^(12/25) = {_m(t['h_f_auto'])}")
+        if off.scheme == "nonlinear":
+            eff["friction"] = {"on": phi > 0, "reason": f"manning_n = {off.manning_n:g}, in "
+                               f"{100 * phi:.3g}% of the cells (still depth < "
+                               f"{_m(t['h_f'])})", "threshold_depth_m": t["h_f"],
+                               "fraction_cells": phi,
+                               "estimated_saving_s": wall * fr_over * (1 - phi)}
+        else:
+            eff["friction"] = {"on": True, "reason": f"manning_n = {off.manning_n:g}, every "
+                               f"cell (scheme = {off.scheme} has no friction regions)",
+                               "fraction_cells": 1.0}
+        eff["friction"]["criterion"] = crit
     if off.source.kind == "okada":
         on = off.source["kajiura"]
         eff["kajiura_filter"] = {"on": on, "reason": ("kajiura = true" if on else "kajiura = false")
@@ -252,18 +430,40 @@ def offshore_effects(scene: Scene) -> dict:
         eff["horizontal_uplift"] = {"on": off.source["horizontal"],
                                     "reason": f"horizontal = {str(off.source['horizontal']).lower()} "
                                     "(Tanioka & Satake: u_h . grad H)"}
-    x0, x1, y0, y1 = off.extent
-    size = max(x1 - x0, y1 - y0)
-    f = 2 * 7.292e-5 * math.sin(math.radians(38.0))
-    rossby = math.sqrt(G * max(depth, 1e-9)) / f
-    eff["coriolis"] = {"on": False, "reason": f"not built; domain L = {size / 1e3:.3g} km, Rossby "
-                       f"radius sqrt(gH)/f = {rossby / 1e3:.3g} km at 38 N: L/R = {size / rossby:.2g} "
-                       + ("(<= 0.1: negligible)" if size / rossby <= 0.1 else
-                          "(> 0.1: Coriolis would matter; treat results with care)")}
-    kh = 2 * math.pi * depth / width if math.isfinite(width) and width > 0 else 0.0
-    err = 1 - math.sqrt(math.tanh(kh) / kh) if kh > 0 else 0.0
-    eff["dispersion"] = {"on": False, "reason": f"not built; kH = {kh:.3g} for the source's "
-                         f"length scale, long-wave phase-speed error {100 * err:.2g}% "
-                         + ("(< 2%: negligible)" if err < 0.02 else
-                            "(>= 2%: dispersion would matter; treat results with care)")}
+    lat = f"{abs(off.latitude):g} {'N' if off.latitude >= 0 else 'S'}"
+    ratio_c, rossby = t["domain_over_rossby"], t["rossby_radius_m"]
+    crit = (f"L / R > 0.1, R = sqrt(g H)/|f|, f = 2 Omega sin(latitude): L = "
+            f"{t['domain_m'] / 1e3:.3g} km, R = {rossby / 1e3:.3g} km at {lat} "
+            f"(H = {depth:.3g} m): L/R = {ratio_c:.2g}")
+    c_over = costs.OFFSHORE_CORIOLIS_OVERHEAD[off.scheme]
+    why = ("coriolis = auto: " + ("L/R > 0.1, rotation matters" if ratio_c > 0.1 else
+                                  "L/R <= 0.1, negligible") if off.coriolis == "auto"
+           else f"coriolis = {str(off.coriolis).lower()}")
+    eff["coriolis"] = {"on": t["coriolis_on"], "reason": why, "criterion": crit,
+                       "coriolis_f": t["coriolis_f"], "latitude": off.latitude,
+                       "rossby_radius_m": rossby, "domain_over_rossby": ratio_c}
+    if t["coriolis_on"]:
+        eff["coriolis"]["estimated_cost_s"] = wall * c_over
+    else:
+        eff["coriolis"]["estimated_saving_s"] = wall * c_over
+    kh, err = t["kh"], t["dispersion_error"]
+    d_cost = cells * steps * costs.OFFSHORE_DISPERSION_S_PER_CELL[t["dispersion_kind"]]
+    crit = (f"1 - sqrt(tanh(kH)/kH) >= 2% (Airy's phase speed against the long-wave sqrt(gH)): "
+            f"kH = {kh:.3g} for the source's length scale at H = {depth:.3g} m, error "
+            f"{100 * err:.2g}%")
+    if t["dispersion"]:
+        why = ("dispersion = auto: the long-wave error >= 2%" if off.dispersion == "auto"
+               else "dispersion = true") + " (linear Boussinesq, offshore.dispersion)"
+        eff["dispersion"] = {"on": True, "reason": why, "criterion": crit,
+                             "estimated_cost_s": d_cost}
+    elif t["dispersion_matters"] and off.scheme == "fv2":
+        eff["dispersion"] = {"on": False, "reason": "scheme = fv2 has no dispersive form, but the "
+                             f"long-wave phase speed is {100 * err:.2g}% off (>= 2%): scheme = "
+                             "'nonlinear' with dispersion = true would add it; treat arrival "
+                             "times with care", "criterion": crit, "estimated_cost_s": d_cost}
+    else:
+        why = ("dispersion = auto: the long-wave error < 2%, negligible"
+               if off.dispersion == "auto" else "dispersion = false")
+        eff["dispersion"] = {"on": False, "reason": why, "criterion": crit,
+                             "estimated_saving_s": d_cost}
     return eff

@@ -80,6 +80,11 @@ class Offshore:
     snapshot_every: float | None = None
     cfl: float | None = None
     arrival_threshold: float = 1e-3
+    latitude: float = 38.0                      # degrees north (f-plane Coriolis parameter)
+    coriolis: str | bool = "auto"               # "auto": the planner's L / R_rossby criterion
+    dispersion: str | bool = "auto"             # "auto": the planner's phase-speed criterion
+    nonlinear_depth: str | float = "auto"       # m, "auto" or "everywhere" (nonlinear scheme)
+    friction_depth: str | float = "auto"        # m, "auto" or "everywhere" (nonlinear scheme)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -175,6 +180,7 @@ class Nearshore:
     sps: bool = False
     sps_cs: float = 0.12
     walls: str = "up_front"
+    terrain_walls: str = "following"
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
@@ -349,10 +355,35 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
     snap = t.number("snapshot_every", default=None, gt=0, unit="s")
     cfl = t.number("cfl", default=None, gt=0, le=1.0)
     thr = t.number("arrival_threshold", default=1e-3, gt=0, unit="m")
+    latitude = t.number("latitude", default=38.0, ge=-90.0, le=90.0, unit="degrees")
+    coriolis = t.raw("coriolis", "auto")
+    if coriolis != "auto" and not isinstance(coriolis, bool):
+        raise t.fail("coriolis", coriolis, "allowed: 'auto' (on where the domain is above 0.1 "
+                     "Rossby radius), true or false")
+    dispersion = t.raw("dispersion", "auto")
+    if dispersion != "auto" and not isinstance(dispersion, bool):
+        raise t.fail("dispersion", dispersion, "allowed: 'auto' (on where the long-wave phase "
+                     "speed is off by >= 2% at the source's length scale), true or false")
+    if dispersion is True and scheme == "fv2":
+        raise t.fail("dispersion", dispersion, "scheme 'fv2' has no dispersive form: use "
+                     "scheme = 'linear' or 'nonlinear' (leapfrog) with dispersion = true")
+    regions = {key: _region_depth(t, key) for key in ("nonlinear_depth", "friction_depth")}
     t.done()
     return Offshore(dx=dx, extent=extent, bathymetry=bathy, source=source, scheme=scheme,
                     manning_n=manning, boundaries=frozen(bounds), gauges=tuple(gauges),
-                    snapshot_every=snap, cfl=cfl, arrival_threshold=thr)
+                    snapshot_every=snap, cfl=cfl, arrival_threshold=thr, latitude=latitude,
+                    coriolis=coriolis, dispersion=dispersion, **regions)
+
+
+def _region_depth(t: Table, key: str) -> str | float:
+    """A region threshold of the nonlinear scheme: "auto" (the planner's criterion),
+    "everywhere" or a still depth in m >= 0."""
+    value = t.raw(key, "auto")
+    if isinstance(value, str):
+        if value not in ("auto", "everywhere"):
+            raise t.fail(key, value, "allowed: 'auto', 'everywhere' or a depth in m >= 0")
+        return value
+    return t.check_number(key, value, ge=0, unit="m")
 
 
 def _open_netcdf(t: Table, key: str, base: pathlib.Path, variables: list[str]):
@@ -597,6 +628,9 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
     # walls made as the water comes near pay off where there is terrain or a building to skip
     walls = t.choice("walls", WALL_MODES,
                      default="expanding" if (terrain or buildings) else "up_front")
+    # "following": the terrain's wall particles (and the water's first layer) lie on the
+    # DEM, not on the lattice's staircase (nearshore.walls.Lattice.follow_terrain)
+    terrain_walls = t.choice("terrain_walls", ("following", "lattice"), default="following")
     d = t.table("decomposition")
     decomp = Decomposition()
     if d is not None:
@@ -639,7 +673,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
-                     sps_cs=sps_cs, walls=walls, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
+                     sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
 
 

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .planner import make_plan
+from .planner import make_plan, offshore_terms
 from .scene import Scene
 
 RUNUP_WET = 1e-3        # run-up counts cells deeper than this fraction of the offshore depth
@@ -64,7 +64,11 @@ def build_offshore(scene: Scene):
                    at="node", clobber=True)
     grid.add_field("surface_water__y_velocity", np.broadcast_to(v, (ny, nx)).reshape(-1).copy(),
                    at="node", clobber=True)
-    kw = {"scheme": off.scheme, "manning_n": off.manning_n, "boundaries": dict(off.boundaries)}
+    # the terms the planner's criteria ask for (cases.planner.offshore_terms)
+    terms = offshore_terms(scene)
+    kw = {"scheme": off.scheme, "manning_n": off.manning_n, "boundaries": dict(off.boundaries),
+          "coriolis_f": terms["coriolis_f"], "nonlinear_depth": terms["nonlinear_depth"],
+          "friction_depth": terms["friction_depth"], "dispersion": terms["dispersion"]}
     if off.cfl:
         kw["cfl"] = off.cfl
     sw = ShallowWater(grid, **kw)
@@ -121,6 +125,17 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     st.update({"ran": True, "setup_s": setup_s, "wall_s": time.perf_counter() - t0,
                "scheme": off.scheme, "cells": int(nx * ny), "shape": [ny, nx],
                "cell_updates_per_s": nx * ny * result.steps / max(result.wall_s, 1e-12)})
+    # what actually ran, next to the planner's estimate in the effects block
+    effects = summary.setdefault("effects", {})
+    st["coriolis_f"] = sw.coriolis_f
+    st["nonlinear_faces"] = sw.nonlinear_face_fraction()
+    if "nonlinearity" in effects:
+        effects["nonlinearity"]["faces_nonlinear"] = st["nonlinear_faces"]
+    if "coriolis" in effects:
+        effects["coriolis"]["coriolis_f_run"] = sw.coriolis_f
+    st["dispersion"] = sw.dispersive
+    if "dispersion" in effects:
+        effects["dispersion"]["ran"] = sw.dispersive
     check = offshore_check(scene, sw, result, tracker, x, y)
     if check:
         summary["checks"][check["name"]] = check

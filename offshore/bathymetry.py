@@ -28,7 +28,7 @@ from collections.abc import Mapping
 import numpy as np
 from landlab import RasterModelGrid
 
-__all__ = ["make_grid", "bed_elevation", "PROFILES"]
+__all__ = ["make_grid", "bed_elevation", "bed_at", "PROFILES"]
 
 # Each profile: required keys, optional keys with defaults.
 PROFILES: dict[str, tuple[tuple[str, ...], dict[str, float]]] = {
@@ -147,6 +147,14 @@ def _bilinear(xs, ys, z, x, y):
     j0, j1, wy = weights(ys, y)
     return ((1 - wy) * ((1 - wx) * z[j0, i0] + wx * z[j0, i1])
             + wy * ((1 - wx) * z[j1, i0] + wx * z[j1, i1]))
+
+
+def bed_at(bathymetry: Mapping, x: np.ndarray, y: np.ndarray, base_dir: str = ".") -> np.ndarray:
+    """Bed elevation z (m, positive up) at points (x, y): a profile or a DEM, as ``make_grid``."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if "profile" in bathymetry:
+        return bed_elevation(*_profile_params(bathymetry), x, y)
+    return _read_dem(bathymetry, base_dir, x, y)
 
 
 def make_grid(extent, dx: float, bathymetry: Mapping, base_dir: str = ".") -> RasterModelGrid:

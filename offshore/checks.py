@@ -113,7 +113,8 @@ def run_runup(dx: float = 0.025, scheme: str = "fv2", H: float = 0.0185, cot_bet
     wall = time.perf_counter() - t0
     exact = analytic.synolakis_runup(H / d, cot_beta) * d
     return {"error": abs(runup / exact - 1.0), "runup": runup, "runup_law": exact,
-            "steps": sw.steps, "wall_s": wall, "cells": int(x.size), "dx": dx, "scheme": scheme}
+            "steps": sw.steps, "wall_s": wall, "cells": int(x.size), "dx": dx, "scheme": scheme,
+            "nonlinear_faces": sw.nonlinear_face_fraction()}
 
 
 def rough_bed_with_islands(dx: float = 0.05, seed: int = 1):

@@ -26,6 +26,12 @@ Spatial scheme (unsplit 2D, Audusse, Bouchut, Bristeau, Klein & Perthame 2004, s
 Time: SSP-RK2 (Heun), U1 = U0 + dt L(U0), U2 = (U0 + U1 + dt L(U1))/2, then semi-implicit Manning
 friction q <- q / (1 + dt g n^2 |u| / h^(4/3)).
 
+Coriolis (f-plane, q_t = f (q_y, -q_x)) is Strang-split around the RK2 step: the exact solution of
+that ODE over dt/2, the rotation q <- R(f dt/2) q (``rotate``), before the step and again at the
+end of its last stage.  A rotation changes neither h nor |q|: no energy is added, the lake at rest
+stays at rest, and the split is second order.  (Inside the stages an explicit source would gain
+(f dt)^4/4 per step under Heun; a rotation per stage would lose 1 - cos(f dt) per step.)
+
 Arrays: the state is held in padded (ny + 4, nx + 4) C-contiguous float64 arrays, two ghost layers
 per side (``G = 2``); the bed is padded once by ``pad_bed``.  ``stage`` does a whole RK stage in
 one sweep per chunk of rows: the primitives eta, u, v of each row with its ghost cells (wall:
@@ -351,9 +357,31 @@ def _update_row(nx, J, h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, a0, a1, rdx,
         qyout[I] = qyn if wet else 0.0
 
 
+@njit(parallel=True, cache=True)
+def rotate(qx, qy, c, s):
+    """q <- R q on the interior of the padded momenta, R = [[c, s], [-s, c]] (c = cos(f tau),
+    s = sin(f tau)): the exact solution over tau of q_t = f (q_y, -q_x)."""
+    ny = qx.shape[0] - 2 * G
+    nx = qx.shape[1] - 2 * G
+    for j in prange(G, G + ny):
+        for I in range(G, G + nx):
+            a = qx[j, I]
+            b = qy[j, I]
+            qx[j, I] = c * a + s * b
+            qy[j, I] = c * b - s * a
+
+
 @njit(inline="always", cache=True)
-def _store_row(nx, j, h, qx, qy, z, dt, g, n2, h_dry, dx, dy, use_y, h_f, eta_f, u_f, v_f, rate):
-    """Last stage, one row: Manning friction (if n2 > 0), the grid fields, the row's CFL rate."""
+def _store_row(nx, j, h, qx, qy, z, dt, g, n2, h_dry, dx, dy, use_y, h_f, eta_f, u_f, v_f, rate,
+               rot_c, rot_s):
+    """Last stage, one row: Manning friction (if n2 > 0), the Coriolis half rotation (if
+    rot_s != 0; friction scales q, so the two commute), the grid fields, the row's CFL rate."""
+    if rot_s != 0.0:
+        for I in range(G, G + nx):
+            a = qx[I]
+            b = qy[I]
+            qx[I] = rot_c * a + rot_s * b
+            qy[I] = rot_c * b - rot_s * a
     if n2 > 0.0:
         for I in range(G, G + nx):
             hh = h[I]
@@ -420,7 +448,8 @@ def _y_face_row(f, wk, c, g):
 
 @njit(parallel=True, cache=True)
 def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0, a1, dt, dx, dy,
-          g, theta, h_dry, final, n2, use_y, h_f, eta_f, u_f, v_f, rows, outx, out_s, out_n, wk):
+          g, theta, h_dry, final, n2, use_y, h_f, eta_f, u_f, v_f, rows, outx, out_s, out_n, wk,
+          rot_c=1.0, rot_s=0.0):
     """One SSP-RK stage: out = a0 U0 + a1 (U + dt L(U)) on the interior (a0 = 0, a1 = 1: Euler;
     1/2, 1/2: Heun), all in one sweep over the rows.
 
@@ -434,7 +463,8 @@ def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0,
 
     ``final``: also apply semi-implicit Manning friction q <- q / (1 + dt g n^2 |u| h^(-4/3))
     (n2 = n^2, if > 0) and write the grid fields h, eta = h + z, u, v (desingularised), and the
-    CFL rate max((|u| + c)/dx + (|v| + c)/dy) of each row into ``rows`` (ny,).
+    CFL rate max((|u| + c)/dx + (|v| + c)/dy) of each row into ``rows`` (ny,); ``rot_c``,
+    ``rot_s``: the Coriolis half rotation of the momenta applied before the fields (``rotate``).
     Returns (boundary outflow rate (m^3/s) of this stage, CFL rate or 0 if not ``final``);
     ``outx`` (ny,), ``out_s``, ``out_n`` (nx,) are work space that keep its summation order fixed.
     """
@@ -493,7 +523,8 @@ def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0,
                         wk[c, wn], wk[c, wn + 1], wk[c, wn + 3])
             if final:
                 rows[j] = _store_row(nx, j, hout[J], qxout[J], qyout[J], z[J], dt, g, n2, h_dry,
-                                     dx, dy, use_y, h_f, eta_f, u_f, v_f, wk[c, _RATE])
+                                     dx, dy, use_y, h_f, eta_f, u_f, v_f, wk[c, _RATE],
+                                     rot_c, rot_s)
             # boundary outflow of the row's faces on the domain's edges
             outx[j] = (_donor(fxh[nx], rc[nx], 1.0) * fxh[nx]
                        - _donor(fxh[0], 1.0, rc[1]) * fxh[0]) * dy

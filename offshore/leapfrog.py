@@ -20,6 +20,25 @@ and f = dt g n^2 sqrt(M^2 + N^2) / D^(7/3) (semi-implicit Manning).  The continu
 cell's outgoing fluxes by r = min(1, h / outflow) (the donor cell's factor on every face), so h stays
 >= 0 and the volume is conserved exactly.
 
+Regions of the nonlinear scheme (thresholds h_nl, h_f in metres of still depth; infinite = the
+whole scheme everywhere).  A face whose two cells both lie deeper than h_nl, min(d_L, d_R) > h_nl,
+takes the linear update, still depth D = (d_L + d_R)/2 and no advection (where a/h << 1 the
+advective terms are O(a/h) of the pressure gradient); Manning friction acts only on faces with
+min(d_L, d_R) < h_f.  ``cases.planner`` derives h_nl and h_f from the source.
+
+Coriolis (f-plane, f = 2 Omega sin(latitude), both schemes):
+
+    M_t = ... + f N_bar,    N_t = ... - f M_bar
+
+N_bar the mean of the four N around an x-face, M_bar of the four M around a y-face.  Forward-
+backward in time (Sielecki 1968, as COMCOT/TUNAMI): M^{n+1} from N^n, then N^{n+1} from the new
+M^{n+1}.  For a uniform flow the update is [[1, a], [-a, 1 - a^2]] (a = f dt), determinant 1 and
+eigenvalues e^{+-i w dt} with cos(w dt) = 1 - a^2/2: neutral for f dt < 2 (no energy added, none
+removed: the quadratic form M^2 + N^2 + a M N is kept exactly), period 2 pi / w = 2 pi / f
+(1 - a^2/24 + ...).  It is local and explicit: the trapezoidal (exactly |u|-preserving) form
+couples every face to its neighbours through the averages, a solve per step.  f = 0 skips every
+Coriolis branch: the arithmetic is then the same as without it, bit for bit.
+
 Boundaries: wall (M = 0 on the face), open (Sommerfeld radiation M = +-sqrt(g D) eta of the edge
 cell), series (M = h_b u_b prescribed).
 """
@@ -77,8 +96,9 @@ def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
 
 
 @njit(parallel=True, cache=True)
-def linear_momentum(M, N, eta, d, dt, dx, dy, g, n2):
-    """Interior faces of the linear scheme (in place: each face reads only eta and itself)."""
+def linear_momentum(M, N, eta, d, dt, dx, dy, g, n2, fcor):
+    """Interior faces of the linear scheme, in place: each M face reads only eta, itself and N
+    (not yet updated: Coriolis from N^n); the N faces then read the new M (forward-backward)."""
     ny, nx = eta.shape
     for j in prange(ny):
         for f in range(1, nx):
@@ -87,6 +107,8 @@ def linear_momentum(M, N, eta, d, dt, dx, dy, g, n2):
                 M[j, f] = 0.0
                 continue
             m = M[j, f] - dt * g * D * (eta[j, f] - eta[j, f - 1]) / dx
+            if fcor != 0.0:
+                m += dt * fcor * 0.25 * (N[j, f - 1] + N[j, f] + N[j + 1, f - 1] + N[j + 1, f])
             if n2 > 0.0:
                 m /= 1.0 + dt * g * n2 * abs(M[j, f]) / D ** (7.0 / 3.0)
             M[j, f] = m
@@ -97,6 +119,8 @@ def linear_momentum(M, N, eta, d, dt, dx, dy, g, n2):
                 N[f, i] = 0.0
                 continue
             m = N[f, i] - dt * g * D * (eta[f, i] - eta[f - 1, i]) / dy
+            if fcor != 0.0:
+                m -= dt * fcor * 0.25 * (M[f - 1, i] + M[f - 1, i + 1] + M[f, i] + M[f, i + 1])
             if n2 > 0.0:
                 m /= 1.0 + dt * g * n2 * abs(N[f, i]) / D ** (7.0 / 3.0)
             N[f, i] = m
@@ -149,14 +173,48 @@ def _face_depth(eL, eR, zL, zR):
     return max(eL, eR) - max(zL, zR)
 
 
+@njit(inline="always", cache=True)
+def _linear_face(m, q4, d_eta, D0, dt, ds, g, n2, fcor):
+    """Linear update of one face of the nonlinear scheme (deep water, min(d_L, d_R) > h_nl):
+
+        m^{n+1} = [m - dt g D0 d_eta / ds + dt f q4 / 4] / (1 + dt g n^2 |q| / D0^(7/3))
+
+    D0 the face's still depth, d_eta the level difference across it, q4 the sum of the four
+    transverse fluxes around it (signed so that f q4 / 4 is the face's Coriolis term, +f N_bar
+    on x-faces, -f M_bar on y-faces), |q| = sqrt(m^2 + (q4/4)^2) the flux magnitude of Manning's
+    law (n2 = 0 where the face lies deeper than h_f)."""
+    mm = m - dt * g * D0 * d_eta / ds
+    qt = 0.25 * q4
+    if fcor != 0.0:
+        mm += dt * fcor * qt
+    if n2 > 0.0:
+        mm /= 1.0 + dt * g * n2 * math.sqrt(m * m + qt * qt) / D0 ** (7.0 / 3.0)
+    return mm
+
+
 @njit(parallel=True, cache=True)
-def nonlinear_momentum(M, N, Mn, Nn, h, z, dt, dx, dy, g, n2, h_dry):
-    """Interior faces of the nonlinear scheme: reads M, N (old), writes Mn, Nn (new)."""
+def nonlinear_momentum(M, N, Mn, Nn, h, z, dt, dx, dy, g, n2, h_dry, d, h_nl, h_f, fcor):
+    """Interior faces of the nonlinear scheme: reads M, N (old), writes Mn, Nn (new).
+
+    d: still depth max(0, -z) per cell; faces with min(d_L, d_R) > h_nl take the linear update,
+    friction acts where min(d_L, d_R) < h_f; fcor: Coriolis parameter f (s^-1), M from N^n and
+    N from M^{n+1} (module docstring)."""
     ny, nx = h.shape
+    if fcor != 0.0:
+        # the N faces' Coriolis reads the new M around them, boundary faces included
+        for j in range(ny):
+            Mn[j, 0] = M[j, 0]
+            Mn[j, nx] = M[j, nx]
     for j in prange(ny):
         for f in range(1, nx):
             eL = h[j, f - 1] + z[j, f - 1]
             eR = h[j, f] + z[j, f]
+            d_min = min(d[j, f - 1], d[j, f])
+            if d_min > h_nl:
+                Mn[j, f] = _linear_face(M[j, f], N[j, f - 1] + N[j, f] + N[j + 1, f - 1]
+                                        + N[j + 1, f], eR - eL, 0.5 * (d[j, f - 1] + d[j, f]),
+                                        dt, dx, g, n2 if d_min < h_f else 0.0, fcor)
+                continue
             D = _face_depth(eL, eR, z[j, f - 1], z[j, f])
             if D <= h_dry:
                 Mn[j, f] = 0.0
@@ -192,13 +250,22 @@ def nonlinear_momentum(M, N, Mn, Nn, h, z, dt, dx, dy, g, n2, h_dry):
                         nn = 0.25 * (N[j + 1, f - 1] + N[j + 1, f] + N[j + 2, f - 1] + N[j + 2, f])
                         adv += (M[j + 1, f] * nn / Dn - m * nb / D) / dy
             mm = m - dt * g * D * (eR - eL) / dx - dt * adv
-            if n2 > 0.0:
+            if fcor != 0.0:
+                mm += dt * fcor * nb
+            if n2 > 0.0 and d_min < h_f:
                 mm /= 1.0 + dt * g * n2 * math.sqrt(m * m + nb * nb) / D ** (7.0 / 3.0)
             Mn[j, f] = mm
     for f in prange(1, ny):
         for i in range(nx):
             eS = h[f - 1, i] + z[f - 1, i]
             eN = h[f, i] + z[f, i]
+            d_min = min(d[f - 1, i], d[f, i])
+            if d_min > h_nl:
+                Nn[f, i] = _linear_face(N[f, i], -(Mn[f - 1, i] + Mn[f - 1, i + 1] + Mn[f, i]
+                                                   + Mn[f, i + 1]), eN - eS,
+                                        0.5 * (d[f - 1, i] + d[f, i]), dt, dy, g,
+                                        n2 if d_min < h_f else 0.0, fcor)
+                continue
             D = _face_depth(eS, eN, z[f - 1, i], z[f, i])
             if D <= h_dry:
                 Nn[f, i] = 0.0
@@ -231,7 +298,9 @@ def nonlinear_momentum(M, N, Mn, Nn, h, z, dt, dx, dy, g, n2, h_dry):
                         me = 0.25 * (M[f - 1, i + 1] + M[f - 1, i + 2] + M[f, i + 1] + M[f, i + 2])
                         adv += (N[f, i + 1] * me / De - m * mb / D) / dx
             nn = m - dt * g * D * (eN - eS) / dy - dt * adv
-            if n2 > 0.0:
+            if fcor != 0.0:
+                nn -= dt * fcor * 0.25 * (Mn[f - 1, i] + Mn[f - 1, i + 1] + Mn[f, i] + Mn[f, i + 1])
+            if n2 > 0.0 and d_min < h_f:
                 nn /= 1.0 + dt * g * n2 * math.sqrt(m * m + mb * mb) / D ** (7.0 / 3.0)
             Nn[f, i] = nn
 

@@ -14,6 +14,22 @@ Schemes (see ``offshore.fv`` and ``offshore.leapfrog`` for the equations):
 - ``"fv2"``: second-order well-balanced positivity-preserving finite volume (HLL, MUSCL,
   hydrostatic reconstruction, SSP-RK2), unsplit 2D.
 
+Coriolis (``coriolis_f`` = f = 2 Omega sin(latitude), s^-1; 0 = off): the f-plane terms
+(h u)_t = ... + f h v, (h v)_t = ... - f h u.  Leapfrog schemes: forward-backward on the C-grid
+(``offshore.leapfrog``).  fv2: Strang splitting, (h u, h v) turned by the exact rotation of angle
+f dt/2 before the RK2 step and again after it (in its last stage); a rotation keeps |h u| and h,
+so it adds no energy and a lake at rest stays at rest, and the splitting is second order.
+
+Regions (``nonlinear`` scheme only): ``nonlinear_depth`` h_nl and ``friction_depth`` h_f (m of
+still depth, default infinite: the whole scheme everywhere); faces deeper than h_nl take the
+linear update, Manning friction acts only shallower than h_f (``offshore.leapfrog``).
+
+Dispersion (``dispersion=True``, leapfrog schemes only): the linear Boussinesq (Peregrine type)
+term (d^2/3) grad(div M_t) of ``offshore.dispersion``: each step's flux increments are corrected
+by one Helmholtz solve on the still depth d (land and the domain's edge faces keep theirs).  The
+nonlinear scheme gets the same linear dispersive term (as JAGURS does), on the still-water
+coastline: faces over land at rest carry none.  fv2 has no dispersive form (refused).
+
 Boundaries per side (``west``, ``east``, ``south``, ``north``): ``"wall"`` (reflective), ``"open"``
 (radiating: zero-gradient ghost cells for fv2, Sommerfeld M = +-sqrt(g D) eta for the leapfrog
 schemes), ``"series"`` (prescribed h, u, v from ``boundary_series[side](t) -> (h, u, v)``, each an
@@ -43,6 +59,7 @@ BOUNDARY_KINDS = ("wall", "open", "series")
 SIDES = ("west", "east", "south", "north")
 LIMITERS = {"minmod": 1.0, "mc": 2.0}
 DEFAULT_CFL = {"linear": 0.8, "nonlinear": 0.5, "fv2": 0.45}
+OMEGA = 7.2921e-5  # Earth's rotation rate (rad/s, one turn per sidereal day)
 MAX_CFL = {"linear": 1.0, "nonlinear": 1.0, "fv2": 0.5}
 
 
@@ -51,6 +68,16 @@ def _positive(name, value, allow_zero=False):
     if not ok or value < 0 or (value == 0 and not allow_zero):
         what = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} = {value!r}: must be a finite number {what}")
+    return float(value)
+
+
+def _depth_threshold(name, value, scheme):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or math.isnan(value) or value < 0:
+        raise ValueError(f"{name} = {value!r}: must be a depth >= 0 m (inf: everywhere)")
+    if value != math.inf and scheme != "nonlinear":
+        raise ValueError(f"{name} = {value!r}: only the 'nonlinear' scheme has linear regions "
+                         f"(scheme {scheme!r} runs its terms everywhere); leave it at inf")
     return float(value)
 
 
@@ -78,6 +105,13 @@ class ShallowWater(Component):
     boundary_series : mapping side -> callable(t) -> (h, u, v), for "series" sides.
     limiter : {"mc", "minmod"}
         Slope limiter of the fv2 reconstruction.
+    coriolis_f : float
+        Coriolis parameter f = 2 Omega sin(latitude) (s^-1, signed: < 0 south); 0 = off.
+    nonlinear_depth, friction_depth : float
+        h_nl, h_f (m, >= 0, may be inf): the ``nonlinear`` scheme's faces with both cells deeper
+        than h_nl are linear, friction acts only on faces with a cell shallower than h_f.
+    dispersion : bool
+        Linear Boussinesq dispersion (``offshore.dispersion``), leapfrog schemes only.
     """
 
     _name = "ShallowWater"
@@ -108,7 +142,9 @@ class ShallowWater(Component):
     def __init__(self, grid, scheme: str = "fv2", manning_n: float = 0.0,
                  boundaries: Mapping[str, str] | None = None, cfl: float | None = None,
                  g: float = 9.81, h_dry: float = 1e-6,
-                 boundary_series: Mapping[str, Callable] | None = None, limiter: str = "mc"):
+                 boundary_series: Mapping[str, Callable] | None = None, limiter: str = "mc",
+                 coriolis_f: float = 0.0, nonlinear_depth: float = math.inf,
+                 friction_depth: float = math.inf, dispersion: bool = False):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme = {scheme!r}: unknown; allowed: {list(SCHEMES)}")
         if limiter not in LIMITERS:
@@ -134,6 +170,19 @@ class ShallowWater(Component):
         self._h_dry = _positive("h_dry", h_dry)
         self._n2 = _positive("manning_n", manning_n, allow_zero=True) ** 2
         self._theta = LIMITERS[limiter]
+        ok = isinstance(coriolis_f, (int, float)) and not isinstance(coriolis_f, bool)
+        if not ok or not math.isfinite(coriolis_f):
+            raise ValueError(f"coriolis_f = {coriolis_f!r}: must be a finite number (s^-1; "
+                             f"f = 2 Omega sin(latitude), |f| <= {2 * OMEGA:.4g} on the Earth)")
+        self._fcor = float(coriolis_f)
+        self._h_nl = _depth_threshold("nonlinear_depth", nonlinear_depth, scheme)
+        self._h_f = _depth_threshold("friction_depth", friction_depth, scheme)
+        if not isinstance(dispersion, (bool, np.bool_)):
+            raise ValueError(f"dispersion = {dispersion!r}: must be true or false")
+        if dispersion and scheme == "fv2":
+            raise ValueError("dispersion = True: only the leapfrog schemes ('linear', "
+                             "'nonlinear') carry the dispersive term; scheme 'fv2' has none")
+        self._dispersive = bool(dispersion)
         if cfl is None:
             cfl = DEFAULT_CFL[scheme]
         cfl = _positive("cfl", cfl)
@@ -205,6 +254,12 @@ class ShallowWater(Component):
             self._r = np.zeros((ny, nx))
             self._u2 = np.zeros((ny, nx))
             self._v2 = np.zeros((ny, nx))
+            self._disp = None
+            if self._dispersive:
+                from .dispersion import DispersionOperator
+                self._disp = DispersionOperator(self._d, self._dx, self._dy, use_y=self._use_y)
+                self._Mo = np.zeros((ny, nx + 1))
+                self._No = np.zeros((ny + 1, nx))
 
     def _fields(self):
         f = self._grid.at_node
@@ -274,6 +329,22 @@ class ShallowWater(Component):
     @property
     def scheme(self) -> str:
         return self._scheme
+
+    @property
+    def coriolis_f(self) -> float:
+        """Coriolis parameter f (s^-1) the solver applies; 0 when off."""
+        return self._fcor
+
+    def nonlinear_face_fraction(self) -> float:
+        """Fraction of the interior faces the ``nonlinear`` scheme updates with its nonlinear
+        terms, min(d_L, d_R) <= h_nl (1 for that scheme at h_nl = inf, 0 for the others)."""
+        if self._scheme != "nonlinear":
+            return 0.0 if self._scheme == "linear" else 1.0
+        d = self._d
+        n_x = np.minimum(d[:, :-1], d[:, 1:]) <= self._h_nl
+        n_y = np.minimum(d[:-1, :], d[1:, :]) <= self._h_nl
+        total = n_x.size + n_y.size
+        return float(n_x.sum() + n_y.sum()) / total if total else 1.0
 
     @property
     def time(self) -> float:
@@ -355,18 +426,25 @@ class ShallowWater(Component):
             self._work = fv.work_space(nch, self._nx)
         return self._work
 
-    def _stage_fv2(self, U, t, dt, out, a0, final):
+    def _stage_fv2(self, U, t, dt, out, a0, final, rot_c=1.0, rot_s=0.0):
         self._fill_series(t)
         hf, uf, vf, ef = self._fields()
         return fv.stage(*self._U0, *U, *out, self._zp, self._kinds, self._bh, self._bu, self._bv,
                         a0, 1.0 - a0, dt, self._dx, self._dy, self._g, self._theta, self._h_dry,
                         final, self._n2, self._use_y, hf, ef, uf, vf, self._rows, self._outx,
-                        self._out_s, self._out_n, self._fv_work())
+                        self._out_s, self._out_n, self._fv_work(), rot_c, rot_s)
 
     def _step_fv2(self, dt):
+        # Coriolis, Strang-split: half a rotation before the RK2 step, half in its last stage.
+        # The CFL rate cached from the last store is that of the unturned state: a turn by f dt/2
+        # changes it by O(f dt), far inside the cfl margin, and the draining factors keep h >= 0.
+        rot_c, rot_s = math.cos(0.5 * self._fcor * dt), math.sin(0.5 * self._fcor * dt)
+        if self._fcor != 0.0:
+            fv.rotate(self._U0[1], self._U0[2], rot_c, rot_s)
         # stage 2 also applies the Manning friction, writes the fields and the next CFL rate
         out1, _ = self._stage_fv2(self._U0, self._time, dt, self._U1, 0.0, False)
-        out2, self._rate = self._stage_fv2(self._U1, self._time + dt, dt, self._U0, 0.5, True)
+        out2, self._rate = self._stage_fv2(self._U1, self._time + dt, dt, self._U0, 0.5, True,
+                                           rot_c, rot_s)
         self.boundary_outflow += 0.5 * dt * (out1 + out2)
 
     def _momentum_dt(self, dt):
@@ -376,12 +454,33 @@ class ShallowWater(Component):
         self._dt_prev = dt
         return dt_m
 
+    @property
+    def dispersive(self) -> bool:
+        """Whether the linear Boussinesq dispersion runs."""
+        return self._dispersive
+
+    def _disperse(self, M, N, dM, dN):
+        """M, N hold the new hydrostatic fluxes, dM, dN the old ones: turn dM, dN into the
+        increments, correct them (offshore.dispersion) and put M, N = old + corrected."""
+        np.subtract(M, dM, out=dM)
+        np.subtract(N, dN, out=dN)
+        M -= dM
+        N -= dN
+        self._disp.correct(dM, dN)
+        M += dM
+        N += dN
+
     def _step_linear(self, dt):
         self._fill_series(self._time)
+        if self._disp is not None:
+            np.copyto(self._Mo, self._M)
+            np.copyto(self._No, self._N)
         leapfrog.linear_momentum(self._M, self._N, self._eta, self._d, self._momentum_dt(dt),
-                                 self._dx, self._dy, self._g, self._n2)
+                                 self._dx, self._dy, self._g, self._n2, self._fcor)
         leapfrog.boundary_fluxes(self._M, self._N, self._eta, self._d, self._g, self._kinds,
                                  self._bh, self._bu, self._bv)
+        if self._disp is not None:
+            self._disperse(self._M, self._N, self._Mo, self._No)
         hf, uf, vf, ef = self._fields()
         self.boundary_outflow += dt * leapfrog.linear_continuity(
             self._M, self._N, self._eta, self._d, self._z2, dt, self._dx, self._dy, self._h_dry,
@@ -391,11 +490,14 @@ class ShallowWater(Component):
         self._fill_series(self._time)
         leapfrog.nonlinear_momentum(self._M, self._N, self._Mn, self._Nn, self._h, self._z2,
                                     self._momentum_dt(dt), self._dx, self._dy, self._g, self._n2,
-                                    self._h_dry)
+                                    self._h_dry, self._d, self._h_nl, self._h_f, self._fcor)
         self._M, self._Mn = self._Mn, self._M
         self._N, self._Nn = self._Nn, self._N
         eta = np.add(self._h, self._z2, out=self._v2)
         leapfrog.boundary_fluxes(self._M, self._N, eta, self._h, self._g, self._kinds,
                                  self._bh, self._bu, self._bv)
+        if self._disp is not None:
+            # the old fluxes sit in the swapped-out buffers, which the next step overwrites
+            self._disperse(self._M, self._N, self._Mn, self._Nn)
         self.boundary_outflow += dt * leapfrog.nonlinear_continuity(
             self._M, self._N, self._h, self._r, dt, self._dx, self._dy)

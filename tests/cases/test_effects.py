@@ -1,12 +1,14 @@
 """Only the effects a scene calls for: each switch the planner reads changes what actually runs.
 
 Issue 7: no SPH when only offshore gauges are wanted, no FEM without loads, and the physical
-terms (Kajiura filter, friction) on or off as the scene says — shown here on what the run
-writes, not on the plan alone.
+terms (Kajiura filter, friction, Coriolis, the nonlinear leapfrog's regions) on or off as the
+scene says — shown here on what the run writes, not on the plan alone.
 """
 import json
+import math
 
 import numpy as np
+import pytest
 import xarray as xr
 
 from cases.bundled import bundled_scenes
@@ -129,3 +131,91 @@ def test_loads_on_walls_one_particle_thick_carry_a_warning():
     assert "walls thinner than 2 particle spacings: main" in plan.stages["loads"]["warning"]
     fine = make_plan(scene("plant", **{"nearshore.spacing": 0.5}))
     assert "warning" not in fine.stages["loads"]
+
+
+def test_auto_coriolis_follows_the_rossby_criterion():
+    """coriolis = "auto" is on where the domain L exceeds 0.1 Rossby radius R = sqrt(g H)/|f|
+    (f = 2 Omega sin(latitude)): the 320 km okada_coast over 4 km of water at 38 N has L/R =
+    0.15, the 20 km plant over 400 m 0.03; on the equator f = 0 and R is infinite."""
+    from cases.planner import make_plan
+    coast = make_plan(scene("okada_coast")).effects["coriolis"]
+    assert coast["on"] and coast["domain_over_rossby"] > 0.1
+    assert coast["coriolis_f"] == pytest.approx(2 * 7.2921e-5 * math.sin(math.radians(38.0)))
+    assert "L / R > 0.1" in coast["criterion"] and "estimated_cost_s" in coast
+    plant = make_plan(scene("plant")).effects["coriolis"]
+    assert not plant["on"] and plant["domain_over_rossby"] < 0.1 and plant["coriolis_f"] == 0.0
+    assert plant["estimated_saving_s"] > 0
+    equator = make_plan(scene("okada_coast", **{"offshore.latitude": 0.0})).effects["coriolis"]
+    assert not equator["on"] and equator["domain_over_rossby"] == 0.0
+    forced = make_plan(scene("plant", **{"offshore.coriolis": True})).effects["coriolis"]
+    assert forced["on"] and forced["reason"] == "coriolis = true"
+
+
+def _gauges(out):
+    with xr.open_dataset(out / "gauges.nc") as ds:
+        return {k: ds[k].values.astype(float) for k in ("eta", "u", "v")}
+
+
+def test_coriolis_switch_turns_the_flow_on_the_plant_run(tmp_path):
+    """coriolis = true at 38 N: f = 9.0e-5 s^-1 acts on the offshore run (its summary says so),
+    and the gauges' flow turns: in 660 s the rotation f t = 0.06 rad changes v by a few percent
+    of the wave's speed, far above round-off, while eta changes much less (L/R = 0.03)."""
+    base = {"scene.outputs": ["gauges"], "offshore.grid.dx": 250.0}
+    on, off = tmp_path / "on", tmp_path / "off"
+    s_on = run_scene(scene("plant", **base, **{"offshore.coriolis": True}), on, progress=False)
+    s_off = run_scene(scene("plant", **base), off, progress=False)
+    assert s_on["effects"]["coriolis"]["on"] and not s_off["effects"]["coriolis"]["on"]
+    f = 2 * 7.2921e-5 * math.sin(math.radians(38.0))
+    assert s_on["stages"]["offshore"]["coriolis_f"] == pytest.approx(f)
+    assert s_off["stages"]["offshore"]["coriolis_f"] == 0.0
+    a, b = _gauges(on), _gauges(off)
+    speed = np.abs(b["u"]).max()
+    dv = np.abs(a["v"] - b["v"]).max()
+    assert 1e-4 * speed < dv < 0.2 * speed
+    assert np.abs(a["eta"] - b["eta"]).max() < 0.1 * np.abs(b["eta"]).max()
+
+
+def test_nonlinear_depth_changes_the_faces_computed_nonlinear(tmp_path):
+    """okada_coast on the nonlinear leapfrog: "auto" runs the nonlinear terms only shallower than
+    h_nl = (100 a0 h0^(1/4))^(4/5) = 599 m (the shelf and the coast), "everywhere" on every face;
+    the run reports the fraction of faces it computed nonlinear, the planner the cells and the
+    time saved, and the gauges hardly move (a/h < 0.01 where the terms are dropped)."""
+    base = {"scene.outputs": ["gauges"], "offshore.scheme": "nonlinear", "scene.duration": 600.0}
+    auto, full = tmp_path / "auto", tmp_path / "full"
+    s_auto = run_scene(scene("okada_coast", **base), auto, progress=False)
+    s_full = run_scene(scene("okada_coast", **base, **{"offshore.nonlinear_depth": "everywhere"}),
+                       full, progress=False)
+    nl_auto, nl_full = s_auto["effects"]["nonlinearity"], s_full["effects"]["nonlinearity"]
+    assert nl_auto["threshold_depth_m"] == pytest.approx(599, rel=2e-3)
+    assert 0.05 < s_auto["stages"]["offshore"]["nonlinear_faces"] < 0.2
+    assert nl_auto["faces_nonlinear"] == s_auto["stages"]["offshore"]["nonlinear_faces"]
+    assert nl_auto["fraction_cells"] == pytest.approx(nl_auto["faces_nonlinear"], abs=0.01)
+    assert nl_auto["estimated_saving_s"] > 0
+    assert s_full["stages"]["offshore"]["nonlinear_faces"] == 1.0
+    assert nl_full["threshold_depth_m"] == math.inf and nl_full["estimated_saving_s"] == 0.0
+    a, b = _gauges(auto), _gauges(full)
+    assert not np.array_equal(a["eta"], b["eta"])
+    assert np.abs(a["eta"] - b["eta"]).max() < 0.01 * np.abs(b["eta"]).max()
+
+
+def test_dispersion_switch_runs_the_boussinesq_term_on_the_leapfrog(tmp_path):
+    """okada_coast on the nonlinear leapfrog: the source's kH = 0.42 puts the long-wave phase
+    speed 2.8 % above Airy's (>= 2 %), so dispersion = "auto" runs the linear Boussinesq term
+    (the run says so) and the gauges move against dispersion = false -- by a small part of the
+    wave in 600 s; on fv2 the planner says it has none and what it would cost."""
+    from cases.planner import make_plan
+    base = {"scene.outputs": ["gauges"], "offshore.scheme": "nonlinear", "scene.duration": 600.0}
+    on, off = tmp_path / "on", tmp_path / "off"
+    s_on = run_scene(scene("okada_coast", **base), on, progress=False)
+    s_off = run_scene(scene("okada_coast", **base, **{"offshore.dispersion": False}), off,
+                      progress=False)
+    d_on, d_off = s_on["effects"]["dispersion"], s_off["effects"]["dispersion"]
+    assert d_on["on"] and d_on["ran"] and s_on["stages"]["offshore"]["dispersion"]
+    assert "2.8%" in d_on["criterion"] and d_on["estimated_cost_s"] > 0
+    assert not d_off["on"] and not d_off["ran"] and d_off["reason"] == "dispersion = false"
+    a, b = _gauges(on), _gauges(off)
+    assert not np.array_equal(a["eta"], b["eta"])
+    # measured: 0.046 m of 0.49 m at the first gauge
+    assert np.abs(a["eta"] - b["eta"]).max() < 0.2 * np.abs(b["eta"]).max()
+    fv2 = make_plan(scene("okada_coast")).effects["dispersion"]
+    assert not fv2["on"] and "fv2 has no dispersive form" in fv2["reason"]
