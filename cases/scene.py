@@ -180,7 +180,7 @@ class Nearshore:
     sps: bool = False
     sps_cs: float = 0.12
     walls: str = "up_front"
-    terrain_walls: str = "following"
+    terrain_walls: str = "lattice"
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
@@ -630,7 +630,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      default="expanding" if (terrain or buildings) else "up_front")
     # "following": the terrain's wall particles (and the water's first layer) lie on the
     # DEM, not on the lattice's staircase (nearshore.walls.Lattice.follow_terrain)
-    terrain_walls = t.choice("terrain_walls", ("following", "lattice"), default="following")
+    terrain_walls = t.choice("terrain_walls", ("lattice", "following"), default="lattice")
     d = t.table("decomposition")
     decomp = Decomposition()
     if d is not None:

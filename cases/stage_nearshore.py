@@ -31,7 +31,7 @@ def _geometry(near) -> dict:
                 domain_max=near.domain_max,
                 obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
                 buildings=[b.as_dict() for b in near.buildings], terrain=site_terrain(near),
-                open=near.open)
+                open=near.open, terrain_walls=near.terrain_walls)
 
 
 def particle_setup(scene: Scene):

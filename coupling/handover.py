@@ -265,7 +265,9 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
                        (near.domain_min[1], near.domain_max[1]), dx, series_fn,
                        rho0=params.rho0, layers=BUFFER_LAYERS, profile=scene.coupling.profile,
                        bed=_bed(near, particles, dx), z_min=near.domain_min[-1],
-                       start_time=start, reflection=reflection, g=params.g)
+                       start_time=start, reflection=reflection, g=params.g,
+                       rows_follow_bed=near.terrain is not None
+                       and near.terrain_walls == "following")
 
     def books():
         t1 = buf.t_prev

@@ -226,12 +226,14 @@ class InflowBuffer:
     stands for (books in m^3 = area x width); in 3D the lateral extent, a float (from
     ``y_min``) or a pair (y_min, y_max). ``bed``: bed elevation, a number or a function
     of plan coordinates (k, dim-1) -> z (``nearshore.walls.terrain_height``); ``z_min``
-    the domain's lowest z (the fluid lattice origin).
+    the domain's lowest z (the fluid lattice origin). ``rows_follow_bed``: new rows at
+    z_k = z_b + (k + 1/2) dx, as terrain-following walls fill still water
+    (``nearshore.walls.Lattice.follow_terrain``), instead of on the lattice from z_min.
     """
 
     def __init__(self, particles, face_x, width, spacing, series_fn, rho0=1000.0, layers=4,
                  profile="uniform", *, bed=0.0, z_min=None, y_min=0.0, start_time=0.0,
-                 reflection="characteristic", g=9.81):
+                 reflection="characteristic", g=9.81, rows_follow_bed=False):
         dim = particles.dim
         if not (np.isfinite(spacing) and spacing > 0):
             raise ValueError(f"spacing={spacing!r} is not allowed: a number > 0 (m)")
@@ -275,6 +277,7 @@ class InflowBuffer:
             z_min = float(particles.position[: particles.n, -1].min()) - 0.5 * dx \
                 if particles.n else 0.0
         self.z_min = float(z_min)
+        self.rows_follow_bed = bool(rows_follow_bed)
         self._bed_fn = bed if callable(bed) else (lambda xy, b=float(bed): np.full(xy.shape[0], b))
         self.mass_particle = self.rho0 * dx ** dim
         # the bed at the face and its slope along x, per column (fixed geometry)
@@ -409,11 +412,13 @@ class InflowBuffer:
                 self.x_last[j] = xr
                 zb = float(self._bed_at(xr, j))
                 top = zb + self.hb[j]
-                k0 = int(math.ceil((zb - self.z_min) / dx - 0.5 - 1e-9))
-                k1 = int(math.ceil((top - self.z_min) / dx - 0.5 - 1e-9))   # z_k < top
+                base = zb if self.rows_follow_bed else self.z_min
+                k0 = 0 if self.rows_follow_bed else \
+                    int(math.ceil((zb - self.z_min) / dx - 0.5 - 1e-9))
+                k1 = int(math.ceil((top - base) / dx - 0.5 - 1e-9))   # z_k < top
                 if k1 <= k0:
                     continue
-                z = self.z_min + (np.arange(k0, k1) + 0.5) * dx
+                z = base + (np.arange(k0, k1) + 0.5) * dx
                 pts = np.empty((z.size, self.dim))
                 pts[:, 0] = xr
                 if self.dim == 3:

@@ -148,11 +148,11 @@ class ExpandingWalls:
 
     @classmethod
     def from_geometry(cls, dim, spacing, domain_min, domain_max, obstacles=(), buildings=(),
-                      terrain=None, open=("top",), h_factor=1.3, **kw):
+                      terrain=None, open=("top",), h_factor=1.3, terrain_walls="lattice", **kw):
         """Candidates from :class:`nearshore.walls.Lattice`, the same walls
         :func:`nearshore.setup.build_particles` makes (same lattice, masks and normals)."""
         lat = site_lattice(dim, spacing, domain_min, domain_max, obstacles, buildings, terrain,
-                           open, h_factor)
+                           open, h_factor, terrain_walls)
         wall = lat.wall_mask()
         return cls(lat.points[wall], lat.face[wall], lat.normals()[wall], spacing,
                    2.0 * h_factor * spacing, faces=lat.faces, **kw)

@@ -9,16 +9,20 @@ from .walls import _check_box, site_lattice
 
 def build_particles(dim, spacing, domain_min, domain_max, fluid=(), obstacles=(), buildings=(),
                     terrain=None, open=("top",), rho0=1000.0, still_water_level=None,
-                    h_factor=1.4, g=9.81, hydrostatic=True) -> Particles:
+                    h_factor=1.4, g=9.81, hydrostatic=True, terrain_walls="lattice") -> Particles:
     """Fluid on the wall lattice (points at domain_min + (i + 1/2) spacing) inside the
     ``fluid`` blocks (or, when none are given, below ``still_water_level`` over the terrain),
     minus anything inside solids; walls from walls.Lattice.  All particles have mass
     rho0 spacing^dim.  With ``hydrostatic`` the fluid starts at p = rho0 g (z_s - z), z_s the
-    top of the fluid in the particle's column (a spacing-wide bin)."""
+    top of the fluid in the particle's column (a spacing-wide bin).  ``terrain_walls``:
+    "following" moves each plan column of the lattice onto the terrain
+    (walls.Lattice.follow_terrain: the bed's wall layers and the water's first layer follow
+    the DEM, the still water's top lies within dx/2 of the level), "lattice" keeps the
+    staircase."""
     if not rho0 > 0:
         raise ValueError(f"rho0={rho0!r} must be > 0")
     lat = site_lattice(dim, spacing, domain_min, domain_max, obstacles, buildings, terrain, open,
-                       h_factor)
+                       h_factor, terrain_walls)
     wall = lat.wall_mask()
     free = lat.inside & ~lat.solid
     if fluid:

@@ -104,7 +104,49 @@ class Lattice:
     def add_terrain(self, terrain):
         z_t = terrain_height(terrain, self.dim)
         zp = z_t(self.points[:, :-1])
-        self.solid |= self.points[:, -1] < zp
+        self.z_t = z_t
+        self.terrain_solid = self.points[:, -1] < zp
+        self.solid |= self.terrain_solid
+
+    def follow_terrain(self):
+        """Move every plan column of the domain's footprint up or down by
+            s(x, y) = z_t(x, y) - dx/2 - z_top(x, y),   -dx/2 < s <= dx/2,
+        z_top the highest lattice point below the terrain z_t, so the top wall layer lies
+        dx/2 under the terrain and the water's first layer dx/2 over it, as on a flat floor.
+        Why: on the staircase lattice a 1:25 bed at dx = 1.5 m is steps 1.5 m high (a third
+        of the depth at the plant's coupling face), and the ground stands up to dx/2 off the
+        DEM. Moving whole columns keeps each column's spacing exactly dx (fluid, walls,
+        buildings: no gaps, no overlaps within a column; the plan spacing is unchanged);
+        the still water's top then lies within dx/2 of the level. Columns outside the
+        footprint (the domain's side walls) stay on the lattice. Terrain wall particles get
+        the DEM's normal (-grad z_t, 1)/|.| in place of the staircase's."""
+        if getattr(self, "z_t", None) is None:
+            return np.zeros(self.points.shape[0])
+        dx = self.dx
+        plan = self.points[:, :-1]
+        zt = np.asarray(self.z_t(plan), dtype=float)
+        az0 = self.axes[-1][0]
+        k = np.ceil((zt - az0) / dx - 1e-9) - 1.0          # index of the top point below z_t
+        z_top = az0 + k * dx
+        s = np.where(k >= 0, zt - 0.5 * dx - z_top, 0.0)
+        footprint = np.all((plan >= self.lo[:-1]) & (plan <= self.hi[:-1]), axis=1)
+        s = np.where(footprint, s, 0.0)
+        self.points[:, -1] += s
+        self.shift = s
+        # the DEM's normal for terrain walls (buildings and obstacles keep theirs)
+        own = self.terrain_solid & footprint & (self.face < 0)
+        self._dem_normal = np.zeros_like(self.points)
+        if own.any():
+            xy = plan[own]
+            grad = np.zeros((xy.shape[0], self.dim - 1))
+            for d in range(self.dim - 1):
+                e = np.zeros(self.dim - 1)
+                e[d] = 0.5 * dx
+                grad[:, d] = (np.asarray(self.z_t(xy + e)) - np.asarray(self.z_t(xy - e))) / dx
+            nrm = np.concatenate([-grad, np.ones((xy.shape[0], 1))], axis=1)
+            self._dem_normal[own] = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+        self._dem_own = own
+        return s
 
     def add_building(self, b, index=0):
         dim, dx = self.dim, self.dx
@@ -189,7 +231,11 @@ class Lattice:
         grads = np.gradient(phi)
         nrm = -np.stack([g.ravel() for g in grads], axis=1)
         mag = np.linalg.norm(nrm, axis=1, keepdims=True)
-        return np.where(mag > 0, nrm / np.maximum(mag, 1e-30), 0.0)
+        nrm = np.where(mag > 0, nrm / np.maximum(mag, 1e-30), 0.0)
+        own = getattr(self, "_dem_own", None)
+        if own is not None:
+            nrm[own] = self._dem_normal[own]
+        return nrm
 
 
 def terrain_height(terrain, dim):
@@ -215,10 +261,17 @@ def terrain_height(terrain, dim):
     raise ValueError(f"terrain={terrain!r}: give {{slope, shore_x}} or {{x, y, z}} arrays")
 
 
+TERRAIN_WALLS = ("following", "lattice")
+
+
 def site_lattice(dim, spacing, domain_min, domain_max, obstacles=(), buildings=(), terrain=None,
-                 open=("top",), h_factor=1.4):
+                 open=("top",), h_factor=1.4, terrain_walls="lattice"):
     """The wall lattice of a site: domain faces (less the ``open`` ones), obstacles, terrain
-    and buildings, with wall layers for a full kernel support at h = h_factor * spacing."""
+    and buildings, with wall layers for a full kernel support at h = h_factor * spacing.
+    ``terrain_walls``: "following" moves the lattice's columns onto the terrain
+    (``Lattice.follow_terrain``), "lattice" keeps the staircase."""
+    if terrain_walls not in TERRAIN_WALLS:
+        raise ValueError(f"terrain_walls={terrain_walls!r}: allowed {list(TERRAIN_WALLS)}")
     lat = Lattice(dim, spacing, domain_min, domain_max, layers=layers_for(h_factor))
     lat.add_domain_walls(tuple(open))
     for ob in obstacles:
@@ -227,6 +280,8 @@ def site_lattice(dim, spacing, domain_min, domain_max, obstacles=(), buildings=(
         lat.add_terrain(terrain)
     for k, b in enumerate(buildings):
         lat.add_building(b, k)
+    if terrain is not None and terrain_walls == "following":
+        lat.follow_terrain()
     return lat
 
 

@@ -54,11 +54,13 @@ def test_violent_impact_on_a_wall_keeps_every_particle_inside():
     assert np.all(np.isfinite(P.velocity[: P.n]))
 
 
-def test_thin_film_on_a_steep_slope_stays_on_the_slope():
+@pytest.mark.parametrize("terrain_walls", ["lattice", "following"])
+def test_thin_film_on_a_steep_slope_stays_on_the_slope(terrain_walls):
     dx = 0.01
     terrain = {"slope": 0.5, "shore_x": 0.5}      # z = 0.5 (0.5 - x)
     P = build_particles(2, dx, [0, -0.1], [0.7, 0.4], terrain=terrain,
-                        fluid=[{"min": [0.0, 0.0], "max": [0.25, 0.4]}])
+                        fluid=[{"min": [0.0, 0.0], "max": [0.25, 0.4]}],
+                        terrain_walls=terrain_walls)
     s = EISPH(P, EISPHParams(2, dx))
     while s.time < 0.2:
         s.step()

@@ -1,10 +1,13 @@
 """Wall particles from geometry: layers, faces, openings; no fluid particle crosses a wall."""
+import math
+
 import numpy as np
+import pytest
 
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
-from nearshore.walls import Lattice
+from nearshore.walls import Lattice, site_lattice, terrain_height
 
 
 def test_domain_walls_have_three_layers_and_top_is_open():
@@ -80,3 +83,60 @@ def test_column_collapse_into_a_building_with_a_door_floods_its_room_without_lea
               ((x[:, 0] > 0.62) & (x[:, 0] < 0.65) & (x[:, 1] < 0.15))
     assert not in_wall.any()
     assert x[:, 1].min() > 0.0 and x[:, 0].min() > 0.0 and x[:, 0].max() < 0.8
+
+
+def _terrain_columns(lat, wall):
+    """{plan x: sorted z of the terrain's wall particles} of a 2D lattice."""
+    cols = {}
+    for (x, z) in lat.points[wall & lat.terrain_solid]:
+        cols.setdefault(round(x, 9), []).append(z)
+    return {x: np.sort(z) for x, z in cols.items()}
+
+
+def test_terrain_following_walls_put_the_top_layer_half_a_spacing_under_the_bed():
+    """On a 1:5 slope the staircase's top wall layer stands 0 .. dx below the bed; the
+    following walls' top layer lies exactly dx/2 under z_t(x) in every column of the domain,
+    the layers below it dx apart, and the water's first lattice point dx/2 over the bed."""
+    dx = 0.05
+    terrain = {"slope": 0.2, "shore_x": 0.513}
+    z_t = terrain_height(terrain, 2)
+    lat = site_lattice(2, dx, [-1, -0.5], [2, 0.5], terrain=terrain, terrain_walls="following")
+    wall = lat.wall_mask()
+    inside_cols = {x: z for x, z in _terrain_columns(lat, wall).items() if -1 <= x <= 2}
+    assert len(inside_cols) == 60
+    for x, z in inside_cols.items():
+        zt = float(z_t(np.array([[x]]))[0])
+        if zt < -0.5:            # under the floor: the floor's own walls
+            continue
+        assert abs(z[-1] - (zt - 0.5 * dx)) < 1e-12
+        assert np.allclose(np.diff(z), dx, atol=1e-12)
+    free = lat.inside & ~lat.solid
+    x, z = lat.points[free].T
+    first = np.array([z[x == xc].min() for xc in np.unique(x)])
+    zt = z_t(np.unique(x)[:, None])
+    above = zt > -0.5
+    assert np.allclose(first[above] - zt[above], 0.5 * dx, atol=1e-12)
+    stair = site_lattice(2, dx, [-1, -0.5], [2, 0.5], terrain=terrain, terrain_walls="lattice")
+    gap = [z[-1] for x, z in _terrain_columns(stair, stair.wall_mask()).items() if -1 <= x <= 2]
+    assert np.ptp(np.array(gap) - (0.2 * (0.513 - np.array(
+        [x for x in _terrain_columns(stair, stair.wall_mask()) if -1 <= x <= 2])))) > 0.8 * dx
+
+
+def test_terrain_following_walls_carry_the_dem_normal():
+    """The normal of a terrain wall particle is (-dz_t/dx, 1)/|.| of the slope, not the
+    staircase's; building walls keep their own."""
+    dx = 0.05
+    lat = site_lattice(2, dx, [-1, -0.5], [2, 0.5], terrain={"slope": 0.2, "shore_x": 0.513},
+                       buildings=[{"name": "B", "min": [-0.9, 0.2], "max": [-0.5, 0.45],
+                                   "wall": 0.1}], terrain_walls="following")
+    wall = lat.wall_mask()
+    n = lat.normals()
+    ter = wall & lat.terrain_solid & (lat.face < 0) & lat.inside
+    expect = np.array([0.2, 1.0]) / math.hypot(0.2, 1.0)
+    assert np.allclose(n[ter], expect, atol=1e-9)
+    assert np.all(np.abs(n[wall & (lat.face >= 0)] - expect).max(axis=1) > 1e-3)
+
+
+def test_terrain_walls_choice_is_checked():
+    with pytest.raises(ValueError, match="terrain_walls"):
+        site_lattice(2, 0.05, [-1, -0.5], [2, 0.5], terrain={"slope": 0.2}, terrain_walls="smooth")
