@@ -181,6 +181,7 @@ class Nearshore:
     sps_cs: float = 0.12
     walls: str = "up_front"
     terrain_walls: str = "lattice"
+    wall_function: bool = True
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
@@ -631,6 +632,9 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
     # "following": the terrain's wall particles (and the water's first layer) lie on the
     # DEM, not on the lattice's staircase (nearshore.walls.Lattice.follow_terrain)
     terrain_walls = t.choice("terrain_walls", ("lattice", "following"), default="lattice")
+    # the log-law bed stress on the first fluid layer (EISPHParams.wall_function); off where
+    # the references are frictionless (shallow water with manning_n = 0, the run-up law)
+    wall_function = t.boolean("wall_function", True)
     d = t.table("decomposition")
     decomp = Decomposition()
     if d is not None:
@@ -673,7 +677,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
-                     sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
+                     sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
 
 

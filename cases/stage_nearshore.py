@@ -45,7 +45,8 @@ def particle_setup(scene: Scene):
         **_geometry(near), fluid=[{"min": list(lo), "max": list(hi)} for lo, hi in near.fluid],
         still_water_level=level)
     kw = dict(dim=near.dimension, spacing=near.spacing, nu=near.nu, alpha=near.alpha,
-              kernel=near.kernel, sps=near.sps, sps_cs=near.sps_cs, shifting=near.shifting)
+              kernel=near.kernel, sps=near.sps, sps_cs=near.sps_cs, shifting=near.shifting,
+              wall_function=near.wall_function)
     if near.cfl:
         kw["cfl"] = near.cfl
     if near.dt:

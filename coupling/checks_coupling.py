@@ -323,10 +323,13 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
       ``runup_offshore``       the offshore-only run-up of the thin film (deeper than
                                RUNUP_WET d = 0.5 mm, the Synolakis check's definition);
       ``runup_law``            Synolakis (1987) R = 2.831 sqrt(cot beta) (H/d)^(5/4) d, the
-                               run-up of the h -> 0 shoreline (``runup_error_vs_law``).
-    The two thin-film references are out of an SPH model's reach at any spacing that runs
-    in minutes: the offshore curve ``runup_offshore_vs_depth`` R(delta) shows how much of
-    the run-up is a film thinner than a particle (R(1 cm) = 0.50 R(0.5 mm))."""
+                               run-up of the h -> 0 shoreline. Its SPH counterpart is the
+                               shoreline of the particles, the landward-most fluid particle
+                               on the bed (``runup_sph_tip``, ``runup_tip_error_vs_law``);
+                               the binned depth >= dx stops where the film is one particle
+                               deep (``runup_error_vs_law``, reported).
+    The offshore curve ``runup_offshore_vs_depth`` R(delta) shows how much of the run-up is a
+    film thinner than a particle (R(1 cm) = 0.50 R(0.5 mm))."""
     from cases.bundled import resolve
     from cases.scene import load_scene
     from cases.stage_nearshore import particle_setup
@@ -392,6 +395,7 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
                    "runup_error_vs_offshore": abs(r - runup_like) / runup_like,
                    "runup_error_vs_offshore_film": abs(r - runup_off) / runup_off,
                    "runup_error_vs_law": abs(r - law) / law,
+                   "runup_tip_error_vs_law": abs(tracker.runup - law) / law,
                    "runup_tip_error_vs_offshore": abs(tracker.runup - runup_like) / runup_like,
                    "start_time": start, "steps": res.steps, "particles_max": res.particles_max,
                    "wall_offshore_s": wall_off, "wall_s": time.perf_counter() - tic})
@@ -481,12 +485,12 @@ def validate_coupled_beach_runup(reflection="characteristic"):
 
 
 def validate_coupled_beach_runup_law(reflection="characteristic"):
-    """SPH run-up within 10% of Synolakis' law. Not reached at dx = 0.01 m (about -50%):
-    the law is the run-up of the h -> 0 shoreline, and the last half of it is a film
-    thinner than one particle (offshore: R(1 cm) = 0.50 R(0.5 mm)); the offshore curve
-    R(delta) puts 10% at delta ~ 1 mm, i.e. dx ~ 1 mm, 100x the particles of the scene."""
+    """SPH run-up within 10% of Synolakis' law, shoreline to shoreline: the law is the reach
+    of the h -> 0 shoreline, the SPH's is its landward-most fluid particle on the bed
+    (``RunupTracker``). Measured on the bundled scene (dx = 0.005, terrain-following bed, no
+    bed stress): -4.5 %; the binned depth >= dx (-28 %) stops a particle-deep film short."""
     r = _beach(reflection)
-    return _row("coupled_beach_runup_law", r["runup_error_vs_law"], 0.10, r["wall_s"], **r)
+    return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)
 
 
 VALIDATORS = (validate_steady_inflow, validate_withdrawal, validate_reflection, validate_restart,
