@@ -56,7 +56,7 @@ CHECKS = {
     "coupled_beach_runup": ("coupling.checks_coupling", "validate_coupled_beach_runup", {},
                             "offshore-only run-up, both at >= one particle spacing deep"),
     "coupled_beach_runup_law": ("coupling.checks_coupling", "validate_coupled_beach_runup_law",
-                                {}, "Synolakis (1987) run-up law (h -> 0 shoreline)"),
+                                {}, "Synolakis (1987) run-up law: SPH shoreline vs the h -> 0 shoreline"),
 }
 
 
