@@ -99,12 +99,13 @@ def cmd_study(args) -> int:
 
 
 def _number(text: str):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
+    """A --set value as TOML reads it (0.3, 2, true, [1, 2], "a b"); a bare word that is not
+    TOML (nonlinear, following) stays a string."""
+    import tomllib
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
 
 
 def cmd_validate(args) -> int:

@@ -105,3 +105,16 @@ def test_study_without_reference_tabulates_gauge_maxima_against_the_finest_run(t
     assert float(rows[1]["change_vs_finest"]) == 0.0 and float(rows[0]["change_vs_finest"]) > 0
     assert float(rows[1]["work"]) > float(rows[0]["work"])
     assert (tmp_path / "st" / "study.png").stat().st_size > 1000
+
+
+def test_set_reads_values_as_toml_booleans_numbers_lists_and_bare_words():
+    """--set KEY=VALUE takes VALUE as TOML (true, 0.3, [..]); a bare word stays a string, so
+    offshore.scheme=nonlinear and offshore.dispersion=true both reach the scene's checks."""
+    proc = sojo("plan", "okada_coast", "--set", "offshore.scheme=nonlinear", "--set",
+                "offshore.dispersion=true", "--set", "offshore.coriolis=false", "--set",
+                "scene.outputs=[\"gauges\"]", "--set", "offshore.latitude=10")
+    assert proc.returncode == 0, proc.stderr
+    assert "[on ] dispersion    dispersion = true" in proc.stdout
+    assert "[off] coriolis      coriolis = false" in proc.stdout
+    bad = sojo("plan", "okada_coast", "--set", "offshore.dispersion=true")
+    assert bad.returncode != 0 and "'fv2' has no dispersive form" in bad.stderr
