@@ -39,8 +39,14 @@ removed: the quadratic form M^2 + N^2 + a M N is kept exactly), period 2 pi / w 
 couples every face to its neighbours through the averages, a solve per step.  f = 0 skips every
 Coriolis branch: the arithmetic is then the same as without it, bit for bit.
 
-Boundaries: wall (M = 0 on the face), open (Sommerfeld radiation M = +-sqrt(g D) eta of the edge
-cell), series (M = h_b u_b prescribed).
+Boundaries: wall (M = 0 on the face), open (radiation of a plane wave leaving at the angle theta
+to the normal: M = +-sqrt(g D) eta cos(theta) of the edge cell, cos(theta) = |q_n| / |q| from the
+fluxes next to the face, the inner face's normal flux and the edge cell's mean tangential flux; 1
+at rest), series (M = h_b u_b prescribed).  Why the angle: the normal-incidence Sommerfeld form
+M = +-sqrt(g D) eta drains a wave that runs *along* an open side (a source spanning the domain's
+width, as the plant's): a hump running between two open sides of a 4 m channel kept 3.5 % of its
+crest; with cos(theta) 85 % (linear) and 81 % (nonlinear) -- not all, because the little the side
+lets out at rest turns the flux next to it outward; fv2's zero-gradient ghosts keep 100 %.
 """
 
 from __future__ import annotations
@@ -53,9 +59,17 @@ from numba import njit, prange
 WALL, OPEN, SERIES = 0, 1, 2
 
 
+@njit(inline="always", cache=True)
+def _cos_incidence(qn, qt):
+    """cos(theta) = |q_n| / |q| of the flux next to an open face (1 where the water is at rest)."""
+    q2 = qn * qn + qt * qt
+    return abs(qn) / math.sqrt(q2) if q2 > 0.0 else 1.0
+
+
 @njit(cache=True)
 def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
-    """Set the boundary-face fluxes (depth: the depth a radiating wave travels in, per cell)."""
+    """Set the boundary-face fluxes (depth: the depth a radiating wave travels in, per cell);
+    an open face reads the fluxes next to it for the wave's angle of incidence."""
     ny, nx = eta.shape
     for side in range(4):
         kind = kinds[side]
@@ -65,7 +79,8 @@ def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
                 d = depth[k, 0]
                 val = 0.0
                 if kind == OPEN:
-                    val = -math.sqrt(g * max(d, 0.0)) * eta[k, 0]
+                    c = _cos_incidence(M[k, 1] if nx > 1 else 0.0, 0.5 * (N[k, 0] + N[k + 1, 0]))
+                    val = -math.sqrt(g * max(d, 0.0)) * eta[k, 0] * c
                 elif kind == SERIES:
                     val = max(bh[0, k], 0.0) * bu[0, k]
                 M[k, 0] = val
@@ -73,7 +88,9 @@ def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
                 d = depth[k, nx - 1]
                 val = 0.0
                 if kind == OPEN:
-                    val = math.sqrt(g * max(d, 0.0)) * eta[k, nx - 1]
+                    c = _cos_incidence(M[k, nx - 1] if nx > 1 else 0.0,
+                                       0.5 * (N[k, nx - 1] + N[k + 1, nx - 1]))
+                    val = math.sqrt(g * max(d, 0.0)) * eta[k, nx - 1] * c
                 elif kind == SERIES:
                     val = max(bh[1, k], 0.0) * bu[1, k]
                 M[k, nx] = val
@@ -81,7 +98,8 @@ def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
                 d = depth[0, k]
                 val = 0.0
                 if kind == OPEN:
-                    val = -math.sqrt(g * max(d, 0.0)) * eta[0, k]
+                    c = _cos_incidence(N[1, k] if ny > 1 else 0.0, 0.5 * (M[0, k] + M[0, k + 1]))
+                    val = -math.sqrt(g * max(d, 0.0)) * eta[0, k] * c
                 elif kind == SERIES:
                     val = max(bh[2, k], 0.0) * bv[2, k]
                 N[0, k] = val
@@ -89,7 +107,9 @@ def boundary_fluxes(M, N, eta, depth, g, kinds, bh, bu, bv):
                 d = depth[ny - 1, k]
                 val = 0.0
                 if kind == OPEN:
-                    val = math.sqrt(g * max(d, 0.0)) * eta[ny - 1, k]
+                    c = _cos_incidence(N[ny - 1, k] if ny > 1 else 0.0,
+                                       0.5 * (M[ny - 1, k] + M[ny - 1, k + 1]))
+                    val = math.sqrt(g * max(d, 0.0)) * eta[ny - 1, k] * c
                 elif kind == SERIES:
                     val = max(bh[3, k], 0.0) * bv[3, k]
                 N[ny, k] = val

@@ -129,3 +129,26 @@ def test_full_resolution_lake_at_rest_every_scheme():
 
     row = checks.lake_at_rest()
     assert row["passed"], row
+
+
+@pytest.mark.parametrize("scheme", ["linear", "nonlinear"])
+def test_open_sides_let_a_wave_run_along_them(scheme):
+    """A long hump uniform in y runs along x between two open sides of a 4 m channel. A plane
+    wave at 90 degrees to a side's normal carries no flux through it: the leapfrog radiates
+    sqrt(gD) eta cos(theta) with the angle from the fluxes next to the face, and the crest
+    keeps 85 % (linear) / 81 % (nonlinear) of its height between walls after 6 s (19 m);
+    the normal-incidence form sqrt(gD) eta kept 3.5 %. Across an open end it still leaves
+    (test_open_boundaries_balance_volume_with_outflow)."""
+    def crest(sides):
+        grid = make_grid((0.0, 40.0, 0.0, 4.0), 0.2, {"profile": "flat", "depth": 1.0})
+        x = grid.x_of_node
+        grid.add_field("surface_water__depth", 1.0 + 0.01 * np.exp(-((x - 10.0) / 2.0) ** 2),
+                       at="node")
+        sw = ShallowWater(grid, scheme=scheme, boundaries={"west": "wall", "east": "wall",
+                                                           **sides})
+        sw.run_for(6.0)
+        return grid.at_node["water_surface__elevation"].max()
+    walled = crest({"south": "wall", "north": "wall"})
+    opened = crest({"south": "open", "north": "open"})
+    assert walled > 0.004                     # half the hump goes each way
+    assert opened > 0.75 * walled
