@@ -78,7 +78,8 @@ def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach
     run-up within 10% of the offshore-only run-up, both counted where the water (volume over
     width) was at least one spacing deep (measured +7.3 %), and the SPH shoreline (the
     landward-most particle on the bed) within 10% of Synolakis' (1987) law (measured
-    -4.5 %)."""
+    -4.5 %; one particle's reach scatters with the spacing: -13 % at 0.01 m, -12.8 % at
+    0.0025 m, README)."""
     r = beach
     assert r["runup_error_vs_offshore"] <= 0.10, r
     assert r["runup_tip_error_vs_law"] <= 0.10, r
@@ -88,7 +89,8 @@ def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the characteristic face lets in 3.4 % more than crossed "
-                   "the line at dx = 0.005 (+8.0 % at 0.01): the SPH water next to the face runs "
+                   "the line at dx = 0.005 (+8.0 % at 0.01, +2.4 % at 0.0025): the SPH water next "
+                   "to the face runs "
                    "faster shoreward than the shallow-water series (the lattice staircase with "
                    "bed stress: -1.8 %, but its shoreline stops 36 % short of the law)")
 def test_coupled_beach_volume_entered_matches_the_volume_through_the_line(beach):
