@@ -345,9 +345,10 @@ def offshore_terms(scene: Scene) -> dict:
     nl_frac = {"linear": 0.0, "fv2": 1.0}.get(off.scheme, leap_nl)
     fr_frac = (float((d < h_f).mean()) if regions else 1.0) if off.manning_n > 0 else 0.0
     # dispersion: the long-wave phase-speed error at the source's length scale
-    kh = 2 * math.pi * depth / width if math.isfinite(width) and width > 0 else 0.0
-    disp_err = 1 - math.sqrt(math.tanh(kh) / kh) if kh > 0 else 0.0
-    disp_matters = disp_err >= fx.EPS_DISPERSION
+    from offshore.dispersion import dispersion_matters
+    measurable = math.isfinite(width) and width > 0 and depth > 0
+    kh = 2 * math.pi * depth / width if measurable else 0.0
+    disp_matters, disp_err = dispersion_matters(depth, width) if measurable else (False, 0.0)
     disp_on = ((disp_matters and off.scheme != "fv2") if off.dispersion == "auto"
                else bool(off.dispersion))
     ny, nx = off.shape

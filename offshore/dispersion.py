@@ -55,6 +55,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit, prange
 
+from .effects import EPS_DISPERSION
+
 __all__ = ["DispersionOperator", "dispersion_matters", "scheme_frequency", "peregrine_frequency",
            "airy_frequency", "SOLVERS", "benchmark"]
 
@@ -90,15 +92,16 @@ def scheme_frequency(kx, ky, d, dx, dy, dt, g=9.81, dispersive=True):
         return np.where(arg <= 1.0, 2.0 / dt * np.arcsin(np.minimum(arg, 1.0)), np.nan)
 
 
-def dispersion_matters(depth, wavelength, tol=0.02):
+def dispersion_matters(depth, wavelength, tol=EPS_DISPERSION):
     """Whether the phase speed of a wave of this length at this depth departs from the long-wave
-    sqrt(g d) by more than tol: phase_error = 1 - sqrt(tanh(k d)/(k d)), k = 2 pi/wavelength
-    (Airy's c/c0).  Returns (phase_error > tol, phase_error)."""
+    sqrt(g d) by tol or more: phase_error = 1 - sqrt(tanh(k d)/(k d)), k = 2 pi/wavelength
+    (Airy's c/c0; the planner's criterion, ``offshore.effects``).  Returns
+    (phase_error >= tol, phase_error)."""
     if not (depth > 0.0 and wavelength > 0.0):
         raise ValueError(f"depth = {depth!r}, wavelength = {wavelength!r}: both must be > 0")
     kd = 2.0 * math.pi * depth / wavelength
     err = 1.0 - math.sqrt(math.tanh(kd) / kd)
-    return err > tol, err
+    return err >= tol, err
 
 
 # ------------------------------------------------------------------ kernels
