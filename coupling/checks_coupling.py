@@ -191,6 +191,46 @@ def reflection_check(spacing=0.005, reflection="characteristic", L=0.5, h0=0.05,
             "wall_s": time.perf_counter() - tic, "steps": res.steps}
 
 
+def still_sea_check(spacing=0.01, duration=2.0, slope=0.050378, length=2.2, settle=0.5,
+                    face=None):
+    """A still sea against a characteristic face on a sloping beach (the coupled_beach
+    geometry: 1:19.85, 0.1 m deep at the face, terrain-following bed): the series says h =
+    the face's still depth, u = 0, and the face should carry nothing. Returns the time-mean
+    and rms of u_b after ``settle`` s (the lattice's initial surface, a sawtooth of +-dx/2
+    where the column's particle count steps, relaxes in ~0.3 s) and the particles made
+    minus removed. Before the strip's depth was carried to the face (see the module): mean
+    u_b -9.2e-3 m/s, two rows drawn in over 1.5 s at dx = 0.01 m."""
+    from nearshore.eisph import EISPH
+    from nearshore.setup import build_particles
+    from nearshore.walls import terrain_height
+
+    dx = spacing
+    terr = {"slope": slope, "shore_x": 0.0}
+    face = 0.1 / slope if face is None else float(face)
+    lo, hi = [face - length, -0.13], [face, 0.06]
+    P = build_particles(2, dx, lo, hi, terrain=terr, open=("top", "east"), still_water_level=0.0,
+                        terrain_walls="following")
+    bed = terrain_height(terr, 2)
+    h_face = -float(bed(np.array([[face - 0.5 * dx]]))[0])
+    buf = InflowBuffer(P, face, 1.0, dx, lambda t, y: (h_face, 0.0, 0.0), bed=bed, z_min=lo[1],
+                       rows_follow_bed=True)
+    s = EISPH(P, _params(dx, wall_function=False))     # the scene's frictionless bed
+    ub = []
+    steps = 0
+    tic = time.perf_counter()
+    while s.time < duration:
+        s.step()
+        buf(s.time, P, s)
+        steps += 1
+        if s.time > settle:
+            ub.append(float(buf.ub[0]))
+    ub = np.asarray(ub)
+    return {"mean_ub": float(ub.mean()), "rms_ub": float(np.sqrt(np.mean(ub * ub))),
+            "c": math.sqrt(G * h_face), "h_face": h_face,
+            "particles_net": buf.created - buf.removed, "steps": steps,
+            "wall_s": time.perf_counter() - tic}
+
+
 def restart_check(spacing=0.01, steps=120, reflection="characteristic"):
     """Subcritical inflow into a closed channel, run straight and split by a restart;
     returns the largest differences (0 when bit-identical) and the buffers' states."""
@@ -488,7 +528,7 @@ def validate_coupled_beach_runup_law(reflection="characteristic"):
     """SPH run-up within 10% of Synolakis' law, shoreline to shoreline: the law is the reach
     of the h -> 0 shoreline, the SPH's is its landward-most fluid particle on the bed
     (``RunupTracker``). Measured on the bundled scene (dx = 0.005, terrain-following bed, no
-    bed stress): -4.5 %; the binned depth >= dx (-28 %) stops a particle-deep film short."""
+    bed stress): +5.0 %; the binned depth >= dx (-28 %) stops a particle-deep film short."""
     r = _beach(reflection)
     return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)
 

@@ -79,15 +79,22 @@ solution of shallow water at the face:
     u_b = (R+ + R-)/2,   sqrt(g h_b) = (R+ - R-)/4,
 (where the series' flow is supercritical shoreward, u_off < -sqrt(g h_off), both
 invariants come from the sea and the series' state is imposed as it is), with h_near,
-u_near the depth (top fluid particle + dx/2 over the bed) and the mean normal velocity of
-the fluid in the strip [x_in - 3 dx, x_in) next to the buffer, relaxed in time over
-tau = layers dx / sqrt(g h) (a buffer's transit time of a long wave) against particle
+u_near the fluid's state next to the buffer, carried to the face:
+    h_strip = sum_i V_i B((x_i - x_c)/dx) / dx,  q = sum_i V_i B(...) u_i / dx  (per column),
+    h_near = h_strip + z_b(x_c) - z_b(x_face - dx/2),   u_near = q / h_near,
+V_i = m_i/rho0, B the quadratic B-spline (sum_k B(s - k) = 1: a lattice's volume exactly,
+and no jump as particles cross the window), x_c = x_in - 3 dx/2 (the window is the strip
+[x_in - 3 dx, x_in)); the surface level and the discharge are carried to the face, not the
+depth: on a sloping bed R+ changes by -g dz_b/dx along its characteristic, and a depth read
+(layers + 1) dx inland makes R+ too small, a shoreward u_b at rest (1:20, dx = 0.01 m: 2.5 mm,
+0.012 m/s; coupled_beach entered +5.9 % without the carry, -1.0 % with it). Both relaxed in
+time over tau = layers dx / sqrt(g h) (a buffer's transit time of a long wave) against particle
 noise. Where the nearshore side agrees with the series (no reflection) this is the
 series' own state; a wave coming back from the nearshore side passes out through the
 face instead of being reflected. Its effect (``checks_coupling.reflection_check``, test
 ``test_characteristic_face_lets_a_reflected_wave_out``): a closed channel starting 0.02 m
-above the sea's 0.1 m holds -17% of that excess after 1.1 x 2L/c with this face (linear
-theory: 0), and all of it (100%) with ``reflection="none"``, which imposes (h_off, u_off)
+above the sea's 0.1 m holds -5 % of that excess after 1.1 x 2L/c with this face (linear
+theory: 0; -7.5 % before the volume depth, dx = 0.01 m), and all of it (100%) with ``reflection="none"``, which imposes (h_off, u_off)
 as they are (a reflecting face).
 """
 from __future__ import annotations
@@ -192,29 +199,42 @@ def _impose(pos, vel, kind, n, dim, y0, dx, ncol, zb, hb, ub, vb, dzdx, prof):
         vel[i, dim - 1] = ub[j] * dzdx[j] * (1.0 - zeta)
 
 
+@njit(cache=True, inline="always")
+def _bspline2(s):
+    """Quadratic B-spline on unit knots, support |s| < 3/2: sum_k B(s - k) = 1 for any s."""
+    a = abs(s)
+    if a < 0.5:
+        return 0.75 - a * a
+    if a < 1.5:
+        return 0.5 * (1.5 - a) ** 2
+    return 0.0
+
+
 @njit(cache=True)
-def _measure(pos, vel, kind, n, dim, y0, dx, ncol, x_lo, x_hi, top, usum, cnt):
-    """Top of the fluid (+ dx/2) and sum of u over the strip [x_lo, x_hi), per column."""
+def _measure(pos, vel, kind, mass, n, dim, y0, dx, ncol, x_c, rho0, depth, usum):
+    """The fluid's depth and depth-summed u next to the buffer, per column:
+        h = sum_i V_i B((x_i - x_c)/dx) / (dx b),   U = sum_i V_i B(...) u_i / (dx b),
+    V_i = m_i / rho0 (its volume; an area in 2D), B the quadratic B-spline (support
+    [x_c - 3dx/2, x_c + 3dx/2]), b the column's width (dx in 3D; 1 in 2D, per unit width)."""
     for j in range(ncol):
-        top[j] = -1e300
+        depth[j] = 0.0
         usum[j] = 0.0
-        cnt[j] = 0.0
     for i in range(n):
         if kind[i] != 0:
             continue
-        x = pos[i, 0]
-        if x < x_lo or x >= x_hi:
+        w = _bspline2((pos[i, 0] - x_c) / dx)
+        if w == 0.0:
             continue
         j = 0
+        b = 1.0
         if dim == 3:
             j = int(math.floor((pos[i, 1] - y0) / dx))
             if j < 0 or j >= ncol:
                 continue
-        z = pos[i, dim - 1] + 0.5 * dx
-        if z > top[j]:
-            top[j] = z
-        usum[j] += vel[i, 0]
-        cnt[j] += 1.0
+            b = dx
+        v = mass[i] / rho0 * w / (dx * b)
+        depth[j] += v
+        usum[j] += v * vel[i, 0]
 
 
 class InflowBuffer:
@@ -301,9 +321,8 @@ class InflowBuffer:
         self.steps = 0
         # work arrays
         self._remove = np.zeros(max(particles.capacity, 1), dtype=np.bool_)
-        self._top = np.zeros(ncol)
+        self._depth = np.zeros(ncol)
         self._usum = np.zeros(ncol)
-        self._cnt = np.zeros(ncol)
         # the still water already in the strip is buffer from the start
         self._classify(particles)
         self._boundary_state(self.t_prev, particles, dt=None)
@@ -344,21 +363,21 @@ class InflowBuffer:
         h, u, v = (np.asarray(a, dtype=float) * np.ones(self.ncol) for a in self.series_fn(t, self.y))
         h = np.maximum(h, 0.0)
         if self.reflection == "characteristic":
-            _measure(P.position, P.velocity, P.kind, P.n_owned, P.dim, self.y0, self.dx,
-                     self.ncol, self.x_in - 3 * self.dx, self.x_in, self._top, self._usum,
-                     self._cnt)
+            _measure(P.position, P.velocity, P.kind, P.mass, P.n_owned, P.dim, self.y0,
+                     self.dx, self.ncol, self.x_in - 1.5 * self.dx, self.rho0, self._depth,
+                     self._usum)
             if self.comm is not None:
                 self._gather_measure()
-            wet = self._cnt > 0
-            # depth from the top fluid particle (+ dx/2) over the bed at the strip's middle; a
-            # particle count over the strip flickers by a whole row as rows cross its edges
-            # depth from the top fluid particle (+ dx/2) over the bed at the strip's middle; a
-            # particle count over the strip flickers by a whole row as rows cross its edges.
-            # Carrying it to the face instead (eta_s - z_b(x_face), 2.75 mm deeper on the 1:20
-            # slope at dx = 0.01 m, with the strip's discharge kept) was measured and rejected:
-            # coupled_beach entered -10.9% (this: +0.005%): the interior wave lagged the series
-            hn = np.where(wet, np.maximum(self._top - self._bed(self.x_in - 1.5 * self.dx), 0.0), 0.0)
-            un = np.where(wet, self._usum / np.maximum(self._cnt, 1.0), 0.0)
+            wet = self._depth > 0
+            # carried to the face: the surface level and the discharge are continuous over
+            # the (layers + 1) dx between the strip's middle and the face's row (long waves),
+            # the depth is not: on a bed sloping by dz_b/dx, R+ = u + 2 sqrt(g h) changes
+            # along its characteristic by -g dz_b/dx per unit time, and at rest R+ measured at
+            # the strip is 2 sqrt(g) (sqrt(h_strip) - sqrt(h_face)) under the face's (1:20,
+            # dx = 0.01 m: 2.5 mm shallower, 0.025 in R+, a shoreward u_b of 0.012 m/s at rest)
+            db = self._bed(self.x_in - 1.5 * self.dx) - self.zb
+            hn = np.where(wet, np.maximum(self._depth + db, 0.0), 0.0)
+            un = np.where(wet & (hn > 0), self._usum / np.maximum(hn, 1e-300), 0.0)
             first = np.isnan(self.h_near)
             c = np.sqrt(self.g * np.maximum(np.maximum(h, hn), self.dx))
             tau = self.layers * self.dx / c
@@ -383,19 +402,19 @@ class InflowBuffer:
         self.vb = v
 
     def _gather_measure(self):
-        """The strip's (top, sum u, count) per column over all ranks: one ``Allgather``,
-        combined in rank order, so every rank gets the same numbers."""
+        """The strip's (depth, depth-summed u) per column over all ranks: one ``Allgather``,
+        summed in rank order, so every rank gets the same numbers."""
         c = self.comm
-        mine = np.ascontiguousarray(np.concatenate([self._top, self._usum, self._cnt]))
+        mine = np.ascontiguousarray(np.concatenate([self._depth, self._usum]))
         got = np.empty(c.size * mine.size)
         c.Allgather(mine, got)
-        got = got.reshape(c.size, 3, self.ncol)
-        self._top[:] = got[:, 0].max(axis=0)
-        usum = got[0, 1].copy()
+        got = got.reshape(c.size, 2, self.ncol)
+        depth, usum = got[0, 0].copy(), got[0, 1].copy()
         for r in range(1, c.size):
+            depth += got[r, 0]
             usum += got[r, 1]
+        self._depth[:] = depth
         self._usum[:] = usum
-        self._cnt[:] = got[:, 2].sum(axis=0)
 
     def _impose(self, P):
         _impose(P.position, P.velocity, P.kind, P.n_owned, P.dim, self.y0, self.dx, self.ncol,

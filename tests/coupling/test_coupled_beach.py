@@ -74,12 +74,12 @@ def beach():
 
 @pytest.mark.slow
 def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach):
-    """The bundled scene end to end (about four minutes on one core, dx = 0.005 m): the SPH
+    """The bundled scene end to end (about two minutes on two threads, dx = 0.005 m): the SPH
     run-up within 10% of the offshore-only run-up, both counted where the water (volume over
-    width) was at least one spacing deep (measured +7.3 %), and the SPH shoreline (the
-    landward-most particle on the bed) within 10% of Synolakis' (1987) law (measured
-    -4.5 %; one particle's reach scatters with the spacing: -13 % at 0.01 m, -12.8 % at
-    0.0025 m, README)."""
+    width) was at least one spacing deep (measured +7.3 %; +7.3 % at 0.01 m, +3.7 % at
+    0.0025 m), and the SPH shoreline (the landward-most particle on the bed) within 10% of
+    Synolakis' (1987) law (measured +5.0 %; one particle's reach moves with the spacing:
+    -16.8 % at 0.01 m, +9.3 % at 0.0025 m, README)."""
     r = beach
     assert r["runup_error_vs_offshore"] <= 0.10, r
     assert r["runup_tip_error_vs_law"] <= 0.10, r
@@ -88,10 +88,18 @@ def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the characteristic face lets in 3.4 % more than crossed "
-                   "the line at dx = 0.005 (+8.0 % at 0.01, +2.4 % at 0.0025): the SPH water next "
-                   "to the face runs "
-                   "faster shoreward than the shallow-water series (the lattice staircase with "
-                   "bed stress: -1.8 %, but its shoreline stops 36 % short of the law)")
 def test_coupled_beach_volume_entered_matches_the_volume_through_the_line(beach):
+    """End to end on the bundled scene (dx = 0.005 m): the volume that crossed the line
+    shoreward in the offshore model = the volume the SPH model let in, within 2 % (measured
+    -0.37 %; +3.4 % before the strip's depth was carried to the face, coupling/inflow.py)."""
     assert abs(beach["entered_error"]) <= 0.02, beach
+    assert beach["particles_lost"] == 0
+
+
+def test_coupled_beach_books_balance_at_a_coarse_spacing():
+    """The same hand-over at dx = 0.01 m (20 s on 2 threads): the volume entered within 2 %
+    of the volume through the line (measured -1.0 %; +8.0 % with the depth read at the
+    strip, +5.9 % with the strip's volume depth uncarried)."""
+    r = cc.coupled_beach_check(spacing=0.01)
+    assert abs(r["entered_error"]) <= 0.02, r
+    assert r["particles_lost"] == 0

@@ -35,6 +35,18 @@ def test_characteristic_face_lets_a_reflected_wave_out():
     assert b["excess_left"] > 0.95, b
 
 
+def test_a_still_sea_on_a_sloping_beach_draws_nothing_through_the_face():
+    # the series is at rest (h = the face's still depth, u = 0) on coupled_beach's 1:19.85
+    # slope: the face must neither draw in nor drain. A drift of 5e-3 sqrt(g h) carries 0.8 %
+    # of coupled_beach's shoreward volume per second. Measured over 7 face positions: mean
+    # u_b -1.3e-3 .. -3.9e-3 sqrt(g h); with the depth read at the strip, not carried to the
+    # face (the bed 2.5 mm higher there): -6.7e-3 .. -9.2e-3, one or two rows drawn in
+    r = cc.still_sea_check(spacing=0.01, duration=2.0)
+    assert abs(r["mean_ub"]) < 5e-3 * r["c"], r
+    assert r["rms_ub"] < 1e-2 * r["c"], r
+    assert abs(r["particles_net"]) <= 10, r           # at most one row of 10 either way
+
+
 def test_restart_split_run_equals_unbroken_run_bitwise():
     r = cc.restart_check(spacing=0.01, steps=60)
     assert r["created"] > 0                     # the split falls while rows are being made
