@@ -49,6 +49,8 @@ CHECKS = {
                    "a leading depression empties the buffer, nothing made or left"),
     "inflow_reflection": ("coupling.checks_coupling", "validate_reflection", {},
                           "the reflected wave leaves through the characteristic face"),
+    "inflow_still_sea": ("coupling.checks_coupling", "validate_still_sea", {},
+                         "a still sea on a 1:19.85 slope: the face carries nothing"),
     "inflow_restart": ("coupling.checks_coupling", "validate_restart", {},
                        "a run split by a restart equals the unbroken run, bit for bit"),
     "coupled_beach_balance": ("coupling.checks_coupling", "validate_coupled_beach_balance", {},

@@ -491,6 +491,12 @@ def validate_reflection(spacing=0.0025):
     return row
 
 
+def validate_still_sea(spacing=0.005):
+    """A still sea against the face on coupled_beach's slope: |mean u_b| / sqrt(g h) < 5e-3."""
+    r = still_sea_check(spacing=spacing)
+    return _row("coupling_still_sea", abs(r["mean_ub"]) / r["c"], 5e-3, r["wall_s"], **r)
+
+
 def validate_restart():
     tic = time.perf_counter()
     r = restart_check(spacing=0.005, steps=400)
@@ -533,7 +539,8 @@ def validate_coupled_beach_runup_law(reflection="characteristic"):
     return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)
 
 
-VALIDATORS = (validate_steady_inflow, validate_withdrawal, validate_reflection, validate_restart,
+VALIDATORS = (validate_steady_inflow, validate_withdrawal, validate_reflection, validate_still_sea,
+              validate_restart,
               validate_coupled_beach_balance, validate_coupled_beach_runup,
               validate_coupled_beach_runup_law)
 
