@@ -236,6 +236,11 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
         src = " fed through [coupling]" if coupled else " from its own initial water blocks"
         p.stages["nearshore"] = {"run": True, "reason": "needed for " + ", ".join(why) + src,
                                  **nearshore_estimate(scene)}
+        if coupled and scene.offshore is not None:
+            from coupling.handover import coast_warning
+            warn = coast_warning(scene)
+            if warn:
+                p.stages["nearshore"]["warning"] = warn
 
     # loads
     if scene.loads is None:

@@ -192,8 +192,8 @@ def check_handover(scene, series: BoundarySeries, spacing: float | None = None) 
             "crest_depth": crest}
 
 
-def _bed(near, particles, dx):
-    """Bed elevation function of plan coordinates for the buffer."""
+def _terrain(near):
+    """The nearshore terrain z_t(xy) (xy of shape (k, dim-1)), or None for a flat floor."""
     terr = near.terrain
     if terr is not None and "slope" in terr:
         from nearshore.walls import terrain_height
@@ -209,6 +209,89 @@ def _bed(near, particles, dx):
             else:
                 dem["z"] = dem["z"].reshape(-1) if dem["z"].ndim == 1 else dem["z"][0]
         return terrain_height(dem, near.dimension)
+    return None
+
+
+def coast_mismatch(scene, points_per_axis=121) -> dict:
+    """How much of the nearshore's coast the offshore grid does not see.
+
+    The series on the line is the offshore model's answer for the coast *it* sees: its bed on
+    nodes ``offshore.grid.dx`` apart, bilinear between them. Where the nearshore model stands
+    on other ground -- a seawall, a platform edge, buildings narrower than an offshore cell --
+    it reflects and stores another amount of water, and the characteristic face lets that
+    answer out: the books (volume entered against volume through the line) then measure the
+    two coasts' difference, not the hand-over. Measured on the plant (1.5 m particles, 50 m
+    offshore cells, a +3 m seawall and three buildings the offshore bed has not): entered
+    -24.5 %; the same run on the offshore's own coast (its bed interpolated to the site, no
+    buildings): -0.56 %.
+
+    Returns {"max_rise_m": the largest height of the nearshore terrain over the offshore bed
+    on a ``points_per_axis`` grid over the nearshore domain (plan), "at": its nearshore plan
+    coordinates, "buildings": [(name, height of its top over the offshore bed)] for the
+    buildings inside the domain, "offshore_dx": the offshore cell}."""
+    from offshore.bathymetry import _bilinear, bed_at
+
+    near, off, c = scene.nearshore, scene.offshore, scene.coupling
+    frame = Frame(c.origin, c.rotation)
+    lo, hi = near.domain_min, near.domain_max
+    xs = np.linspace(lo[0], hi[0], points_per_axis)
+    ys = np.linspace(lo[1], hi[1], points_per_axis) if near.dimension == 3 else np.zeros(1)
+    X, Y = np.meshgrid(xs, ys)
+    plan = np.stack([X.ravel(), Y.ravel()], axis=1)
+    world = frame.to_offshore(plan)
+    # the offshore bed as its grid holds it: on its nodes, bilinear in between
+    x0, _, y0, _ = off.extent
+    dxo = float(off.dx)
+    i0, i1 = (np.floor((world[:, 0].min() - x0) / dxo) - 1, np.ceil((world[:, 0].max() - x0) / dxo) + 1)
+    j0, j1 = (np.floor((world[:, 1].min() - y0) / dxo) - 1, np.ceil((world[:, 1].max() - y0) / dxo) + 1)
+    nx_ = x0 + dxo * np.arange(i0, i1 + 1)
+    ny_ = y0 + dxo * np.arange(j0, j1 + 1)
+    NX, NY = np.meshgrid(nx_, ny_)
+    z_nodes = bed_at(off.bathymetry.as_dict(), NX.ravel(), NY.ravel(),
+                     base_dir=str(scene.base_dir)).reshape(NX.shape)
+    z_off = _bilinear(nx_, ny_, z_nodes, world[:, 0], world[:, 1])
+    terr = _terrain(near)
+    xy = plan[:, :1] if near.dimension == 2 else plan
+    z_near = terr(xy) if terr is not None else np.full(plan.shape[0], lo[-1])
+    rise = z_near - z_off
+    k = int(np.argmax(rise))
+    bld = []
+    for b in near.buildings:
+        inside = np.all([(plan[:, d] >= b.min[d]) & (plan[:, d] <= b.max[d])
+                         for d in range(near.dimension - 1)], axis=0)
+        if inside.any():
+            bld.append((b.name, float(b.max[-1] - z_off[inside].min())))
+    return {"max_rise_m": float(rise[k]), "at": plan[k, : near.dimension - 1].tolist(),
+            "buildings": bld, "offshore_dx": dxo}
+
+
+def coast_warning(scene) -> str | None:
+    """The planner's warning when the offshore grid misses more of the nearshore coast than
+    two particle spacings (the SPH resolves it, the shallow-water model does not)."""
+    m = coast_mismatch(scene)
+    dx = float(scene.nearshore.spacing)
+    tall = [f"{n} ({h:.3g} m)" for n, h in m["buildings"] if h > 2 * dx]
+    if m["max_rise_m"] <= 2 * dx and not tall:
+        return None
+    where = ", ".join(f"{v:g}" for v in m["at"])
+    parts = []
+    if m["max_rise_m"] > 2 * dx:
+        parts.append(f"the nearshore terrain stands up to {m['max_rise_m']:.3g} m above the "
+                     f"offshore bed (at nearshore ({where}))")
+    if tall:
+        parts.append("buildings the offshore bed does not hold: " + ", ".join(tall))
+    return ("the offshore grid (dx = " f"{m['offshore_dx']:g} m) does not see the nearshore's "
+            "coast: " + "; ".join(parts) + ". The series on the line answers for the offshore's "
+            "coast, so the coupling books (volume entered against volume through the line) "
+            "measure the two coasts' difference, not the hand-over (to compare them, give the "
+            "offshore DEM the site on cells that resolve it)")
+
+
+def _bed(near, particles, dx):
+    """Bed elevation function of plan coordinates for the buffer."""
+    terr = _terrain(near)
+    if terr is not None:
+        return terr
     # otherwise (a flat floor): the top of the floor's wall particles in the outermost
     # columns (+ dx/2), away from the side walls, which rise to the domain's top
     n = particles.n

@@ -104,3 +104,20 @@ def test_coupled_beach_runs_end_to_end_and_reruns_from_its_boundary(tmp_path):
     assert not s2["stages"]["offshore"]["ran"]
     assert s2["coupling"]["volume_entered"] == b1["volume_entered"]
     assert json.loads((tmp_path / "b" / "summary.json").read_text())["coupling"]
+
+
+def test_the_plan_warns_when_the_offshore_grid_misses_the_nearshore_coast():
+    # the plant's 50 m offshore cells hold neither its +3 m seawall nor its buildings: its
+    # books then measure two coasts (entered -24.5 %; on the offshore's own coast -0.56 %)
+    from cases.planner import make_plan
+    from coupling.handover import coast_mismatch
+    plant = load_scene(resolve("plant"))
+    m = coast_mismatch(plant)
+    assert 3.0 < m["max_rise_m"] < 3.5          # the seawall (+3 m) over the 50 m bed's ramp
+    assert [n for n, _ in m["buildings"]] == ["main", "turbine", "pump_house"]
+    warn = make_plan(plant).stages["nearshore"]["warning"]
+    assert "does not see the nearshore's coast" in warn and "main" in warn
+    # coupled_beach's slope is the offshore plane itself: no warning
+    beach = load_scene(resolve("coupled_beach"))
+    assert abs(coast_mismatch(beach)["max_rise_m"]) < 1e-9
+    assert "warning" not in make_plan(beach).stages["nearshore"]
