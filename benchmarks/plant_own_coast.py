@@ -24,27 +24,21 @@ import numpy as np
 import xarray as xr
 
 from cases.bundled import resolve
-from offshore.bathymetry import _bilinear
+from cases.scene import load_scene
+from coupling.handover import Frame, offshore_bed_held
 
 
 def own_coast_scene(folder: pathlib.Path) -> pathlib.Path:
     """Write the plant scene on the offshore's coast into ``folder``; returns the TOML path."""
     src = resolve("plant")
     here = src.parent
-    off = xr.open_dataset(here / "plant_bathymetry.nc")["z"]
     site = xr.open_dataset(here / "plant_site.nc")
-    text = src.read_text()
-    dx = float(re.search(r"grid = \{ dx = ([0-9.]+)", text).group(1))
-    x0 = float(off["x"].values[0])
-    y0 = float(off["y"].values[0])
-    # the offshore grid's nodes over the site, its bed there, bilinear in between
-    nx = x0 + dx * np.arange(np.floor((site["x"].values.min() - x0) / dx) - 1,
-                             np.ceil((site["x"].values.max() - x0) / dx) + 2)
-    ny = y0 + dx * np.arange(np.floor((site["y"].values.min() - y0) / dx) - 1,
-                             np.ceil((site["y"].values.max() - y0) / dx) + 2)
-    z_nodes = off.interp(x=nx, y=ny).transpose("y", "x").values
+    scene = load_scene(src)
     X, Y = np.meshgrid(site["x"].values, site["y"].values)
-    z = _bilinear(nx, ny, z_nodes, X.ravel(), Y.ravel()).reshape(X.shape)
+    frame = Frame(scene.coupling.origin, scene.coupling.rotation)
+    world = frame.to_offshore(np.stack([X.ravel(), Y.ravel()], axis=1))
+    z = offshore_bed_held(scene, world).reshape(X.shape)
+    text = src.read_text()
     out = site.copy()
     out["z"] = (("y", "x"), z)
     out.to_netcdf(folder / "plant_site.nc")

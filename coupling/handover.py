@@ -212,6 +212,26 @@ def _terrain(near):
     return None
 
 
+def offshore_bed_held(scene, world) -> np.ndarray:
+    """The offshore bed at offshore plan points ``world`` (k, 2) as the offshore grid holds it:
+    the bathymetry on its nodes (``offshore.grid.dx`` apart from the extent's corner),
+    bilinear in between."""
+    from offshore.bathymetry import _bilinear, bed_at
+
+    off = scene.offshore
+    x0, _, y0, _ = off.extent
+    dxo = float(off.dx)
+    world = np.asarray(world, float)
+    i0, i1 = (np.floor((world[:, 0].min() - x0) / dxo) - 1, np.ceil((world[:, 0].max() - x0) / dxo) + 1)
+    j0, j1 = (np.floor((world[:, 1].min() - y0) / dxo) - 1, np.ceil((world[:, 1].max() - y0) / dxo) + 1)
+    nx_ = x0 + dxo * np.arange(i0, i1 + 1)
+    ny_ = y0 + dxo * np.arange(j0, j1 + 1)
+    NX, NY = np.meshgrid(nx_, ny_)
+    z_nodes = bed_at(off.bathymetry.as_dict(), NX.ravel(), NY.ravel(),
+                     base_dir=str(scene.base_dir)).reshape(NX.shape)
+    return _bilinear(nx_, ny_, z_nodes, world[:, 0], world[:, 1])
+
+
 def coast_mismatch(scene, points_per_axis=121) -> dict:
     """How much of the nearshore's coast the offshore grid does not see.
 
@@ -229,8 +249,6 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     on a ``points_per_axis`` grid over the nearshore domain (plan), "at": its nearshore plan
     coordinates, "buildings": [(name, height of its top over the offshore bed)] for the
     buildings inside the domain, "offshore_dx": the offshore cell}."""
-    from offshore.bathymetry import _bilinear, bed_at
-
     near, off, c = scene.nearshore, scene.offshore, scene.coupling
     frame = Frame(c.origin, c.rotation)
     lo, hi = near.domain_min, near.domain_max
@@ -238,18 +256,8 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     ys = np.linspace(lo[1], hi[1], points_per_axis) if near.dimension == 3 else np.zeros(1)
     X, Y = np.meshgrid(xs, ys)
     plan = np.stack([X.ravel(), Y.ravel()], axis=1)
-    world = frame.to_offshore(plan)
-    # the offshore bed as its grid holds it: on its nodes, bilinear in between
-    x0, _, y0, _ = off.extent
+    z_off = offshore_bed_held(scene, frame.to_offshore(plan))
     dxo = float(off.dx)
-    i0, i1 = (np.floor((world[:, 0].min() - x0) / dxo) - 1, np.ceil((world[:, 0].max() - x0) / dxo) + 1)
-    j0, j1 = (np.floor((world[:, 1].min() - y0) / dxo) - 1, np.ceil((world[:, 1].max() - y0) / dxo) + 1)
-    nx_ = x0 + dxo * np.arange(i0, i1 + 1)
-    ny_ = y0 + dxo * np.arange(j0, j1 + 1)
-    NX, NY = np.meshgrid(nx_, ny_)
-    z_nodes = bed_at(off.bathymetry.as_dict(), NX.ravel(), NY.ravel(),
-                     base_dir=str(scene.base_dir)).reshape(NX.shape)
-    z_off = _bilinear(nx_, ny_, z_nodes, world[:, 0], world[:, 1])
     terr = _terrain(near)
     xy = plan[:, :1] if near.dimension == 2 else plan
     z_near = terr(xy) if terr is not None else np.full(plan.shape[0], lo[-1])

@@ -50,8 +50,8 @@ solver step, ``InflowBuffer.__call__(t, particles, solver)``:
 MPI (a distributed run: the solver has a ``halo``, nearshore.distributed).  Every rank runs
 the buffer over the particles it owns (rows [0, n_owned); buffer particles are selected by
 position, so the strip may lie across several pieces): steps 2, 3, 3b and 5 act on owned
-particles only; the characteristic measure of step 3 (top, sum of u and count per column)
-is gathered from every rank (one ``Allgather`` per step) and combined in rank order, so
+particles only; the characteristic measure of step 3 (depth and discharge per column, sums)
+is gathered from every rank (one ``Allgather`` per step) and summed in rank order, so
 every rank holds the same boundary state, the same x_last and makes the same rows in step
 4, of which each rank adds the particles it owns (``grid.owner``); the run loop then
 renumbers them so ids stay unique over the ranks (``nearshore.distributed.renumber_new``).
