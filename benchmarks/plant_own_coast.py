@@ -5,7 +5,8 @@ its 50 m offshore cells hold neither the +3 m seawall nor the buildings, so the 
 line answers for another coast than the SPH site's. This script runs the same scene with the
 SPH site made the offshore's coast -- the offshore bed (on its nodes, bilinear between them,
 as the offshore grid holds it) written as the site DEM, the buildings and the loads stage
-dropped -- and prints both books. Measured (2 cores, ~5 min): entered -0.56 %.
+dropped -- and prints both books. Measured (2 cores, ~10 min for both):
+-24.51 % and -0.80 %.
 
     python benchmarks/plant_own_coast.py [--out DIR]
 """

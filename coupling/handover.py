@@ -243,7 +243,7 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     two coasts' difference, not the hand-over. Measured on the plant (1.5 m particles, 50 m
     offshore cells, a +3 m seawall and three buildings the offshore bed has not): entered
     -24.5 %; the same run on the offshore's own coast (its bed interpolated to the site, no
-    buildings): -0.56 %.
+    buildings): -0.8 %.
 
     Returns {"max_rise_m": the largest height of the nearshore terrain over the offshore bed
     on a ``points_per_axis`` grid over the nearshore domain (plan), "at": its nearshore plan

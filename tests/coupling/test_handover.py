@@ -108,7 +108,7 @@ def test_coupled_beach_runs_end_to_end_and_reruns_from_its_boundary(tmp_path):
 
 def test_the_plan_warns_when_the_offshore_grid_misses_the_nearshore_coast():
     # the plant's 50 m offshore cells hold neither its +3 m seawall nor its buildings: its
-    # books then measure two coasts (entered -24.5 %; on the offshore's own coast -0.56 %)
+    # books then measure two coasts (entered -24.5 %; on the offshore's own coast -0.8 %)
     from cases.planner import make_plan
     from coupling.handover import coast_mismatch
     plant = load_scene(resolve("plant"))
