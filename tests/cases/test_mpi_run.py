@@ -142,7 +142,8 @@ def test_a_scene_without_nearshore_stage_is_refused_on_two_ranks(tmp_path):
 # every rank; and the loads stage (wall pressures gathered on rank 0, FEM there).
 #
 # coupled_beach, coarse (0.02 m) and ended 1.7 s after the hand-over starts (t = 6.76 s):
-# the wave has entered (about 90 particles made), and the run is still the serial one to
+# the wave has entered (47 particles made, 9 rows; 90 before the face stopped drawing water
+# in at rest, coupling/inflow.py), and the run is still the serial one to
 # round-off. Later the two drift apart as round-off grows through the run-up's free
 # surface (measured: 5e-10 m at t = 8.8 s, 1e-4 m at 10 s, a particle more or less removed
 # at the face after 12 s), as a serial run with its particles in another order would.
@@ -209,7 +210,7 @@ def test_coupled_beach_on_two_ranks_is_the_serial_run(coupled_runs):
     assert n2["walls"]["made"] == n1["walls"]["made"]               # expanding walls, all ranks
     # the coupling books: particle counts exactly, volumes to round-off
     c1, c2 = s1["coupling"], s2["coupling"]
-    assert c1["particles_created"] > 50                             # the wave did enter
+    assert c1["particles_created"] > 25                             # the wave did enter: > 5 rows
     for key in ("particles_created", "particles_removed", "particles_turned_fluid",
                 "particles_lost"):
         assert c2[key] == c1[key], key
