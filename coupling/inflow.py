@@ -94,8 +94,8 @@ series' own state; a wave coming back from the nearshore side passes out through
 face instead of being reflected. Its effect (``checks_coupling.reflection_check``, test
 ``test_characteristic_face_lets_a_reflected_wave_out``): a closed channel starting 0.02 m
 above the sea's 0.1 m holds -5 % of that excess after 1.1 x 2L/c with this face (linear
-theory: 0; -7.5 % before the volume depth, dx = 0.01 m), and all of it (100%) with ``reflection="none"``, which imposes (h_off, u_off)
-as they are (a reflecting face).
+theory: 0; -7.5 % before the volume depth, dx = 0.01 m), and all of it (100%) with
+``reflection="none"``, which imposes (h_off, u_off) as they are (a reflecting face).
 """
 from __future__ import annotations
 
@@ -303,6 +303,9 @@ class InflowBuffer:
         # the bed at the face and its slope along x, per column (fixed geometry)
         self.zb = self._bed(self.face_x - 0.5 * dx)
         self.dzdx = (self._bed(self.face_x) - self._bed(self.face_x - dx)) / dx
+        # the bed's rise from the face's row to the measuring strip's middle (the carry of
+        # step 3's characteristic measure)
+        self.dz_strip = self._bed(self.x_in - 1.5 * dx) - self.zb
         # state -----------------------------------------------------------------------
         self.t_prev = float(start_time)
         self.x_last = np.full(ncol, self.face_x - 0.5 * dx)
@@ -375,8 +378,7 @@ class InflowBuffer:
             # along its characteristic by -g dz_b/dx per unit time, and at rest R+ measured at
             # the strip is 2 sqrt(g) (sqrt(h_strip) - sqrt(h_face)) under the face's (1:20,
             # dx = 0.01 m: 2.5 mm shallower, 0.025 in R+, a shoreward u_b of 0.012 m/s at rest)
-            db = self._bed(self.x_in - 1.5 * self.dx) - self.zb
-            hn = np.where(wet, np.maximum(self._depth + db, 0.0), 0.0)
+            hn = np.where(wet, np.maximum(self._depth + self.dz_strip, 0.0), 0.0)
             un = np.where(wet & (hn > 0), self._usum / np.maximum(hn, 1e-300), 0.0)
             first = np.isnan(self.h_near)
             c = np.sqrt(self.g * np.maximum(np.maximum(h, hn), self.dx))
