@@ -219,11 +219,15 @@ def offshore_bed_held(scene, world) -> np.ndarray:
     from offshore.bathymetry import _bilinear, bed_at
 
     off = scene.offshore
-    x0, _, y0, _ = off.extent
+    x0, x1, y0, y1 = off.extent
     dxo = float(off.dx)
     world = np.asarray(world, float)
-    i0, i1 = (np.floor((world[:, 0].min() - x0) / dxo) - 1, np.ceil((world[:, 0].max() - x0) / dxo) + 1)
-    j0, j1 = (np.floor((world[:, 1].min() - y0) / dxo) - 1, np.ceil((world[:, 1].max() - y0) / dxo) + 1)
+    # the grid's nodes around the points, none beyond the grid's own
+    ni, nj = math.floor((x1 - x0) / dxo + 1e-9), math.floor((y1 - y0) / dxo + 1e-9)
+    i0 = max(math.floor((world[:, 0].min() - x0) / dxo) - 1, 0)
+    i1 = min(math.ceil((world[:, 0].max() - x0) / dxo) + 1, ni)
+    j0 = max(math.floor((world[:, 1].min() - y0) / dxo) - 1, 0)
+    j1 = min(math.ceil((world[:, 1].max() - y0) / dxo) + 1, nj)
     nx_ = x0 + dxo * np.arange(i0, i1 + 1)
     ny_ = y0 + dxo * np.arange(j0, j1 + 1)
     NX, NY = np.meshgrid(nx_, ny_)
