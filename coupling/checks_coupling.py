@@ -216,18 +216,16 @@ def still_sea_check(spacing=0.01, duration=2.0, slope=0.050378, length=2.2, sett
                        rows_follow_bed=True)
     s = EISPH(P, _params(dx, wall_function=False))     # the scene's frictionless bed
     ub = []
-    steps = 0
     tic = time.perf_counter()
     while s.time < duration:
         s.step()
         buf(s.time, P, s)
-        steps += 1
         if s.time > settle:
             ub.append(float(buf.ub[0]))
     ub = np.asarray(ub)
     return {"mean_ub": float(ub.mean()), "rms_ub": float(np.sqrt(np.mean(ub * ub))),
             "c": math.sqrt(G * h_face), "h_face": h_face,
-            "particles_net": buf.created - buf.removed, "steps": steps,
+            "particles_net": buf.created - buf.removed, "steps": s.step_count,
             "wall_s": time.perf_counter() - tic}
 
 

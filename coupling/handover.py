@@ -214,26 +214,27 @@ def _terrain(near):
 
 def offshore_bed_held(scene, world) -> np.ndarray:
     """The offshore bed at offshore plan points ``world`` (k, 2) as the offshore grid holds it:
-    the bathymetry on its nodes (``offshore.grid.dx`` apart from the extent's corner),
-    bilinear in between."""
-    from offshore.bathymetry import _bilinear, bed_at
+    ``offshore.bathymetry.make_grid``'s nodes (``offshore.grid.dx`` apart from the extent's
+    corner) over a window around the points, bilinear in between."""
+    from offshore.bathymetry import _bilinear, make_grid
 
     off = scene.offshore
     x0, x1, y0, y1 = off.extent
     dxo = float(off.dx)
     world = np.asarray(world, float)
-    # the grid's nodes around the points, none beyond the grid's own
-    ni, nj = math.floor((x1 - x0) / dxo + 1e-9), math.floor((y1 - y0) / dxo + 1e-9)
-    i0 = max(math.floor((world[:, 0].min() - x0) / dxo) - 1, 0)
-    i1 = min(math.ceil((world[:, 0].max() - x0) / dxo) + 1, ni)
-    j0 = max(math.floor((world[:, 1].min() - y0) / dxo) - 1, 0)
-    j1 = min(math.ceil((world[:, 1].max() - y0) / dxo) + 1, nj)
-    nx_ = x0 + dxo * np.arange(i0, i1 + 1)
-    ny_ = y0 + dxo * np.arange(j0, j1 + 1)
-    NX, NY = np.meshgrid(nx_, ny_)
-    z_nodes = bed_at(off.bathymetry.as_dict(), NX.ravel(), NY.ravel(),
-                     base_dir=str(scene.base_dir)).reshape(NX.shape)
-    return _bilinear(nx_, ny_, z_nodes, world[:, 0], world[:, 1])
+    # a window of the grid's own nodes around the points (at least 2 x 2, none beyond the grid)
+    ni, nj = int(round((x1 - x0) / dxo)), int(round((y1 - y0) / dxo))
+    i0 = min(max(math.floor((world[:, 0].min() - x0) / dxo) - 1, 0), ni - 1)
+    i1 = max(min(math.ceil((world[:, 0].max() - x0) / dxo) + 1, ni), i0 + 1)
+    j0 = min(max(math.floor((world[:, 1].min() - y0) / dxo) - 1, 0), nj - 1)
+    j1 = max(min(math.ceil((world[:, 1].max() - y0) / dxo) + 1, nj), j0 + 1)
+    grid = make_grid([x0 + i0 * dxo, x0 + i1 * dxo, y0 + j0 * dxo, y0 + j1 * dxo], dxo,
+                     off.bathymetry.as_dict(), base_dir=str(scene.base_dir))
+    ny, nx = grid.shape
+    z = grid.at_node["topographic__elevation"].reshape(ny, nx)
+    xs = grid.x_of_node.reshape(ny, nx)[0]
+    ys = grid.y_of_node.reshape(ny, nx)[:, 0]
+    return _bilinear(xs, ys, z, world[:, 0], world[:, 1])
 
 
 def coast_mismatch(scene, points_per_axis=121) -> dict:
