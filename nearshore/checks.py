@@ -15,19 +15,24 @@ from .particles import FLUID
 from .setup import build_particles
 
 
+REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "reference")
+# Okada's table and Stoker's states are the offshore package's data (offshore/reference/);
+# cases.validate still asks this function for Okada's table, so it looks there as a file
+# path beside this package (no import: nearshore never imports offshore).
+_OFFSHORE_REFERENCE_DIR = os.path.join(os.path.dirname(REFERENCE_DIR), os.pardir, "offshore",
+                                       "reference")
+
+
 def reference_path(name: str) -> str:
-    """A file of the published reference data: $SOJO_REFERENCE/name, else ../shared/reference/
-    beside the checkout, else beside or under the working directory."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    bases = [os.environ.get("SOJO_REFERENCE", ""),
-             os.path.join(here, os.pardir, os.pardir, "shared", "reference"),
-             os.path.join(os.getcwd(), os.pardir, "shared", "reference"),
-             os.path.join(os.getcwd(), "shared", "reference")]
-    for base in bases:
-        if base and os.path.exists(os.path.join(base, name)):
+    """A file of the published reference data carried as package data (SOURCES.md beside
+    it names each file's source): nearshore/reference/name (Martin & Moyce 1952, Koshizuka &
+    Oka 1996, the Kleefsman et al. 2005 geometry), else offshore/reference/name of the same
+    installation. Nothing outside the installed packages is read."""
+    for base in (REFERENCE_DIR, _OFFSHORE_REFERENCE_DIR):
+        if os.path.exists(os.path.join(base, name)):
             return os.path.normpath(os.path.join(base, name))
-    raise FileNotFoundError(f"reference data {name} not found (set SOJO_REFERENCE or keep "
-                            "../shared/reference/ beside the checkout)")
+    raise FileNotFoundError(f"reference data {name!r} not found in {REFERENCE_DIR} (the package "
+                            "data of nearshore/reference/; a broken install?)")
 
 
 def _read_csv(name):

@@ -113,7 +113,8 @@ class Particles:
         if not np.all(np.isfinite(pos)):
             raise ValueError("position contains non-finite values")
         k = pos.shape[0]
-        if kind not in (0, 1, 2, 3) and np.any(~np.isin(np.asarray(kind), (0, 1, 2, 3))):
+        # kind: one value or one per particle (``x in (0, 1, ...)`` is ambiguous for an array)
+        if not np.isin(np.asarray(kind), (0, 1, 2, 3)).all():
             raise ValueError(f"kind={kind!r} is not allowed: 0 fluid, 1 wall, 2 inflow, 3 outflow")
         if mass is None:
             raise ValueError("mass=None: pass the particle mass (rho0 * spacing**dim)")

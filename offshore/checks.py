@@ -11,6 +11,7 @@ Errors: ``l1_relative`` = sum |h - h_exact| / sum |h_exact| over the domain's ce
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -19,10 +20,24 @@ from . import analytic
 from .bathymetry import make_grid
 from .shallow_water import ShallowWater
 
-__all__ = ["run_dam_break", "run_thacker", "run_runup", "run_lake_at_rest", "run_standing_wave",
+__all__ = ["reference_path", "run_dam_break", "run_thacker", "run_runup", "run_lake_at_rest", "run_standing_wave",
            "ritter", "stoker", "thacker", "solitary_runup", "lake_at_rest", "convergence", "ALL"]
 
 G = 9.81
+
+REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "reference")
+
+
+def reference_path(name: str) -> str:
+    """A file of the published reference data this package carries (offshore/reference/,
+    package data; SOURCES.md there names each file's source): ``okada1985_checklist.csv``
+    (Okada 1985, Table 2), ``stoker_1957.csv`` (Stoker's exact wet-bed dam-break states)."""
+    path = os.path.join(REFERENCE_DIR, name)
+    if not os.path.exists(path):
+        have = ", ".join(sorted(f for f in os.listdir(REFERENCE_DIR) if not f.endswith(".md")))
+        raise FileNotFoundError(f"reference data {name!r} not found in {REFERENCE_DIR} "
+                                f"(it holds: {have})")
+    return path
 
 
 def _set_state(grid, h, u=None, v=None):

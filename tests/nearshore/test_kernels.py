@@ -1,4 +1,4 @@
-"""SPH kernels: normalisation, gradient antisymmetry, partition of unity on a lattice."""
+"""SPH kernels: normalisation, gradient against finite differences of W, partition of unity on a lattice."""
 import math
 
 import numpy as np
@@ -30,18 +30,28 @@ def test_derivative_matches_finite_difference_and_vanishes_at_support(name, dim)
     assert k.w(SUPPORT * h, h) == 0.0 and k.dw_dr(SUPPORT * h * 1.01, h) == 0.0
 
 
+@pytest.mark.parametrize("name", ["wendland", "cubic"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_gradient_is_antisymmetric(dim):
-    k = kernel_by_name("wendland", dim)
+def test_gradient_vector_is_the_derivative_of_w(name, dim):
+    """grad_i W(|r_i - r_j|) = dW/dr r_ij / r (the form every hot loop uses) equals the central
+    difference of W in r_i, component by component: checked against W itself, not against
+    the formula. (Antisymmetry, grad_j W_ij = -grad_i W_ij, is then a property of this radial
+    form; that the pair sums built on it conserve momentum is checked in test_momentum.py.)"""
+    k = kernel_by_name(name, dim)
     rng = np.random.default_rng(1)
-    h = 1.0
+    h, eps = 1.0, 1e-6
     for _ in range(50):
         ri, rj = rng.uniform(-1, 1, dim), rng.uniform(-1, 1, dim)
         rij = ri - rj
         r = np.linalg.norm(rij)
-        gi = k.dw_dr(r, h) * rij / r        # grad_i W_ij
-        gj = k.dw_dr(r, h) * (-rij) / r     # grad_j W_ji
-        assert np.allclose(gi, -gj, atol=0, rtol=0)
+        if not 0.05 < r < 1.95 * h:
+            continue
+        grad_i = k.dw_dr(r, h) * rij / r
+        fd_i = np.array([(k.w(np.linalg.norm(ri + eps * e - rj), h)
+                          - k.w(np.linalg.norm(ri - eps * e - rj), h)) / (2 * eps)
+                         for e in np.eye(dim)])
+        scale = max(1.0, np.abs(fd_i).max())
+        assert np.allclose(grad_i, fd_i, rtol=0, atol=1e-6 * scale)
 
 
 @pytest.mark.parametrize("name", ["wendland", "cubic"])

@@ -7,6 +7,7 @@ so a bound at dx follows from the issue's target at 0.125 m (0.12 %) scaled by d
 
 import csv
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -17,8 +18,8 @@ from offshore.checks import convergence, run_dam_break
 
 
 def test_stoker_middle_state_reproduces_the_published_table():
-    from cases.validate import _reference
-    REFERENCE = _reference("stoker_1957.csv")
+    from offshore.checks import reference_path
+    REFERENCE = pathlib.Path(reference_path("stoker_1957.csv"))
     rows = [r for r in csv.reader(line for line in REFERENCE.open() if not line.startswith("#"))]
     header, rows = rows[0], rows[1:]
     assert header == ["h_right", "h_m", "c_m", "u_m", "S"]

@@ -5,9 +5,10 @@ import pathlib
 import numpy as np
 import pytest
 
+from offshore.checks import reference_path
 from offshore.okada import COMPONENTS, fault_displacement, okada85
 
-CHECKLIST = pathlib.Path("/work/shared/reference/okada1985_checklist.csv")
+CHECKLIST = pathlib.Path(reference_path("okada1985_checklist.csv"))   # package data
 UNIT = {"strike": (1.0, 0.0, 0.0), "dip": (0.0, 1.0, 0.0), "tensile": (0.0, 0.0, 1.0)}
 
 
@@ -16,10 +17,14 @@ def _rows():
         return list(csv.DictReader(line for line in fh if not line.startswith("#")))
 
 
-ROWS = _rows() if CHECKLIST.exists() else []
+ROWS = _rows()
 
 
-@pytest.mark.skipif(not ROWS, reason="Okada check list not available")
+def test_the_check_list_holds_all_nine_rows_of_table_2():
+    assert [(r["case"], r["component"]) for r in ROWS] == [
+        (c, k) for c in "234" for k in ("strike", "dip", "tensile")]
+
+
 @pytest.mark.parametrize("row", ROWS, ids=[f"case{r['case']}-{r['component']}" for r in ROWS])
 def test_okada_1985_table2_check_values_to_4_significant_digits(row):
     f = {k: float(row[k]) for k in ("x", "y", "d", "dip", "L", "W")}
@@ -156,7 +161,6 @@ def test_bad_fault_parameters_are_refused_with_names():
         okada85(0.0, 0.0, 1.0, 90.0, 1.0, 2.0, 1.0, 0.0, 0.0)
 
 
-@pytest.mark.skipif(not ROWS, reason="Okada check list not available")
 def test_validate_okada_reports_all_values_passing():
     from offshore.okada import validate_okada
 
