@@ -20,7 +20,7 @@ OFFSHORE, NEARSHORE = 0, 1
 
 def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
     import xarray as xr
-    from offshore.output import atomic_path
+    from offshore.output import COORD_ENCODING, X_ATTRS, Y_ATTRS, atomic_path, cf_global_attrs
 
     if "offshore" in context:
         o = context["offshore"]
@@ -51,30 +51,39 @@ def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
     ds = xr.Dataset(
         {"max_depth": (("y", "x"), depth.astype(np.float32),
                        {"units": "m", "long_name": "maximum flow depth on land",
-                        "standard_name": "sea_floor_depth_below_sea_surface"}),
+                        "standard_name": "flood_water_thickness", "cell_methods": "time: maximum"}),
          "max_speed": (("y", "x"), speed.astype(np.float32),
-                       {"units": "m s-1", "long_name": "maximum flow speed on land"}),
+                       {"units": "m s-1", "long_name": "maximum flow speed on land",
+                        "standard_name": "flood_water_speed", "cell_methods": "time: maximum"}),
          "model": (("y", "x"), model, {"long_name": "model the maxima come from",
                                        "flag_values": np.array([0, 1], dtype=np.int8),
                                        "flag_meanings": "offshore nearshore"}),
          "z": (("y", "x"), z.astype(np.float32), {"units": "m", "long_name": "bed elevation",
                                                   "standard_name": "height_above_mean_sea_level"})},
-        coords={"x": ("x", x, {"units": "m", "axis": "X"}), "y": ("y", y, {"units": "m", "axis": "Y"})},
-        attrs={"Conventions": "CF-1.11", "title": f"sojo inundation: {scene.name}"})
+        coords={"x": ("x", x, X_ATTRS), "y": ("y", y, Y_ATTRS)},
+        attrs=cf_global_attrs(f"sojo inundation: {scene.name}",
+                              "sojo offshore shallow-water model and nearshore EISPH model maxima"))
     if site is not None:
         # the site raster itself, in the nearshore frame: what the site-scale map is drawn from
         land_s = site["z"] > 0
         ds["site_max_depth"] = (("y_site", "x_site"),
                                 np.where(land_s, site["max_depth"], np.nan).astype(np.float32),
                                 {"units": "m", "long_name": "maximum flow depth on the site's land "
-                                 "(nearshore model, nearshore frame)"})
+                                 "(nearshore model, nearshore frame)",
+                                 "standard_name": "flood_water_thickness",
+                                 "cell_methods": "time: maximum"})
         ds["site_max_speed"] = (("y_site", "x_site"),
                                 np.where(land_s, site["max_speed"], np.nan).astype(np.float32),
-                                {"units": "m s-1", "long_name": "maximum flow speed on the site's land"})
+                                {"units": "m s-1", "long_name": "maximum flow speed on the site's land",
+                                 "standard_name": "flood_water_speed", "cell_methods": "time: maximum"})
         ds["site_z"] = (("y_site", "x_site"), site["z"].astype(np.float32),
                         {"units": "m", "long_name": "ground elevation on the site raster"})
-        ds = ds.assign_coords(x_site=("x_site", site["x"], {"units": "m", "long_name": "nearshore x"}),
-                              y_site=("y_site", site["y"], {"units": "m", "long_name": "nearshore y"}))
+        ds = ds.assign_coords(
+            x_site=("x_site", site["x"], {"units": "m", "standard_name": "projection_x_coordinate",
+                                          "long_name": "x of the nearshore model's frame"}),
+            y_site=("y_site", site["y"], {"units": "m", "standard_name": "projection_y_coordinate",
+                                          "long_name": "y of the nearshore model's frame"}))
     enc = {v: {"zlib": True, "complevel": 4} for v in ds.data_vars}
+    enc.update({c: dict(COORD_ENCODING) for c in ds.coords if ds[c].dtype.kind == "f"})
     with atomic_path(out / "inundation.nc") as part:
         ds.to_netcdf(part, engine="netcdf4", encoding=enc)

@@ -220,7 +220,8 @@ def _png(fig) -> bytes:
 
 def _open(path: pathlib.Path):
     import xarray as xr
-    return xr.open_dataset(path, engine="netcdf4")
+    # time is "seconds since" a nominal epoch (offshore.output): read the seconds, not dates
+    return xr.open_dataset(path, engine="netcdf4", decode_times=False)
 
 
 def _is_strip(x, y) -> bool:

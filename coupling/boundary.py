@@ -71,7 +71,7 @@ class BoundarySampler:
 def write_boundary(path, times, h, u, v, eta, xs, ys, s, attrs=None) -> pathlib.Path:
     import xarray as xr
 
-    from offshore.output import atomic_path
+    from offshore.output import COORD_ENCODING, TIME_ATTRS, atomic_path, cf_global_attrs
     ds = xr.Dataset(
         {"h": (("time", "point"), np.asarray(h, dtype=np.float64),
                {"units": "m", "long_name": "water depth on the coupling line",
@@ -82,17 +82,21 @@ def write_boundary(path, times, h, u, v, eta, xs, ys, s, attrs=None) -> pathlib.
                {"units": "m s-1", "standard_name": "sea_water_y_velocity"}),
          "eta": (("time", "point"), np.asarray(eta, dtype=np.float64),
                  {"units": "m", "standard_name": "sea_surface_height_above_mean_sea_level"}),
-         "x": (("point",), np.asarray(xs, dtype=float), {"units": "m", "long_name": "easting"}),
-         "y": (("point",), np.asarray(ys, dtype=float), {"units": "m", "long_name": "northing"}),
+         "x": (("point",), np.asarray(xs, dtype=float),
+               {"units": "m", "standard_name": "projection_x_coordinate",
+                "long_name": "x (east) of the point in the offshore grid's frame"}),
+         "y": (("point",), np.asarray(ys, dtype=float),
+               {"units": "m", "standard_name": "projection_y_coordinate",
+                "long_name": "y (north) of the point in the offshore grid's frame"}),
          "s": (("point",), np.asarray(s, dtype=float),
                {"units": "m", "long_name": "arc length along the coupling line"})},
-        coords={"time": ("time", np.asarray(times, dtype=float),
-                         {"units": "s", "standard_name": "time", "axis": "T"})},
-        attrs={"Conventions": "CF-1.11", "title": "sojo coupling boundary series",
-               **{k: v for k, v in (attrs or {}).items()}})
+        coords={"time": ("time", np.asarray(times, dtype=float), TIME_ATTRS)},
+        attrs=cf_global_attrs("sojo coupling boundary series",
+                              "sojo offshore shallow-water model, sampled on the coupling line",
+                              attrs))
     path = pathlib.Path(path)
     with atomic_path(path) as part:
-        ds.to_netcdf(part, engine="netcdf4")
+        ds.to_netcdf(part, engine="netcdf4", encoding={"time": dict(COORD_ENCODING)})
     return path
 
 
@@ -112,7 +116,9 @@ class BoundarySeries:
         path = pathlib.Path(path)
         if not path.exists():
             raise ValueError(f"boundary series {path} does not exist")
-        with xr.open_dataset(path) as ds:
+        # decode_times=False: time is read as the seconds it holds ("seconds since" a
+        # nominal epoch, offshore.output), not as datetime64
+        with xr.open_dataset(path, decode_times=False) as ds:
             for v in ("h", "u", "v", "x", "y"):
                 if v not in ds:
                     raise ValueError(f"{path.name}: variable '{v}' is missing; a boundary series "

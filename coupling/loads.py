@@ -96,6 +96,8 @@ def write_loads(path, faces, times, force, pressure, quasi_static, raw_peak, dis
     von_mises_max (Pa): scalars or per building; reactions: (3,) N base reaction
     (x, y, z) of the structure, or (building, 3)."""
     import xarray as xr
+
+    import offshore.output as _cf       # the project's CF attributes (time, history)
     faces = [str(f) for f in faces]
     nt, nf = len(times), len(faces)
     force = np.asarray(force, float).reshape(nt, nf)
@@ -120,14 +122,16 @@ def write_loads(path, faces, times, force, pressure, quasi_static, raw_peak, dis
             "von_mises_max": (("building",), vmax, {"units": "Pa", "long_name": "maximum von Mises stress"}),
             "reaction": (("building", "component"), reactions, {"units": "N", "long_name": "base reaction force on the structure"}),
         },
-        coords={"time": ("time", np.asarray(times, float), {"units": "s", "standard_name": "time"}),
-                "face": ("face", np.array(faces, dtype=object)),
-                "component": ("component", np.array(["x", "y", "z"], dtype=object))},
-        attrs={"Conventions": "CF-1.8", "title": "sojo building loads", **(attrs or {})},
+        coords={"time": ("time", np.asarray(times, float), _cf.TIME_ATTRS),
+                "face": ("face", np.array(faces, dtype=object), {"long_name": "building face"}),
+                "component": ("component", np.array(["x", "y", "z"], dtype=object),
+                              {"long_name": "force component"})},
+        attrs=_cf.cf_global_attrs("sojo building loads", "sojo nearshore EISPH wall pressures "
+                                  "and scikit-fem structural model", attrs),
     )
     path = os.fspath(path)
     part = path + ".part"
-    ds.to_netcdf(part, engine="netcdf4")
+    ds.to_netcdf(part, engine="netcdf4", encoding={"time": dict(_cf.COORD_ENCODING)})
     os.replace(part, path)
     return path
 

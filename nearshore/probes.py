@@ -72,6 +72,10 @@ import pathlib
 import numpy as np
 from numba import njit
 
+from .cf import INSTITUTION as _INSTITUTION
+from .cf import TIME_ATTRS as _TIME_ATTRS
+from .cf import history as _history
+
 KINDS = ("pressure", "water_level", "force")
 
 
@@ -490,13 +494,19 @@ class Probes:
                                    {"units": "m", "long_name": "probe point (vertical NaN for "
                                     "water-level probes)"}),
             },
-            coords={"time": ("time", self.time[:c], {"units": "s"}),
-                    "probe": ("probe", np.array(self.point_names, dtype=object)),
-                    "face": ("face", np.array(self.face_names, dtype=object)),
-                    "component": ("component", np.array(comps, dtype=object))},
-            attrs={"kernel_support": self.support * self.h, "level_radius": self.level_radius,
-                   "spacing": self.spacing},
+            coords={"time": ("time", self.time[:c], _TIME_ATTRS),
+                    "probe": ("probe", np.array(self.point_names, dtype=object),
+                              {"long_name": "probe name", "cf_role": "timeseries_id"}),
+                    "face": ("face", np.array(self.face_names, dtype=object),
+                             {"long_name": "building face"}),
+                    "component": ("component", np.array(comps, dtype=object),
+                                  {"long_name": "vector component"})},
+            attrs={"Conventions": "CF-1.11", "title": "sojo nearshore probes",
+                   "source": "sojo nearshore EISPH model", "institution": _INSTITUTION,
+                   "history": _history(), "kernel_support": self.support * self.h,
+                   "level_radius": self.level_radius, "spacing": self.spacing},
         )
+        ds["time"].encoding["_FillValue"] = None     # CF 2.5.1: none on a coordinate
         return ds
 
     def write(self, path):

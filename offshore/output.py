@@ -5,13 +5,18 @@ Files: ``offshore.nc`` (eta(time, y, x), eta_max(y, x), arrival_time(y, x), z(y,
 float32 with zlib compression; the coordinates x, y (m) and time (s) stay float64 so that
 times and positions keep full precision.
 
-Time units.  CF's calendar form ``"seconds since <date>"`` makes plain
-``xarray.open_dataset`` decode the coordinate to datetime64, so
-``ds["time"].values.astype(float)`` would give nanoseconds since 1970 rather than
-seconds (checked with xarray 2026.9).  Simulated time is an elapsed duration from the
-start of the run, so the coordinate is written with the UDUNITS unit ``"s"``
-(standard_name ``time``, axis ``T``, long_name saying it is time since the start); it
-decodes to float seconds, first snapshot at 0.
+Time units.  CF (section 4.4) wants a time coordinate in ``"<unit> since <epoch>"``, so
+``time`` is written as ``"seconds since 1970-01-01 00:00:00"`` with the numbers still the
+seconds since the start of the run (the first snapshot at 0): the epoch is nominal (no
+calendar date is simulated) and is stated in the variable's ``comment``.  The epoch is the
+Unix one so that a reader that decodes times keeps t = 0 at the numeric zero of
+datetime64.  Plain ``xarray.open_dataset`` decodes the coordinate to datetime64
+(1970-01-01T00:00:00 at the start); the seconds are ``xarray.open_dataset(path,
+decode_times=False)["time"]`` or ``(ds.time - ds.time[0]) / numpy.timedelta64(1, "s")``.
+Durations that are not coordinates (``arrival_time``) stay in ``"s"``.  The shared
+attributes (:data:`TIME_ATTRS`, :data:`X_ATTRS`, :data:`Y_ATTRS`, :func:`cf_global_attrs`
+with its ``history`` line) serve every netCDF writer of the project that may import
+``offshore`` (coupling, cases).
 
 Every file is written atomically: to ``path + ".part"`` in the same folder, then
 ``os.replace`` onto ``path``; a run killed mid-write leaves at most a ``.part`` file.
@@ -24,15 +29,50 @@ import pathlib
 
 import numpy as np
 
-__all__ = ["write_offshore", "write_gauges", "plot_eta_max", "atomic_path"]
+__all__ = ["write_offshore", "write_gauges", "plot_eta_max", "atomic_path", "cf_global_attrs",
+           "TIME_ATTRS", "TIME_UNITS", "X_ATTRS", "Y_ATTRS", "COORD_ENCODING"]
 
 _ENC = {"dtype": "float32", "zlib": True, "complevel": 4}
-_TIME_ATTRS = {"units": "s", "standard_name": "time", "axis": "T",
-               "long_name": "time since the start of the simulation"}
-_X_ATTRS = {"units": "m", "standard_name": "projection_x_coordinate", "axis": "X",
-            "long_name": "easting of grid node"}
-_Y_ATTRS = {"units": "m", "standard_name": "projection_y_coordinate", "axis": "Y",
-            "long_name": "northing of grid node"}
+#: the nominal epoch of every time coordinate sojo writes (module docstring)
+TIME_EPOCH = "1970-01-01 00:00:00"
+TIME_UNITS = f"seconds since {TIME_EPOCH}"
+TIME_ATTRS = {"units": TIME_UNITS, "calendar": "standard", "standard_name": "time", "axis": "T",
+              "long_name": "time since the start of the simulation",
+              "comment": f"t = 0 is the start of the simulation; the epoch {TIME_EPOCH} is "
+                         "nominal (no calendar date is simulated), so the values are seconds "
+                         "from the start (xarray: decode_times=False keeps them as numbers)"}
+X_ATTRS = {"units": "m", "standard_name": "projection_x_coordinate", "axis": "X",
+           "long_name": "x (east) in the scene's local Cartesian frame"}
+Y_ATTRS = {"units": "m", "standard_name": "projection_y_coordinate", "axis": "Y",
+           "long_name": "y (north) in the scene's local Cartesian frame"}
+#: encoding of float coordinates: full precision and no _FillValue (CF 2.5.1: a coordinate
+#: variable must not have one; xarray adds NaN as the fill value of floats by default)
+COORD_ENCODING = {"dtype": "float64", "_FillValue": None}
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("sojo")
+    except Exception:        # running from a checkout that is not installed
+        return "unknown version"
+
+
+def cf_global_attrs(title: str, source: str, attrs=None) -> dict:
+    """The global attributes of a sojo netCDF file: Conventions, title, source, institution,
+    a ``history`` line (UTC time of writing, sojo's version) and ``attrs`` on top (values
+    that are not numbers or strings are written as strings, booleans as 0/1)."""
+    import datetime
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    g = {"Conventions": "CF-1.11", "title": title, "source": source,
+         "institution": "sojo (coupled multiscale tsunami toolkit)",
+         "history": f"{now} written by sojo {_version()}"}
+    for k, v in dict(attrs or {}).items():
+        # netCDF attributes must be numbers, strings or arrays of them
+        g[str(k)] = v if isinstance(v, (int, float, str, np.ndarray, list, tuple)) else str(v)
+        if isinstance(v, bool):
+            g[str(k)] = int(v)
+    return g
 
 
 @contextlib.contextmanager
@@ -50,20 +90,14 @@ def atomic_path(path):
 
 
 def _global_attrs(attrs, title):
-    g = {"Conventions": "CF-1.11", "title": title, "source": "sojo offshore shallow-water model"}
-    for k, v in dict(attrs or {}).items():
-        # netCDF attributes must be numbers, strings or arrays of them
-        g[str(k)] = v if isinstance(v, (int, float, str, np.ndarray, list, tuple)) else str(v)
-        if isinstance(v, bool):
-            g[str(k)] = int(v)
-    return g
+    return cf_global_attrs(title, "sojo offshore shallow-water model", attrs)
 
 
 def _write(ds, path):
     enc = {name: dict(_ENC) for name in ds.data_vars}
     for c in ds.coords:
         if ds[c].dtype.kind == "f":
-            enc[c] = {"dtype": "float64", "_FillValue": None}
+            enc[c] = dict(COORD_ENCODING)
     with atomic_path(path) as part:
         ds.to_netcdf(part, engine="netcdf4", format="NETCDF4", encoding=enc)
     return pathlib.Path(path)
@@ -98,8 +132,8 @@ def write_offshore(path, x, y, times, eta_snapshots, eta_max, arrival_time, z, a
                 "units": "m", "standard_name": "height_above_mean_sea_level", "positive": "up",
                 "long_name": "bed elevation (still water at 0)"}),
         },
-        coords={"time": ("time", times, _TIME_ATTRS), "x": ("x", x, _X_ATTRS),
-                "y": ("y", y, _Y_ATTRS)},
+        coords={"time": ("time", times, TIME_ATTRS), "x": ("x", x, X_ATTRS),
+                "y": ("y", y, Y_ATTRS)},
         attrs=_global_attrs(attrs, "sojo offshore water levels"),
     )
     return _write(ds, path)
@@ -126,13 +160,13 @@ def write_gauges(path, names, times, eta, u, v, attrs=None, xs=None, ys=None):
         if a.shape != want:
             raise ValueError(f"{name} has shape {a.shape}; must be (time, gauge) = {want}")
         data[name] = (("time", "gauge"), a, meta[name])
-    coords = {"time": ("time", times, _TIME_ATTRS),
+    coords = {"time": ("time", times, TIME_ATTRS),
               "gauge": ("gauge", names, {"long_name": "gauge name", "cf_role": "timeseries_id"})}
     if xs is not None and ys is not None:
         coords["x"] = ("gauge", np.asarray(xs, dtype=float),
-                       {k: v for k, v in _X_ATTRS.items() if k != "axis"})
+                       {k: v for k, v in X_ATTRS.items() if k != "axis"})
         coords["y"] = ("gauge", np.asarray(ys, dtype=float),
-                       {k: v for k, v in _Y_ATTRS.items() if k != "axis"})
+                       {k: v for k, v in Y_ATTRS.items() if k != "axis"})
     ds = xr.Dataset(data, coords=coords,
                     attrs=_global_attrs(attrs, "sojo offshore gauges") | {"featureType": "timeSeries"})
     return _write(ds, path)

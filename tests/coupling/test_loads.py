@@ -57,9 +57,11 @@ def test_loads_netcdf_has_face_coordinate_units_and_values(tmp_path):
     force = np.arange(10.0).reshape(5, 2)
     p = write_loads(tmp_path / "loads.nc", faces, times, force, force / 0.1, [8.0, 9.0], [8.0, 9.0],
                     1e-6, 2e5, [-17.0, 0.0, 1e-9])
-    ds = xr.open_dataset(p)
+    ds = xr.open_dataset(p, decode_times=False)
     assert list(ds["face"].values) == faces
-    assert ds["force"].attrs["units"] == "N" and ds["time"].attrs["units"] == "s"
+    assert ds["force"].attrs["units"] == "N"
+    assert ds["time"].attrs["units"] == "seconds since 1970-01-01 00:00:00"
+    np.testing.assert_array_equal(ds["time"].values, times)
     assert ds["reaction"].sel(component="x").item() == -17.0
     np.testing.assert_allclose(ds["force"].values, force)
     assert ds["von_mises_max"].attrs["units"] == "Pa"

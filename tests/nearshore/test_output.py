@@ -1,6 +1,5 @@
 """Particle snapshots: the XDMF index must describe exactly what the HDF5 files hold."""
 import json
-import pathlib
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -10,9 +9,6 @@ import numpy as np
 import pytest
 
 from nearshore.output import SnapshotWriter, XdmfWriter, step_filename, write_step
-
-CONTRACT = pathlib.Path("/work/shared/contract_check.py")
-
 
 class FakeParticles:
     """Stand-in with the attribute names of nearshore.particles.Particles."""
@@ -127,11 +123,19 @@ def test_several_ranks_give_one_file_per_rank_and_one_dataset_per_step(tmp_path)
 def test_written_folder_passes_the_contract_check(tmp_path):
     w = SnapshotWriter(tmp_path, 2)
     w.write(_random_particles(10, 2), 0.0)
-    summary = {"stages": {"nearshore": {"ran": True, "wall_s": 0, "steps": 1,
-                                        "particles_max": 10, "particle_steps": 10}}}
+    summary = {"scene": "t", "stages": {"nearshore": {"ran": True, "wall_s": 0, "steps": 1,
+                                                     "particles_max": 10, "particle_steps": 10}}}
     (tmp_path / "summary.json").write_text(json.dumps(summary))
-    r = subprocess.run([sys.executable, str(CONTRACT), str(tmp_path)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "cases.contract", str(tmp_path)], capture_output=True,
+                       text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
+    # the check can fail: a step file without its time attribute
+    step = next((tmp_path / "particles").glob("*.h5"))
+    with h5py.File(step, "a") as h:
+        del h.attrs["time"]
+    r = subprocess.run([sys.executable, "-m", "cases.contract", str(tmp_path)], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 1 and "root attribute 'time' is missing" in r.stdout
 
 
 def test_bad_output_parameters_are_refused_with_the_name():
@@ -150,7 +154,8 @@ def test_vtk_xdmf_reader_reads_the_snapshots_back(tmp_path):
     """VTK's XDMF reader (ParaView's 'XDMF Reader'; pip install vtk) sees every step, one
     vertex cell per particle and the HDF5 values; 2D XY geometry comes back with z = 0.
     Skipped where vtk is not installed (it is not a dependency)."""
-    xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2")
+    xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2",
+                               reason="optional tool vtk (ParaView's XDMF reader) is not installed")
     from vtkmodules.util.numpy_support import vtk_to_numpy
     for dim in (2, 3):
         out = tmp_path / f"d{dim}"

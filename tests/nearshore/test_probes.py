@@ -91,7 +91,9 @@ def test_force_of_uniform_pressure_on_a_face_is_p_times_area(dim, tmp_path):
         assert ds["water_level"].dims == ("time", "probe")
         assert list(ds["face"].values) == ["F"] and list(ds["probe"].values) == ["g"]
         assert ds["force"].values[1, 0] == pytest.approx(p * area)
-        assert list(ds["time"].values) == [0.0, 0.1]
+    with xr.open_dataset(path, decode_times=False) as ds:
+        assert list(ds["time"].values) == [0.0, 0.1]        # seconds since the start
+        assert ds["time"].attrs["units"].startswith("seconds since ")
 
 
 def test_probe_arrays_grow_past_their_first_capacity_and_restore_from_state():

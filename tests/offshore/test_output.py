@@ -3,7 +3,6 @@ contract), gauges, and the run loop that produces them (against a fake solver wh
 solution is known)."""
 import json
 import math
-import pathlib
 import subprocess
 import sys
 
@@ -15,8 +14,6 @@ from landlab import RasterModelGrid
 from offshore.driver import InstabilityError, run_offshore
 from offshore.gauges import Gauges
 from offshore.output import atomic_path, plot_eta_max, write_gauges, write_offshore
-
-CONTRACT = pathlib.Path("/work/shared/contract_check.py")
 
 
 def _fields():
@@ -35,10 +32,18 @@ def test_offshore_file_round_trips_with_plain_xarray_in_seconds(tmp_path):
     p = write_offshore(tmp_path / "offshore.nc", x, y, times, eta, emax, arr, z,
                        {"scene": "demo", "scheme": "fv2"})
     assert not (tmp_path / "offshore.nc.part").exists()
+    # CF time: "seconds since" a nominal epoch, the numbers the seconds from the start
+    with xr.open_dataset(p, decode_times=False) as ds:
+        assert ds["time"].values.tolist() == times.tolist()
+        assert ds["time"].attrs["units"] == "seconds since 1970-01-01 00:00:00"
+        assert ds["time"].attrs["calendar"] == "standard" and "_FillValue" not in ds["time"].attrs
+        assert "history" in ds.attrs and "sojo" in ds.attrs["history"]
+    # what a user of plain xarray sees: datetimes from the epoch, the same seconds apart
     with xr.open_dataset(p) as ds:
+        assert ds["time"].values[0] == np.datetime64("1970-01-01T00:00:00")
+        assert ((ds["time"] - ds["time"][0]) / np.timedelta64(1, "s")).values.tolist() == times.tolist()
         assert ds["eta"].dims == ("time", "y", "x")
-        assert ds["time"].values.astype(float).tolist() == times.tolist()   # seconds, not datetimes
-        assert ds["time"].attrs["units"] == "s" and ds["time"].attrs["axis"] == "T"
+        assert ds["time"].attrs["axis"] == "T"
         assert ds["x"].attrs["units"] == "m" and ds["y"].attrs["units"] == "m"
         assert ds["eta"].attrs["units"] == "m"
         assert ds["eta"].attrs["standard_name"] == "sea_surface_height_above_mean_sea_level"
@@ -63,7 +68,8 @@ def test_gauges_file_has_string_gauge_coordinate(tmp_path):
         assert np.allclose(ds["v"].values, 3 * eta)
         assert ds["u"].attrs["units"] == "m s-1"
         assert ds["x"].values.tolist() == [1.0, 2.0]
-        assert ds["time"].values.astype(float).tolist() == times.tolist()
+    with xr.open_dataset(p, decode_times=False) as ds:
+        assert ds["time"].values.tolist() == times.tolist()
 
 
 def test_failed_write_leaves_no_part_file_and_no_target(tmp_path):
@@ -87,16 +93,23 @@ def test_eta_max_map_is_a_png(tmp_path):
     assert not (tmp_path / "eta_max.png.part").exists()
 
 
-@pytest.mark.skipif(not CONTRACT.exists(), reason="contract checker not available")
 def test_written_folder_passes_the_contract_checker(tmp_path):
     x, y, times, eta, emax, arr, z = _fields()
     write_offshore(tmp_path / "offshore.nc", x, y, times, eta, emax, arr, z)
     write_gauges(tmp_path / "gauges.nc", ["a"], times, eta[:, 0, :1], eta[:, 0, :1], eta[:, 0, :1])
     (tmp_path / "summary.json").write_text(json.dumps(
-        {"stages": {"offshore": {"ran": True, "wall_s": 0, "steps": 1, "cells": 4}}}))
-    r = subprocess.run([sys.executable, str(CONTRACT), str(tmp_path)], capture_output=True, text=True)
+        {"scene": "demo", "stages": {"offshore": {"ran": True, "wall_s": 0, "steps": 1, "cells": 4}}}))
+    r = subprocess.run([sys.executable, "-m", "cases.contract", str(tmp_path)], capture_output=True,
+                       text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "contract: 0 problem(s)" in r.stdout
+    # and a file that breaks it is found: eta with its dimensions swapped
+    with xr.open_dataset(tmp_path / "offshore.nc") as ds:
+        bad = ds.load().transpose("time", "x", "y")
+    bad.to_netcdf(tmp_path / "offshore.nc")
+    r = subprocess.run([sys.executable, "-m", "cases.contract", str(tmp_path)], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 1 and "offshore.nc: eta dims are ('time', 'x', 'y')" in r.stdout
 
 
 # --- run loop and gauges ------------------------------------------------------------
