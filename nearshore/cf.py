@@ -12,7 +12,8 @@ import datetime
 
 TIME_EPOCH = "1970-01-01 00:00:00"
 TIME_UNITS = f"seconds since {TIME_EPOCH}"
-TIME_ATTRS = {"units": TIME_UNITS, "calendar": "standard", "standard_name": "time", "axis": "T",
+TIME_ATTRS = {"units": TIME_UNITS, "calendar": "standard", "units_metadata": "leap_seconds: none",
+              "standard_name": "time", "axis": "T",
               "long_name": "time since the start of the simulation",
               "comment": f"t = 0 is the start of the simulation; the epoch {TIME_EPOCH} is "
                          "nominal (no calendar date is simulated), so the values are seconds "

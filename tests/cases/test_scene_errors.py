@@ -154,8 +154,41 @@ def test_bad_scene_is_refused_with_a_message_naming_key_and_value(edits, expect)
         assert part in msg, f"message {msg!r} lacks {part!r}"
 
 
-def test_table_holds_at_least_forty_bad_scenes():
-    assert len(BAD) + len(FILE_CASES) >= 40
+def _tables(node, path=()):
+    """Every table of a scene (sections, inline tables, the tables of arrays) with its path."""
+    for key, value in node.items():
+        items = [(path + (key,), value)] if isinstance(value, dict) else \
+            [(path + (key, i), v) for i, v in enumerate(value) if isinstance(v, dict)] \
+            if isinstance(value, list) else []
+        for p, table in items:
+            yield p, table
+            yield from _tables(table, p)
+
+
+def _header(path):
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return f"[{out}]"
+
+
+TABLES = list(_tables(BASE))
+
+
+@pytest.mark.parametrize("path", [p for p, _ in TABLES], ids=[_header(p) for p, _ in TABLES])
+def test_an_unknown_key_is_refused_in_every_table_of_the_scene(path):
+    """Not only the keys the table above happens to list: a misspelt key anywhere in the
+    scene (here in each of its 18 tables) is refused, naming the table and the key."""
+    data = copy.deepcopy(BASE)
+    node = data
+    for p in path:
+        node = node[p]
+    node["zzz_bogus"] = 1.0
+    with pytest.raises(SceneError) as info:
+        parse_scene(data)
+    msg = str(info.value)
+    assert f"{_header(path)} zzz_bogus: unknown" in msg, msg
+    assert "allowed:" in msg
 
 
 def test_the_base_scene_is_accepted_and_immutable():
