@@ -2,7 +2,7 @@
 
 The bundled 2D dam break, coarsened (spacing 0.01 m: 568 particles, walls included) and shortened (0.05 s),
 runs once without mpiexec and once under ``mpiexec -n 2`` (and once under ``-n 1``). Both
-folders must pass the public contract (/work/shared/contract_check.py); the 2-rank run writes
+folders must pass the public contract (cases.contract, DESIGN.md section 3); the 2-rank run writes
 one HDF5 file per rank and step joined by one particles.xdmf, and its summary carries the
 ranks, the imbalance history and the time-per-step series. Conserved exactly: the particle
 count (serial == 2 ranks, every step file's rows summed over the ranks); the fluid mass is
@@ -26,7 +26,11 @@ import h5py
 import numpy as np
 import pytest
 
-CONTRACT = Path("/work/shared/contract_check.py")
+from cases.contract import problems as contract_problems
+
+# every test here launches mpiexec
+pytestmark = pytest.mark.mpi
+
 SETS = ["--set", "nearshore.spacing=0.01", "--set", "scene.duration=0.05"]
 
 
@@ -35,7 +39,8 @@ def _mpiexec():
     return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-needs_mpiexec = pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+needs_mpiexec = pytest.mark.skipif(_mpiexec() is None,
+                                   reason="optional tool mpiexec not found next to python or on PATH")
 
 
 def _sojo(ranks, *args, timeout=300):
@@ -58,10 +63,7 @@ def _run_each(base, scene, sets, layouts, timeout=300):
 
 
 def _contract(out):
-    if not CONTRACT.exists():
-        pytest.skip(f"{CONTRACT} not found")
-    p = subprocess.run([sys.executable, str(CONTRACT), str(out)], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stdout + p.stderr
+    assert contract_problems(out) == []
 
 
 def _last_step_rows(out):

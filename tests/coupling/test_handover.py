@@ -103,7 +103,12 @@ def test_coupled_beach_runs_end_to_end_and_reruns_from_its_boundary(tmp_path):
                    from_boundary=str(tmp_path / "a" / "boundary.nc"))
     assert not s2["stages"]["offshore"]["ran"]
     assert s2["coupling"]["volume_entered"] == b1["volume_entered"]
-    assert json.loads((tmp_path / "b" / "summary.json").read_text())["coupling"]
+    # the same series, so the same volume through the line; and summary.json carries the
+    # books the run returned
+    assert s2["coupling"]["volume_through_line"] == b1["volume_through_line"]
+    written = json.loads((tmp_path / "b" / "summary.json").read_text())["coupling"]
+    for key in ("volume_through_line", "volume_entered", "volume_left", "entered_error"):
+        assert written[key] == pytest.approx(s2["coupling"][key], rel=1e-12, nan_ok=True), key
 
 
 def test_the_plan_warns_when_the_offshore_grid_misses_the_nearshore_coast():

@@ -16,7 +16,8 @@ def _mpiexec():
     return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+@pytest.mark.mpi
+@pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
 def test_restart_on_two_ranks_covers_the_inflow_buffer_bit_for_bit(tmp_path):
     """120 steps straight against 60 + per-rank checkpoints + 60 resumed with fresh particles
     and a fresh buffer, 2 ranks (a balancing round falls after the restart): every fluid and

@@ -45,7 +45,15 @@ def test_first_order_hexahedra_lock_in_bending_and_second_order_converge(tmp_pat
     assert err[(1, 1 / 8)] > 10 * err[(2, 1 / 8)]       # locking: Hex1 is far too stiff
     assert err[(1, 1 / 8)] > 0.3
     assert err[(2, 1 / 8)] < err[(2, 1 / 4)] / 2        # Hex2 converges under refinement
-    assert all(r["dofs"] > 0 and r["wall_s"] >= 0 for r in rows)
+    # the degrees of freedom are 3 per node of the structured strip 0.05 x 0.1 x 1.0 m:
+    # elements (through x, through y, ceil(L/size)), Hex1 2 through (locking needs 2), Hex2 1;
+    # nodes (order n_e + 1) per axis, Hex2 being the 27-node brick
+    for r in rows:
+        k = r["order"]
+        ne = (2, 2) if k == 1 else (1, 1)
+        nz = round(1.0 / r["size"])
+        nodes = (k * ne[0] + 1) * (k * ne[1] + 1) * (k * nz + 1)
+        assert r["dofs"] == 3 * nodes, r
 
 
 def test_building_mesh_volume_is_walls_plus_roof_minus_opening_plus_inner_wall():
@@ -87,12 +95,18 @@ def test_building_result_writes_paraview_vtu_and_png(tmp_path):
     import meshio
     m = building_mesh(**B1, openings=OPEN, size=0.1)
     res = solve_static(m, 3.0e10, 0.2, "west", lambda x, y, z: 1.0e3 * np.maximum(0.2 - z, 0))
-    assert res.displacement_max > 0 and res.von_mises_max > 0
-    # pushed on the west face towards +x: the building moves +x, the base pulls back -x
-    assert res.displacement[0].mean() > 0 and res.reactions[0] < 0
+    # the load by hand: 1000 (0.2 - z) Pa over the 0.4 m x 0.2 m of the west face below
+    # z = 0.2, less the opening (y 0.15..0.25, z 0.05..0.2): 1000 (0.4 0.2^2/2 - 0.1 0.15^2/2)
+    applied = 1.0e3 * (0.4 * 0.2 ** 2 / 2 - 0.1 * 0.15 ** 2 / 2)      # 6.875 N towards +x
+    assert res.applied[0] == pytest.approx(applied, rel=1e-10)
+    # pushed on the west face towards +x: the building moves +x, the base holds it back with
+    # exactly the applied force (equilibrium)
+    assert res.reactions[0] == pytest.approx(-applied, rel=1e-8)
+    assert res.displacement[0].mean() > 0 and res.displacement_max > 0
     vtu = write_vtu(tmp_path / "structure.vtu", res)
     back = meshio.read(vtu)
     assert back.point_data["displacement"].shape == (m.p.shape[1], 3)
+    np.testing.assert_allclose(back.point_data["displacement"], res.displacement.T, rtol=1e-12)
     assert np.allclose(back.point_data["von_mises"], res.von_mises)
     hexes = back.cells_dict["hexahedron"]
     # VTK ordering: vertex 0 is the low corner and vertex 6 the high corner of each cell

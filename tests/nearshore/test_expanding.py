@@ -114,7 +114,7 @@ def _mpiexec():
 
 
 @pytest.mark.mpi
-@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+@pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
 def test_walls_made_on_demand_over_two_ranks_give_the_one_process_flow():
     """Tile marks OR-ed over the ranks, each rank makes the walls it owns: the same walls
     and the full-wall single-process flow (measured max |dx| 1e-14 m after 300 steps, the
