@@ -1,7 +1,5 @@
 """The run loop on a tiny 2D dam break: snapshots at the asked times, valid XDMF, books that add up."""
 import json
-import subprocess
-import sys
 
 import h5py
 import numpy as np
@@ -10,7 +8,8 @@ import pytest
 from nearshore.eisph import EISPHParams, InstabilityError
 from nearshore.model import run_nearshore
 from nearshore.setup import build_particles
-from tests.nearshore.test_output import CONTRACT, _check_xdmf_against_hdf5
+from cases.contract import problems as contract_problems
+from tests.nearshore.test_output import _check_xdmf_against_hdf5
 
 DX = 0.02
 
@@ -61,10 +60,9 @@ def test_dam_break_run_writes_snapshots_at_the_asked_times_and_counts_add_up(tmp
     bed = res.probes.pressure[: res.probes.count, 1]
     assert bed[0] == pytest.approx(1000 * 9.81 * (0.2 - 0.011), rel=0.01)
     assert np.all(np.isfinite(bed))
-    summary = {"stages": {"nearshore": res.summary()}}
+    summary = {"scene": "dam_break_2d", "stages": {"nearshore": res.summary()}}
     (tmp_path / "summary.json").write_text(json.dumps(summary))
-    r = subprocess.run([sys.executable, str(CONTRACT), str(tmp_path)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert contract_problems(tmp_path) == []
 
 
 def test_on_step_callbacks_see_every_step_in_order():

@@ -36,15 +36,25 @@ def test_solver_restarted_from_a_checkpoint_continues_bit_for_bit(tmp_path):
     assert resumed.time == straight.time and resumed.step_count == N
 
 
+def _xdmf_times(folder):
+    import xml.etree.ElementTree as ET
+    root = ET.parse(folder / "particles.xdmf").getroot()
+    return [float(g.find("Time").get("Value")) for g in root.iter("Grid") if g.find("Time") is not None]
+
+
 def test_run_loop_resumed_from_its_checkpoint_equals_the_uninterrupted_run(tmp_path):
     probes = [{"name": "toe", "kind": "water_level", "at": [0.05]}]
+    every = 0.01               # snapshots at 0, 0.01, ...: some before the checkpoint, some after
     whole = run_nearshore(dam_break_2d(), params(), duration=1.0, probes=probes, max_steps=N,
-                          progress=False)
+                          out_dir=tmp_path / "whole", snapshot_every=every, progress=False)
+    split = tmp_path / "split"
     part = run_nearshore(dam_break_2d(), params(), duration=1.0, probes=probes, max_steps=N // 2,
-                         out_dir=tmp_path, checkpoint_every=N // 2, progress=False)
+                         out_dir=split, snapshot_every=every, checkpoint_every=N // 2,
+                         progress=False)
     assert part.steps == N // 2
-    rest = run_nearshore(None, params(), duration=1.0, probes=probes, out_dir=tmp_path,
-                         restart=tmp_path / "checkpoint.h5", max_steps=N - N // 2, progress=False)
+    rest = run_nearshore(None, params(), duration=1.0, probes=probes, out_dir=split,
+                         snapshot_every=every, restart=split / "checkpoint.h5",
+                         max_steps=N - N // 2, progress=False)
     _same(whole.particles, rest.particles)
     assert rest.time == whole.time
     # the books and the probe history continue across the restart
@@ -54,9 +64,21 @@ def test_run_loop_resumed_from_its_checkpoint_equals_the_uninterrupted_run(tmp_p
     assert np.array_equal(rest.probes.time[: rest.probes.count], whole.probes.time[: whole.probes.count])
     assert np.array_equal(rest.probes.water_level[: rest.probes.count],
                           whole.probes.water_level[: whole.probes.count])
-    # the snapshot list too: t = 0 before the checkpoint, the end time after the restart
-    with h5py.File(tmp_path / "checkpoint.h5", "r") as h:
-        assert h["particles/position"].dtype == np.float64
+    # the snapshot list too: the times before the checkpoint and those after, in the books,
+    # the XDMF index and the step files (the same particles as the uninterrupted run's)
+    t_ckpt = part.time
+    assert whole.snapshot_times[0] == 0.0
+    assert any(t < t_ckpt for t in whole.snapshot_times) and any(t > t_ckpt for t in whole.snapshot_times)
+    assert rest.snapshot_times == whole.snapshot_times
+    assert _xdmf_times(split) == _xdmf_times(tmp_path / "whole") == whole.snapshot_times
+    names = sorted(f.name for f in (tmp_path / "whole" / "particles").glob("step_*.h5"))
+    assert names == sorted(f.name for f in (split / "particles").glob("step_*.h5"))
+    assert len(names) == len(whole.snapshot_times)
+    for name in names:
+        with h5py.File(tmp_path / "whole" / "particles" / name) as a, \
+                h5py.File(split / "particles" / name) as b:
+            assert np.array_equal(a["position"][:], b["position"][:]), name
+            assert a.attrs["time"] == b.attrs["time"]
 
 
 def test_checkpoint_round_trips_nested_state_rng_and_extra_parts(tmp_path):
