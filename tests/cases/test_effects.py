@@ -152,14 +152,19 @@ def test_auto_coriolis_follows_the_rossby_criterion():
 
 
 def _gauges(out):
-    with xr.open_dataset(out / "gauges.nc") as ds:
-        return {k: ds[k].values.astype(float) for k in ("eta", "u", "v")}
+    # decode_times=False: the seconds themselves (time is "seconds since" a nominal epoch)
+    with xr.open_dataset(out / "gauges.nc", decode_times=False) as ds:
+        g = {k: ds[k].values.astype(float) for k in ("eta", "u", "v")}
+        g["time"], g["names"] = ds["time"].values.astype(float), list(ds["gauge"].values)
+        return g
 
 
 def test_coriolis_switch_turns_the_flow_on_the_plant_run(tmp_path):
     """coriolis = true at 38 N: f = 9.0e-5 s^-1 acts on the offshore run (its summary says so),
-    and the gauges' flow turns: in 660 s the rotation f t = 0.06 rad changes v by a few percent
-    of the wave's speed, far above round-off, while eta changes much less (L/R = 0.03)."""
+    and the gauges' flow turns as the rotating shallow-water equations say: the switch adds
+    dv/dt = -f u (plus -g d(eta_on - eta_off)/dy, small while L/R = 0.03), so at the deep
+    shelf gauge v_on - v_off follows -f int_0^t u dt (measured: max 5.93e-3 against 5.59e-3
+    m/s, correlation 0.994; within 20 %), while eta changes much less."""
     base = {"scene.outputs": ["gauges"], "offshore.grid.dx": 250.0}
     on, off = tmp_path / "on", tmp_path / "off"
     s_on = run_scene(scene("plant", **base, **{"offshore.coriolis": True}), on, progress=False)
@@ -169,10 +174,13 @@ def test_coriolis_switch_turns_the_flow_on_the_plant_run(tmp_path):
     assert s_on["stages"]["offshore"]["coriolis_f"] == pytest.approx(f)
     assert s_off["stages"]["offshore"]["coriolis_f"] == 0.0
     a, b = _gauges(on), _gauges(off)
-    speed = np.abs(b["u"]).max()
-    dv = np.abs(a["v"] - b["v"]).max()
-    assert 1e-4 * speed < dv < 0.2 * speed
-    assert np.abs(a["eta"] - b["eta"]).max() < 0.1 * np.abs(b["eta"]).max()
+    k = b["names"].index("shelf")
+    t, u = b["time"], b["u"][:, k]
+    turned = -f * np.concatenate([[0.0], np.cumsum(0.5 * (u[1:] + u[:-1]) * np.diff(t))])
+    dv = a["v"][:, k] - b["v"][:, k]
+    assert np.abs(dv).max() == pytest.approx(np.abs(turned).max(), rel=0.2)
+    assert np.corrcoef(dv, turned)[0, 1] > 0.95          # the sign too: f > 0 turns u to -v
+    assert np.abs(a["eta"] - b["eta"]).max() < 0.01 * np.abs(b["eta"]).max()
 
 
 def test_nonlinear_depth_changes_the_faces_computed_nonlinear(tmp_path):
@@ -201,10 +209,18 @@ def test_nonlinear_depth_changes_the_faces_computed_nonlinear(tmp_path):
 def test_dispersion_switch_runs_the_boussinesq_term_on_the_leapfrog(tmp_path):
     """okada_coast on the nonlinear leapfrog: the source's kH = 0.42 puts the long-wave phase
     speed 2.8 % above Airy's (>= 2 %), so dispersion = "auto" runs the linear Boussinesq term
-    (the run says so) and the gauges move against dispersion = false -- by a small part of the
-    wave in 600 s; on fv2 the planner says it has none and what it would cost."""
+    (the run says so); on fv2 the planner says it has none and what it would cost.
+    The effect has the sign and size linear dispersion gives: every component of the
+    Boussinesq relation omega^2 = g H k^2 / (1 + (kH)^2/3) is slower than sqrt(g H), by
+    d_p = 1 - (1 + (kH)^2/3)^(-1/2) = 2.8 % in phase and about 3 d_p in group speed at the
+    source's kH, less over the shallower slope; so at the shelf gauge the crest comes later
+    and lower than without: its delay over the travel time T (the crest's arrival without
+    dispersion) lies within [0.5, 3] d_p T. Measured: 28.5 s after T = 675 s (1.5 d_p T),
+    1.530 m against 1.609 m."""
+    import re
+
     from cases.planner import make_plan
-    base = {"scene.outputs": ["gauges"], "offshore.scheme": "nonlinear", "scene.duration": 600.0}
+    base = {"scene.outputs": ["gauges"], "offshore.scheme": "nonlinear", "scene.duration": 800.0}
     on, off = tmp_path / "on", tmp_path / "off"
     s_on = run_scene(scene("okada_coast", **base), on, progress=False)
     s_off = run_scene(scene("okada_coast", **base, **{"offshore.dispersion": False}), off,
@@ -214,8 +230,14 @@ def test_dispersion_switch_runs_the_boussinesq_term_on_the_leapfrog(tmp_path):
     assert "2.8%" in d_on["criterion"] and d_on["estimated_cost_s"] > 0
     assert not d_off["on"] and not d_off["ran"] and d_off["reason"] == "dispersion = false"
     a, b = _gauges(on), _gauges(off)
-    assert not np.array_equal(a["eta"], b["eta"])
-    # measured: 0.046 m of 0.49 m at the first gauge
-    assert np.abs(a["eta"] - b["eta"]).max() < 0.2 * np.abs(b["eta"]).max()
+    kH = float(re.search(r"kH = ([0-9.]+)", d_on["criterion"]).group(1))
+    d_p = 1.0 - (1.0 + kH ** 2 / 3.0) ** -0.5
+    k = b["names"].index("shelf")
+    i_on, i_off = int(np.argmax(a["eta"][:, k])), int(np.argmax(b["eta"][:, k]))
+    t_travel = b["time"][i_off]
+    assert t_travel < b["time"][-1] - 30.0              # the crest passed well inside the run
+    delay = a["time"][i_on] - t_travel
+    assert 0.5 * d_p * t_travel <= delay <= 3.0 * d_p * t_travel, (delay, d_p * t_travel)
+    assert 0.0 < 1.0 - a["eta"][i_on, k] / b["eta"][i_off, k] < 0.2
     fv2 = make_plan(scene("okada_coast")).effects["dispersion"]
     assert not fv2["on"] and "fv2 has no dispersive form" in fv2["reason"]

@@ -31,8 +31,8 @@ def test_characteristic_face_lets_a_reflected_wave_out():
     the excess through an absorbing face within 2 L / c (excess left 0 after 1.1 of that);
     a face imposing (h, u) = (h0, 0) keeps all of it (1). The lattice resolves a level to
     dx/2 (0.25 of this excess); measured: -0.050 (6 particles of 120 drained below h0, the
-    same -0.058 after 1.5 and 2 periods: no refill), bound 0.1. A face letting out only
-    90 % of the wave fails."""
+    same -0.058 after 1.5 and 2 periods: no refill), bound 0.1: a face that lets out
+    less than 90 % of the wave fails."""
     a = cc.reflection_check(spacing=0.01, reflection="characteristic", L=0.6, h0=0.1, dh=0.02)
     b = cc.reflection_check(spacing=0.01, reflection="none", L=0.6, h0=0.1, dh=0.02)
     assert abs(a["excess_left"]) <= 0.1, a
