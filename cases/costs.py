@@ -19,14 +19,19 @@ OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S = 31.0e6
 # 17.8 -> 13.7 M; the D^(7/3) power is most of it)
 OFFSHORE_CORIOLIS_OVERHEAD = {"linear": 0.21, "nonlinear": 0.02, "fv2": 0.02}
 OFFSHORE_FRICTION_OVERHEAD = {"linear": 4.1, "nonlinear": 0.57, "fv2": 0.30}
-OFFSHORE_BYTES_PER_CELL = 8 * 24          # float64 fields and work arrays per cell
-DEFAULT_CFL = {"linear": 0.7, "nonlinear": 0.7, "fv2": 0.45}
+# tracemalloc peak of building the grid, initial condition and solver and taking 3 steps
+# (okada_coast 476, plant 506 bytes a cell, 2026-12-19; tests/cases/test_costs.py); the
+# earlier 8 * 24 counted the solver's float64 arrays only, not landlab's grid
+OFFSHORE_BYTES_PER_CELL = 520
+# the solver's default Courant numbers (offshore.shallow_water.DEFAULT_CFL; a test keeps them equal)
+DEFAULT_CFL = {"linear": 0.8, "nonlinear": 0.5, "fv2": 0.45}
 
 # bench_nearshore.py --quick, one thread, idle machine (2026-12-14)
 NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 3.4e5}
 NEARSHORE_BYTES_PER_PARTICLE = 252        # the larger of 2D (252, neighbour list on) and 3D (180)
 NEARSHORE_CFL = 0.25
-NEARSHORE_DT_PRESSURE_FACTOR = 0.2        # dt <= factor * dp / sqrt(g H), see nearshore.eisph
+# dt <= factor * dp / sqrt(g H): EISPH's C_PRESSURE h / sqrt(g H) = 0.1 x 1.4 dp (nearshore.eisph)
+NEARSHORE_DT_PRESSURE_FACTOR = 0.14
 NEARSHORE_PARALLEL_EFFICIENCY = 0.82     # bench_scaling.py, 3D 230 k particles, 1 -> 2 ranks
 RANK_TARGET_WALL_S = 3600.0               # `sojo plan` sizes ranks_for_1h for an hour's run
 SMOOTHING_FACTOR = 1.4                    # h = factor * spacing

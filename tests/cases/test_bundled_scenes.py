@@ -1,20 +1,21 @@
-"""Every bundled scene runs end to end through `sojo run` and its outputs pass the contract check.
+"""Every bundled scene runs end to end through `sojo run`; its outputs pass the contract check
+(cases.contract, DESIGN.md section 3) and every netCDF file it wrote passes the IOOS
+compliance checker's CF-1.11 suite with no high-priority finding (tests/cf_check.py).
 
 Scenes too large for CI run at a coarser resolution (the override is named per scene);
 the others run exactly as shipped.
 """
 import json
-import pathlib
 import subprocess
 import sys
 
 import pytest
 
 from cases.bundled import bundled_scenes
+from cases.contract import problems as contract_problems
 from cases.pipeline import run_scene
 from cases.scene import load_scene
-
-CONTRACT = pathlib.Path(__file__).resolve().parents[3] / "shared" / "contract_check.py"
+from tests import cf_check
 
 # scene -> overrides that keep CI fast (the full scene runs in `sojo run NAME`)
 COARSER = {
@@ -24,15 +25,6 @@ COARSER = {
                                                         "probes", "inundation", "loads"]},
     "flood_building": {"nearshore.spacing": 0.05, "scene.duration": 0.4},
 }
-
-
-def contract_problems(out: pathlib.Path) -> list[str]:
-    sys.path.insert(0, str(CONTRACT.parent))
-    try:
-        import contract_check
-    finally:
-        sys.path.pop(0)
-    return contract_check.problems(out)
 
 
 # Known failing reference checks, kept visible (strict: the mark must go once they pass).
@@ -56,6 +48,12 @@ def test_bundled_scene_runs_and_meets_the_contract(name, tmp_path):
     assert ran, "a bundled scene must run at least one stage"
     for k in ran:
         assert data["stages"][k]["steps"] > 0
+    # CF-1.11 with no high-priority finding (skips, saying so, without compliance-checker)
+    written = sorted(out.glob("*.nc"))
+    assert written, "every bundled scene writes netCDF output"
+    cs = cf_check.checker()
+    findings = [f for path in written for f in cf_check.high_priority_findings(path, cs)]
+    assert findings == [], "\n".join(findings)
     failed = [c for c in summary["checks"].values() if not c["passed"]]
     if name in KNOWN_FAILING:
         # the contract above is still enforced; the known miss must still be a miss

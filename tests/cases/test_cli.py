@@ -1,5 +1,6 @@
 """The sojo CLI as a user meets it: plan, study, validate, and the planner's choices."""
 import csv
+import math
 import subprocess
 import sys
 
@@ -49,7 +50,11 @@ def test_study_writes_table_and_loglog_plot_with_error_falling_with_dx(tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "st" / "study.csv")))
     assert [float(r["offshore.grid.dx"]) for r in rows] == [0.5, 0.25]
     err = [float(r["error"]) for r in rows]
-    assert err[1] < err[0]          # Stoker's exact solution: the finer grid is closer
+    # against Stoker's exact solution, whose bore and rarefaction kinks make every consistent
+    # scheme converge at first order in L1: halving dx halves the error (measured order
+    # 1.03 for 0.5 -> 0.25 m, 1.06 for 0.25 -> 0.125 m)
+    order = math.log2(err[0] / err[1])
+    assert 0.8 <= order <= 1.5, (err, order)
     assert (tmp_path / "st" / "study.png").stat().st_size > 1000
 
 

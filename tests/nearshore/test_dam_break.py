@@ -8,8 +8,11 @@ def test_dam_break_front_never_ahead_of_ritter_and_no_leak():
     r = dam_break_2d(a=0.2, spacing=0.01)
     assert r["leaked"] == 0
     assert r["ritter_excess_over_a"] <= 0.0
-    # the surge has left the column and moves at the right order of speed
-    assert r["Z_model"][-1] > 2.0
+    # where the surge is at the last Martin & Moyce point (T = 3.345, Z = 4.134), unshifted:
+    # within the check's 10 % (measured Z = 4.49, +8.6 %; the larger leads at T = 0.8-2.6
+    # are the xfail below)
+    assert r["T"][-1] == pytest.approx(3.345)
+    assert abs(r["Z_model"][-1] / r["Z_ref"][-1] - 1.0) <= 0.10, (r["Z_model"], r["Z_ref"])
 
 
 def test_dam_break_front_runs_at_martin_moyce_speed_once_released():
