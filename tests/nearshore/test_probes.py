@@ -176,7 +176,6 @@ def test_probes_on_two_ranks_read_what_one_process_reads():
     """Particles split across two ranks through a gauge's support and a building face:
     the reduced sums give the single-process values (to round-off of the sum order)."""
     import threading
-    pytest.importorskip("mpi4py")
     from nearshore.setup import build_particles
     dx = 0.05
     parts = build_particles(2, dx, [0.0, 0.0], [2.0, 1.0], fluid=[{"min": [0.0, 0.0], "max": [1.0, 0.6]}],
