@@ -414,7 +414,8 @@ def validate_okada(checklist_path) -> dict:
     """Okada (1985) Table 2 check: every value of the check list to 4 significant digits.
 
     ``checklist_path``: the CSV (columns case, x, y, d, dip, L, W, component and the nine
-    COMPONENTS; '#' lines are comments), e.g. shared/reference/okada1985_checklist.csv.
+    COMPONENTS; '#' lines are comments), e.g. offshore/reference/okada1985_checklist.csv
+    (``offshore.checks.reference_path("okada1985_checklist.csv")``).
     A value passes when |got - ref| <= 5e-4 |ref| (or <= 5e-7 where ref = 0).
     Returns {"values", "failures", "max_rel_error", "max_abs_error_at_zeros", "passed"}.
     """
