@@ -4,14 +4,16 @@ import pytest
 from nearshore.checks import dam_break_2d
 
 
-def test_dam_break_front_never_ahead_of_ritter_and_no_leak():
+def test_dam_break_front_never_ahead_of_ritter_and_no_leak_and_where_the_experiment_is():
+    """No leak, never ahead of Ritter's 2 sqrt(g H) t, and the surge where Martin & Moyce
+    (1952, a = 2.25 in) measured it at their last point of the window (T = 3.345, Z = 4.134),
+    unshifted, within the check's 10 %: measured Z = 4.49 (+8.6 %) at dx = a/20 (CI size,
+    ~30 s). Of the series' points the last is the one a difference in the time origin (the
+    experiment's release, see the xfail below) moves least: dT dZ/dT / Z falls as Z grows."""
     r = dam_break_2d(a=0.2, spacing=0.01)
     assert r["leaked"] == 0
     assert r["ritter_excess_over_a"] <= 0.0
-    # where the surge is at the last Martin & Moyce point (T = 3.345, Z = 4.134), unshifted:
-    # within the check's 10 % (measured Z = 4.49, +8.6 %; the larger leads at T = 0.8-2.6
-    # are the xfail below)
-    assert r["T"][-1] == pytest.approx(3.345)
+    assert r["T"][-1] == pytest.approx(3.345) and r["Z_ref"][-1] == pytest.approx(4.134)
     assert abs(r["Z_model"][-1] / r["Z_ref"][-1] - 1.0) <= 0.10, (r["Z_model"], r["Z_ref"])
 
 
