@@ -74,11 +74,13 @@ def beach():
 
 @pytest.mark.slow
 def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach):
-    """The bundled scene end to end (about two minutes on two threads, dx = 0.005 m): the SPH
+    """The bundled scene end to end (dx = 0.005 m; 13 CPU minutes on two threads, 2026-12-19,
+    so too long for CI: the unshifted CI check against an experiment is
+    tests/nearshore/test_dam_break.py's Martin & Moyce point): the SPH
     run-up within 10% of the offshore-only run-up, both counted where the water (volume over
     width) was at least one spacing deep (measured +7.3 %; +7.3 % at 0.01 m, +3.7 % at
     0.0025 m), and the SPH shoreline (the landward-most particle on the bed) within 10% of
-    Synolakis' (1987) law (measured +5.0 %; one particle's reach moves with the spacing:
+    Synolakis' (1987) law (measured +5.0 %, +3.9 % on 2026-12-19; one particle's reach moves with the spacing:
     -16.8 % at 0.01 m, +9.3 % at 0.0025 m, README)."""
     r = beach
     assert r["runup_error_vs_offshore"] <= 0.10, r
