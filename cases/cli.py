@@ -110,7 +110,7 @@ def _number(text: str):
 
 def cmd_validate(args) -> int:
     from .validate import run_validate
-    ok = run_validate(args.names, quick=args.quick)
+    ok = run_validate(args.names)
     return 0 if ok else 1
 
 
@@ -157,7 +157,6 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_study)
     v = sub.add_parser("validate", help="the bundled analytic and experimental checks")
     v.add_argument("names", nargs="*")
-    v.add_argument("--quick", action="store_true", help="the coarse (CI) versions")
     v.set_defaults(func=cmd_validate)
     c = sub.add_parser("cases", help="list bundled scenes")
     c.set_defaults(func=cmd_cases)

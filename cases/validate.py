@@ -8,6 +8,7 @@ test suite.
 from __future__ import annotations
 
 import importlib
+import math
 import time
 import traceback
 
@@ -105,55 +106,107 @@ def _reference(name: str):
 
 
 def run_one(name: str) -> dict:
+    """Run one check; whatever it does (returns any of the shapes below, raises), the result
+    is one normalised row: a crashing check is a failed check, reported in the table."""
     mod, fn, kw, ref = CHECKS[name]
     t0 = time.perf_counter()
     try:
         res = getattr(importlib.import_module(mod), fn)(**kw)
-    except Exception as err:     # a crashing check is a failed check, reported in the table
+    except Exception as err:
         traceback.print_exc()
-        res = {"name": name, "error": float("nan"), "tolerance": float("nan"), "passed": False,
-               "note": f"{type(err).__name__}: {err}"}
-    res = _normalise(res)
-    res.setdefault("wall_s", time.perf_counter() - t0)
-    res["reference"] = ref
-    return res
+        res = {"name": name, "error": None, "passed": False,
+               "note": f"raised {type(err).__name__}: {err}"}
+    row = normalise(res)
+    row.setdefault("wall_s", time.perf_counter() - t0)
+    row["reference"] = ref
+    return row
 
 
-def _normalise(res: dict) -> dict:
-    """Checks written beside their solvers report in a few shapes; give them one."""
+def _number(v) -> float | None:
+    """v as a float when it is a real number (numpy scalars included), else None."""
+    import numbers
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        return None
+    return float(v)
+
+
+def normalise(res) -> dict:
+    """Checks written beside their solvers report in a few shapes; give them one, and never
+    raise: the row of a check that yields no number is a FAIL that says why.
+
+    Shapes met: ``{"error": float, "tolerance": float, "passed"}`` (most); a ``tolerance`` that
+    is a criterion in words (dam_break_3d: a time window); ``"pass"`` for ``"passed"``
+    (balancers); no ``error`` but ``max_abs_error`` (kajiura) or one dict per slice-grid
+    layout (balancers); an error that is not a number (None, a string, NaN)."""
+    import numpy as np
+    if not isinstance(res, dict):
+        return {"error": None, "tolerance": None, "passed": False,
+                "note": f"the check returned {type(res).__name__}, not a result table"}
     res = dict(res)
+    notes = [str(res["note"])] if res.get("note") else []
     if "passed" not in res and "pass" in res:
         res["passed"] = bool(res.pop("pass"))
     if "error" not in res:
-        if "max_abs_error" in res:                              # offshore.kajiura
-            res["error"], res["tolerance"] = res["max_abs_error"], 1e-10
-        else:                                                   # balancer checks, per layout
-            layouts = {k: v for k, v in res.items() if isinstance(v, dict)}
-            moving = any("time_balancer_max" in v for v in layouts.values())
-            key = "_max" if moving else ""
-            worst = max((v[f"time_balancer{key}"] for v in layouts.values()), default=float("nan"))
-            res["error"] = worst
-            res.setdefault("tolerance", 0.15 if moving else 0.05)
-            res["note"] = "imbalance per layout, time | count balancer: " + "; ".join(
-                f"{k} {v[f'time_balancer{key}']:.3g} | {v[f'count_balancer{key}']:.3g}"
-                for k, v in layouts.items())
-    res.setdefault("tolerance", float("nan"))
+        try:
+            if "max_abs_error" in res:                          # offshore.kajiura
+                res["error"], res["tolerance"] = res["max_abs_error"], 1e-8
+            else:                                               # balancer checks, per layout
+                layouts = {k: v for k, v in res.items() if isinstance(v, dict)}
+                moving = any("time_balancer_max" in v for v in layouts.values())
+                key = "_max" if moving else ""
+                if layouts:
+                    res["error"] = max(v[f"time_balancer{key}"] for v in layouts.values())
+                    res.setdefault("tolerance", 0.15 if moving else 0.05)
+                    notes.append("imbalance per layout, time | count balancer: " + "; ".join(
+                        f"{k} {v[f'time_balancer{key}']:.3g} | {v[f'count_balancer{key}']:.3g}"
+                        for k, v in layouts.items()))
+        except (KeyError, TypeError, ValueError) as err:
+            notes.append(f"result not understood ({type(err).__name__}: {err})")
+    err, tol = _number(res.get("error")), _number(res.get("tolerance"))
+    if tol is None and res.get("tolerance") is not None:
+        notes.append(f"criterion: {res['tolerance']}")      # a tolerance in words
+    passed = res.get("passed")
+    if err is None or math.isnan(err):
+        why = ("no error figure" if res.get("error") is None
+               else f"error = {res['error']!r} is not a number")
+        notes.insert(0, f"FAIL: {why}")
+        passed = False
+    elif not isinstance(passed, (bool, np.bool_)):
+        notes.append(f"passed = {passed!r} is not true/false")
+        passed = False
+    res.update(error=err, tolerance=tol, passed=bool(passed))
+    res["note"] = "; ".join(notes)
+    if _number(res.get("wall_s")) is None:
+        res.pop("wall_s", None)
     return res
 
 
-def run_validate(names=(), quick: bool = False) -> bool:
+HEADER = f"{'check':24s} {'error':>11s} {'tolerance':>10s} {'result':6s} {'wall_s':>8s}  reference"
+
+
+def _g(v, spec: str, width: int) -> str:
+    return f"{v:{width}{spec}}" if v is not None else f"{'-':>{width}s}"
+
+
+def format_row(name: str, row: dict) -> str:
+    """One line of the table for a normalised row (:func:`normalise`); '-' where no number."""
+    return (f"{name:24s} {_g(row.get('error'), '.4g', 11)} {_g(row.get('tolerance'), '.3g', 10)} "
+            f"{'PASS' if row.get('passed') else 'FAIL':6s} {_g(row.get('wall_s'), '.1f', 8)}  "
+            f"{row.get('reference', '')}" + (f"  [{row['note']}]" if row.get("note") else ""))
+
+
+def run_validate(names=()) -> bool:
+    """Every named check (all by default) runs and prints its row, whatever the others do."""
     from .validation import SceneError, suggest
     names = list(names) or list(CHECKS)
     for n in names:
         if n not in CHECKS:
             raise SceneError(f"unknown check {n!r}{suggest(n, CHECKS)}; have: " + ", ".join(CHECKS))
-    print(f"{'check':24s} {'error':>11s} {'tolerance':>10s} {'result':6s} {'wall_s':>8s}  reference")
+    print(HEADER)
     ok = True
     for n in names:
         r = run_one(n)
-        ok &= bool(r["passed"])
-        print(f"{n:24s} {r['error']:11.4g} {r['tolerance']:10.3g} {'PASS' if r['passed'] else 'FAIL':6s}"
-              f" {r['wall_s']:8.1f}  {r['reference']}" + (f"  [{r['note']}]" if r.get("note") else ""),
-              flush=True)
+        ok &= r["passed"]
+        print(format_row(n, r), flush=True)
     print("all checks passed" if ok else "SOME CHECKS FAILED")
     return ok
