@@ -51,6 +51,16 @@ def cmd_plan(args) -> int:
         print(line)
     total = sum(st.get("estimated_wall_s", 0.0) for st in plan.stages.values() if st["run"])
     print(f"estimated wall time: {total:.3g} s (from measured throughput, cases/costs.py)")
+    from .planner import disk_room, output_bytes
+    files = output_bytes(scene, plan)
+    need = sum(files.values())
+    out = pathlib.Path(args.out or f"out_{scene.name}")
+    free, warn = disk_room(out, need)
+    print(f"outputs: about {need / 1e6:.3g} MB in {out}/ ("
+          + ", ".join(f"{k} {v / 1e6:.2g} MB" for k, v in files.items()) + f"); "
+          f"{free / 1e9:.3g} GB free there")
+    if warn:
+        print(f"warning: {warn}")
     if args.ranks:
         from .scaling import predict_ranks
         for line in predict_ranks(scene, args.ranks):
@@ -143,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("scene")
     pl.add_argument("--ranks", type=int, default=0, help="predict the slice-grid balance on N ranks")
     pl.add_argument("--from", dest="from_boundary")
+    pl.add_argument("--out", help="the output folder the run would write (default out_<scene>): "
+                    "its disk is checked for room")
     pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scene key, e.g. --set nearshore.spacing=0.3")
     pl.set_defaults(func=cmd_plan)

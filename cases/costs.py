@@ -42,3 +42,17 @@ FEM_WALL_S_PER_BUILDING = 5.4
 # 2026-12-18, machine shared: taken as ratios to the hydrostatic step of the same run). CG
 # iterations grow with d/dx (14 at 1, 38 at 5).
 OFFSHORE_DISPERSION_S_PER_CELL = {"2d": 9.0e-8, "1d": 6.0e-9}
+
+# outputs on disk (`sojo plan`'s room check; upper bounds: the netCDF fields are written
+# float32 with zlib, which only shrinks them; HDF5 particle fields as nearshore.output stores
+# them). Per offshore cell and snapshot: eta float32; per cell once: eta_max, arrival_time, z.
+OFFSHORE_SNAPSHOT_BYTES_PER_CELL = 4
+OFFSHORE_MAP_BYTES_PER_CELL = 3 * 4
+# per offshore step: gauges.nc eta, u, v (float64) per gauge; boundary.nc h, u, v, eta per point
+GAUGE_BYTES_PER_STEP = 3 * 8
+BOUNDARY_BYTES_PER_STEP_POINT = 4 * 8
+INUNDATION_BYTES_PER_CELL = 4 * 8
+PNG_BYTES = 400e3                           # one figure (eta_max.png, front.png, ...)
+# the last good state a failed nearshore run leaves (checkpoint_last_good.h5, float64)
+CHECKPOINT_BYTES_PER_PARTICLE = NEARSHORE_BYTES_PER_PARTICLE
+FEM_OUTPUT_BYTES_PER_BUILDING = 5e6        # loads.nc + structure_<b>.vtu + .png, order 2

@@ -32,12 +32,29 @@ from .planner import make_plan
 from .scene import Scene
 
 
+class OutputFolderError(FileExistsError):
+    """An output folder that cannot take the run's files (the CLI exits with status 2)."""
+
+
 def prepare_out(out: pathlib.Path, force: bool) -> None:
+    """Make ``out`` ready for the run's files, or refuse it before anything runs: a file in
+    its place (or above it), a non-empty folder without ``--force``, a folder this process
+    cannot create or write into (tried for real: permissions, a read-only file system)."""
     if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out}: exists and is not a folder")
+        raise OutputFolderError(f"--out {out}: exists and is not a folder")
     if out.exists() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"--out {out}: the folder is not empty; pass --force to write into it")
-    out.mkdir(parents=True, exist_ok=True)
+        raise OutputFolderError(f"--out {out}: the folder is not empty; pass --force to write into it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot create the folder ({err.strerror or err})") from None
+    probe = out / f".sojo_write_test_{os.getpid()}"
+    try:
+        probe.write_bytes(b"sojo")
+        probe.unlink()
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot write into the folder "
+                                f"({err.strerror or err}); give a writable --out") from None
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
@@ -121,15 +138,21 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
         if comm.rank == 0:
             try:
                 prepare_out(out, force)
-            except FileExistsError as e:
+            except OutputFolderError as e:
                 err = str(e)
         err = comm.bcast(err, root=0)
         if err is not None:
-            raise FileExistsError(err)
+            raise OutputFolderError(err)
         with _mpi.abort_on_error(comm):
             return _run_stages(scene, out, progress, from_boundary, plan, comm)
     prepare_out(out, force)
     return _run_stages(scene, out, progress, from_boundary, plan, None)
+
+
+def _room_warning(scene, plan, out) -> str | None:
+    """The planner's disk-room warning for ``out`` (None when there is room)."""
+    from .planner import disk_room, output_bytes
+    return disk_room(out, sum(output_bytes(scene, plan).values()))[1]
 
 
 def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
@@ -142,6 +165,11 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                     "numba_threads": _numba_threads(), "mpi_ranks": 1 if comm is None else comm.size},
     }
     warnings = [f"{name}: {st['warning']}" for name, st in plan.stages.items() if "warning" in st]
+    room = _room_warning(scene, plan, out) if root else None
+    if room:
+        import sys
+        print(f"sojo: warning: {room}", file=sys.stderr)
+        warnings.append(f"outputs: {room}")
     if warnings:
         summary["warnings"] = warnings
     for name, st in plan.stages.items():

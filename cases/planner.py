@@ -103,7 +103,9 @@ def _updates(scene: Scene) -> tuple[int, int, float]:
         math.sqrt(G * depth) if off.source.kind == "dam_break" else 0.0)
     cfl = off.cfl or costs.DEFAULT_CFL[off.scheme]
     dt = cfl * off.dx / max(speed, 1e-9)
-    return off.cells, math.ceil(scene.duration / dt), dt
+    # the run loop cuts dt to land on every snapshot (offshore.driver)
+    steps = max(math.ceil(scene.duration / dt), _snapshots(scene.duration, off.snapshot_every) - 1)
+    return off.cells, steps, dt
 
 
 def offshore_estimate(scene: Scene) -> dict:
@@ -201,6 +203,73 @@ def nearshore_estimate(scene: Scene) -> dict:
             "dt": dt, "steps": steps, "memory_mb": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6,
             "estimated_wall_s": wall, "ranks_for_1h": ranks,
             "memory_mb_per_rank": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6 / ranks}
+
+
+_FIELD_BYTES = {"position": 4, "velocity": 4, "pressure": 4, "density": 4, "mass": 4,
+                "kind": 1, "id": 8, "rank": 4}       # nearshore.output: float32, kind int8, id int64
+_VECTORS = ("position", "velocity")
+
+
+def _snapshots(window: float, every: float | None) -> int:
+    """Snapshots taken over a window: t = start, every `every` s, and t = end (as the run
+    loops count them: offshore.driver._snapshot_times)."""
+    if not every:
+        return 2
+    k = math.floor(window / every + 1e-9)
+    return k + 1 + (window - k * every > 1e-9 * max(window, 1.0))
+
+
+def output_bytes(scene: Scene, plan: "Plan") -> dict:
+    """Bytes each planned output takes on disk (upper bounds, cases/costs.py), by file."""
+    want, out = set(scene.outputs), {}
+    off = plan.stages.get("offshore", {})
+    if plan.runs("offshore"):
+        cells, steps = off["cells"], off["steps"]
+        if {"snapshots", "maxima", "report"} & want:
+            n = _snapshots(scene.duration, scene.offshore.snapshot_every)
+            out["offshore.nc"] = cells * (n * costs.OFFSHORE_SNAPSHOT_BYTES_PER_CELL
+                                          + costs.OFFSHORE_MAP_BYTES_PER_CELL)
+            out["eta_max.png"] = costs.PNG_BYTES
+        if "gauges" in want and scene.offshore.gauges:
+            out["gauges.nc"] = steps * len(scene.offshore.gauges) * costs.GAUGE_BYTES_PER_STEP
+        if scene.coupling is not None and ("boundary" in want or plan.runs("nearshore")):
+            pts = scene.coupling.points
+            length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+            points = scene.coupling.samples or math.ceil(length / scene.offshore.dx) + 1
+            out["boundary.nc"] = steps * points * costs.BOUNDARY_BYTES_PER_STEP_POINT
+        if "inundation" in want:
+            out["inundation.nc"] = cells * costs.INUNDATION_BYTES_PER_CELL
+    if plan.runs("nearshore"):
+        st, near = plan.stages["nearshore"], scene.nearshore
+        n = st["particles"]
+        if "particles" in want:
+            per = sum(_FIELD_BYTES[f] * (near.dimension if f in _VECTORS else 1)
+                      for f in near.fields)
+            out["particles/"] = _snapshots(st["window_s"], near.snapshot_every) * n * per
+        if near.probes and "probes" in want:
+            out["probes.nc"] = st["steps"] * len(near.probes) * 2 * 8
+        out["checkpoint_last_good.h5 (if it fails)"] = n * costs.CHECKPOINT_BYTES_PER_PARTICLE
+    if plan.runs("loads"):
+        out["loads.nc, structure_*.vtu"] = (costs.FEM_OUTPUT_BYTES_PER_BUILDING
+                                            * len(scene.loads.buildings))
+    return out
+
+
+def disk_room(out_dir, need: float) -> tuple[float, str | None]:
+    """Free bytes where ``out_dir`` is (or would be made), and a warning when fewer than
+    ``need``. The nearest existing folder on the path is asked (the output folder may not
+    exist yet)."""
+    import pathlib
+    import shutil
+    p = pathlib.Path(out_dir).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    free = float(shutil.disk_usage(p).free)
+    if free < need:
+        return free, (f"the disk at {p} has {free / 1e6:.4g} MB free; the planned outputs need "
+                      f"about {need / 1e6:.4g} MB (cases/planner.output_bytes): free room or "
+                      "give another --out")
+    return free, None
 
 
 def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:

@@ -296,7 +296,7 @@ def _default_outputs(off, coup, near, loads) -> tuple[str, ...]:
 
 # -- offshore ---------------------------------------------------------------------------
 PROFILE_KEYS = {
-    "flat": {"depth": dict(required=True, gt=0)},
+    "flat": {"depth": dict(required=True, ge=0)},           # 0: a dry bed (Ritter)
     "plane_beach": {"depth": dict(required=True, gt=0), "slope": dict(required=True, gt=0, le=10),
                     "shore_x": dict(default=0.0)},
     "parabolic_bowl": {"h0": dict(required=True, gt=0), "a": dict(required=True, gt=0),
@@ -323,7 +323,7 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
         raise g.fail("dx", dx, f"gives {ncell:.3g} cells; at most 4e8 fit in memory here")
 
     bathy = _bathymetry(t.table("bathymetry", required=True), extent, base)
-    source = _source(t.table("source", required=True), extent, bathy, base)
+    source = _source(t.table("source", required=True), extent, bathy, base, dx)
     scheme = t.choice("scheme", SCHEMES, default="fv2")
     manning = t.number("manning_n", default=0.0, ge=0, le=0.2, unit="s/m^(1/3)")
     b = t.table("boundaries")
@@ -436,7 +436,7 @@ def _bathymetry(t: Table, extent, base: pathlib.Path) -> Spec:
 FAULT_KEYS = ("x", "y", "depth", "length", "width", "strike", "dip", "rake", "slip")
 
 
-def _source(t: Table, extent, bathy: Spec, base: pathlib.Path) -> Spec:
+def _source(t: Table, extent, bathy: Spec, base: pathlib.Path, dx: float) -> Spec:
     kind = t.choice("type", SOURCES, required=True)
     x0, x1, y0, y1 = extent
     p: dict[str, Any] = {}
@@ -491,6 +491,20 @@ def _source(t: Table, extent, bathy: Spec, base: pathlib.Path) -> Spec:
             if t.has(opt):
                 names.append(t.string(opt))
         ds, path = _open_netcdf(t, "file", base, names)
+        # the grid's nodes must lie on the file (to a small fraction of a cell: rounding)
+        import numpy as np
+
+        from offshore.sources import covers
+        gx = x0 + dx * np.arange(round((x1 - x0) / dx) + 1)      # as make_grid's nodes
+        gy = y0 + dx * np.arange(round((y1 - y0) / dx) + 1)
+        for name in names:
+            fx, fy = ds[name]["x"].values, ds[name]["y"].values
+            if not covers(fx, fy, gx, gy):
+                ds.close()
+                raise t.fail("file", t.data["file"], f"variable '{name}' covers x {fx.min():.10g}.."
+                             f"{fx.max():.10g}, y {fy.min():.10g}..{fy.max():.10g}; the grid's "
+                             f"nodes need x {gx[0]:.10g}..{gx[-1]:.10g}, y {gy[0]:.10g}.."
+                             f"{gy[-1]:.10g}")
         ds.close()
         p.update(file=str(path), eta=names[0], u=t.string("u"), v=t.string("v"))
     t.done()

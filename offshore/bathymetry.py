@@ -7,7 +7,7 @@ The bed elevation z (m) is positive up; still water lies at z = 0, so the still-
 
 Profiles (DESIGN.md section 3):
 
-- ``flat``: ``depth`` -> z = -depth.
+- ``flat``: ``depth`` (>= 0; 0 is a dry bed) -> z = -depth.
 - ``plane_beach``: ``depth``, ``slope``, ``shore_x`` (0) -> z = max(-depth, -slope (x - shore_x));
   the sea lies towards +x, the bed rises through z = 0 at ``shore_x`` and on onto land towards -x.
 - ``parabolic_bowl``: ``h0``, ``a``, ``x0`` (0), ``y0`` (0) -> z = -h0 (1 - r^2/a^2), r the distance
@@ -24,9 +24,12 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
-from landlab import RasterModelGrid
+
+if TYPE_CHECKING:     # landlab (and the matplotlib it imports) only where a grid is made
+    from landlab import RasterModelGrid
 
 __all__ = ["make_grid", "bed_elevation", "bed_at", "PROFILES"]
 
@@ -68,7 +71,11 @@ def _profile_params(bathymetry: Mapping) -> tuple[str, dict[str, float]]:
         if key == "profile":
             continue
         params[key] = _number(key, bathymetry[key])
-        if key in _POSITIVE and params[key] <= 0.0:
+        # a flat bed may be dry (depth 0: Ritter's dam break onto a dry bed)
+        if name == "flat" and key == "depth":
+            if params[key] < 0.0:
+                raise ValueError(f"bathymetry.depth = {params[key]!r}: must be >= 0")
+        elif key in _POSITIVE and params[key] <= 0.0:
             raise ValueError(f"bathymetry.{key} = {params[key]!r}: must be > 0")
     if name == "conical_island":
         if params["radius_top"] < 0.0 or params["radius_top"] >= params["radius_base"]:
@@ -181,6 +188,7 @@ def make_grid(extent, dx: float, bathymetry: Mapping, base_dir: str = ".") -> Ra
         )
     if not isinstance(bathymetry, Mapping):
         raise ValueError(f"bathymetry = {bathymetry!r}: expected a table")
+    from landlab import RasterModelGrid
     grid = RasterModelGrid((ny, nx), xy_spacing=float(dx), xy_of_lower_left=(xmin, ymin))
     x, y = grid.x_of_node, grid.y_of_node
     if "profile" in bathymetry:

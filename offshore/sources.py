@@ -163,6 +163,21 @@ def initial_condition(source: Mapping, x, y, z, base_dir=".") -> InitialState:
     return _from_file(source, x, y, z, base_dir, zero)
 
 
+COVER_TOLERANCE = 1e-6    # of a grid cell: how far a file's coordinates may fall short
+
+
+def covers(fx, fy, x, y) -> bool:
+    """Whether a file on coordinates (fx, fy) covers the grid nodes x, y (1D, ascending), up
+    to COVER_TOLERANCE of a cell: coordinates made by summing or ``numpy.arange`` miss an
+    edge by rounding (78.34999999999971 for 78.35), which is no gap in the data."""
+    fx, fy, x, y = (np.asarray(a, dtype=float) for a in (fx, fy, x, y))
+    dx = float(np.min(np.diff(x))) if x.size > 1 else 1.0
+    dy = float(np.min(np.diff(y))) if y.size > 1 else dx
+    tx, ty = COVER_TOLERANCE * dx, COVER_TOLERANCE * dy
+    return bool(fx.min() <= x[0] + tx and fx.max() >= x[-1] - tx
+                and fy.min() <= y[0] + ty and fy.max() >= y[-1] - ty)
+
+
 def _from_file(source, x, y, z, base_dir, zero):
     import xarray as xr
 
@@ -184,10 +199,13 @@ def _from_file(source, x, y, z, base_dir, zero):
             if set(da.dims) != {"x", "y"}:
                 raise ValueError(f"source.{q} = {var!r}: dims are {da.dims}; must be (y, x)")
             fx, fy = da["x"].values, da["y"].values
-            if x[0] < fx.min() or x[-1] > fx.max() or y[0] < fy.min() or y[-1] > fy.max():
+            if not covers(fx, fy, x, y):
                 raise ValueError(f"source.file = {str(source['file'])!r}: covers x {fx.min()}..{fx.max()}, "
                                  f"y {fy.min()}..{fy.max()}; the grid needs x {x[0]}..{x[-1]}, y {y[0]}..{y[-1]}")
-            vals = da.interp(x=x, y=y, method="linear").transpose("y", "x").values.astype(float)
+            # nodes within the rounding tolerance outside the file's edge take its edge value
+            xi = np.clip(x, fx.min(), fx.max())
+            yi = np.clip(y, fy.min(), fy.max())
+            vals = da.interp(x=xi, y=yi, method="linear").transpose("y", "x").values.astype(float)
             if not np.all(np.isfinite(vals)):
                 raise ValueError(f"source.{q} = {var!r}: non-finite values on the grid")
             out[q] = vals
