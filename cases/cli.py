@@ -45,6 +45,9 @@ def cmd_plan(args) -> int:
     from .planner import make_plan
     scene = _scene(args.scene, args.set)
     plan = make_plan(scene, from_boundary=bool(getattr(args, "from_boundary", None)))
+    if args.from_boundary and plan.runs("nearshore"):
+        from .pipeline import check_boundary_file
+        check_boundary_file(scene, args.from_boundary)
     print(f"scene {scene.name}: {scene.description}")
     print(f"duration {scene.duration:g} s; outputs: {', '.join(scene.outputs)}")
     for line in plan.lines():
@@ -202,10 +205,18 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)
         return 130
-    except RuntimeError as err:
-        if type(err).__name__ == "InstabilityError":
-            print(f"sojo: the run went unstable: {err}", file=sys.stderr)
+    except Exception as err:
+        # the solvers' and the hand-over's own errors, known by name: importing their modules
+        # here would load every solver to run one command
+        name = type(err).__name__
+        if name == "InstabilityError":
+            if _rank() == 0:
+                print(f"sojo: the run went unstable: {err}", file=sys.stderr)
             return 3
+        if name == "HandoverError":
+            if _rank() == 0:
+                print(f"sojo: error: {err}", file=sys.stderr)
+            return 2
         raise
 
 

@@ -111,6 +111,24 @@ def world_comm():
     return c if c.size > 1 else None
 
 
+def check_boundary_file(scene: Scene, path) -> None:
+    """``--from boundary.nc``, checked before anything runs: a file that cannot be read
+    (truncated, damaged, not a boundary series) or that does not fit the scene's hand-over
+    (another line, too short a window, a dry line) is refused with a SceneError."""
+    from coupling.boundary import BoundarySeries
+    from coupling.handover import HandoverError, check_handover
+
+    from .validation import SceneError
+    if scene.coupling is None or scene.nearshore is None:
+        raise SceneError(f"--from {path}: the scene has no [coupling] to feed from a boundary "
+                         "series")
+    try:
+        series = BoundarySeries.open(path)
+        check_handover(scene, series)
+    except (HandoverError, ValueError) as err:
+        raise SceneError(f"--from {path}: {err}") from None
+
+
 def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bool = True,
               from_boundary: str | None = None, comm=None) -> dict:
     """Run the scene's stages into ``out``; returns the summary (summary.json's content).
@@ -125,6 +143,8 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     out = pathlib.Path(out)
     comm = world_comm() if comm is None else comm
     plan = make_plan(scene, from_boundary=bool(from_boundary))
+    if from_boundary and plan.runs("nearshore"):
+        check_boundary_file(scene, from_boundary)
     if comm is not None and comm.size > 1:
         from nearshore import mpi as _mpi
         from .validation import SceneError
@@ -179,8 +199,10 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                                           if "estimated_saving_s" in st else {})}
     t_all = time.perf_counter()
     context: dict[str, Any] = {}
+    stage = None            # the stage running now: the failed block names it
     try:
         if plan.runs("offshore"):
+            stage = "offshore"
             from .stage_offshore import run_offshore_stage
             if root:
                 summary["stages"]["offshore"] = run_offshore_stage(scene, out, progress, context,
@@ -188,9 +210,11 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
             if comm is not None:
                 _share_offshore(comm, context)
         if plan.runs("nearshore"):
+            stage = "nearshore"
             from .stage_nearshore import run_nearshore_stage
             summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress and root, context,
                                                                  summary, from_boundary, comm=comm)
+        stage = "outputs"
         if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
             if "offshore" in context or "nearshore_inundation" in context:
                 from .inundation import write_inundation
@@ -200,25 +224,31 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                 summary["outputs_skipped"] = {"inundation": "no offshore grid in this run "
                                               "(--from boundary.nc) and no nearshore map"}
         if plan.runs("loads"):
+            stage = "loads"
             from .stage_loads import run_loads_stage
             summary["stages"]["loads"] = run_loads_stage(scene, out, context, summary, comm=comm)
+        stage = "report"
         if "report" in scene.outputs and root:
             from .report import write_report
             write_report(scene, out, summary)
     except BaseException as err:
-        if not root:
-            raise
-        summary["failed"] = {"error": type(err).__name__, "message": str(err)}
+        summary["failed"] = failure_record(err, stage, comm)
+        if stage == "offshore" and root:
+            kept = keep_offshore_last_good(scene, out, err)
+            if kept:
+                summary["failed"]["last_good"] = kept
         for name, st in plan.stages.items():
             if st["run"] and name not in summary["stages"]:
                 summary["stages"][name] = {"ran": False, "reason": f"not completed: "
                                            f"{type(err).__name__}: {err}"}
         summary["wall_s"] = time.perf_counter() - t_all
+        summary["stages"] = _in_order(summary["stages"])
+        # under MPI the failing rank writes it: its MPI_Abort (nearshore.mpi.abort_on_error)
+        # ends rank 0 too, which then cannot
         write_json(out / "summary.json", summary)
         raise
     summary["wall_s"] = time.perf_counter() - t_all
-    summary["stages"] = {k: summary["stages"][k] for k in ("offshore", "nearshore", "loads")
-                         if k in summary["stages"]}
+    summary["stages"] = _in_order(summary["stages"])
     if root:
         write_json(out / "summary.json", summary)
     if comm is not None:
@@ -226,6 +256,53 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
         from nearshore.mpi import idle_barrier
         idle_barrier(comm)
     return summary
+
+
+def _in_order(stages: dict) -> dict:
+    return {k: stages[k] for k in ("offshore", "nearshore", "loads") if k in stages}
+
+
+_FAILURE_FIELDS = ("step", "time", "quantity", "value", "x", "y", "particle_id", "position")
+
+
+def failure_record(err: BaseException, stage: str | None, comm=None) -> dict:
+    """summary.json's ``failed`` block: which stage (and, under MPI, which rank) failed,
+    the error, and -- for an instability -- where (x, y or particle id and position), when
+    (step, time) and which quantity, as the solver's InstabilityError carries them."""
+    rec: dict[str, Any] = {"stage": stage, "error": type(err).__name__, "message": str(err)}
+    if comm is not None and comm.size > 1:
+        rec["rank"], rec["ranks"] = int(comm.rank), int(comm.size)
+    for key in _FAILURE_FIELDS:
+        v = getattr(err, key, None)
+        if v is None or callable(v):
+            continue
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        elif isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        if isinstance(v, float) and not np.isfinite(v):
+            v = str(v)          # JSON has no nan/inf
+        rec[key] = v
+    last = getattr(err, "last_good", None)
+    if last:
+        rec["last_good"] = str(last)
+    return rec
+
+
+def keep_offshore_last_good(scene: Scene, out: pathlib.Path, err) -> str | None:
+    """An offshore instability keeps its last good state: offshore.nc with the snapshots
+    taken before the failure (``InstabilityError.result``, offshore.driver), its maxima and
+    arrival times so far. Returns what was written (None when there is nothing to keep)."""
+    res = getattr(err, "result", None)
+    if res is None or not len(res.times):
+        return None
+    from offshore.output import write_offshore
+    write_offshore(out / "offshore.nc", res.x, res.y, res.times, res.eta_snapshots,
+                   res.eta_max, res.arrival_time, res.z,
+                   attrs={"scene": scene.name, "scheme": scene.offshore.scheme,
+                          "dx": scene.offshore.dx, "completed": 0})
+    return (f"offshore.nc: {len(res.times)} snapshot(s) up to t = {res.times[-1]:.6g} s, "
+            f"maxima and arrival times to t = {res.t_end:.6g} s")
 
 
 def _share_offshore(comm, context: dict) -> None:

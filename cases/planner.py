@@ -272,6 +272,32 @@ def disk_room(out_dir, need: float) -> tuple[float, str | None]:
     return free, None
 
 
+def handover_warning(scene: Scene, arrival: float) -> str | None:
+    """What may stop the hand-over once the offshore stage has run, said before it runs: the
+    wave estimated to reach the line after scene.duration (arrival_estimate), and a still
+    depth on the line under MIN_LAYERS particle spacings (coupling.handover refuses a crest
+    below that). Both depend on the offshore answer, so they are warnings, not refusals."""
+    import numpy as np
+
+    from coupling.handover import MIN_LAYERS, check_geometry
+    from offshore.bathymetry import bed_at
+    out = []
+    if arrival >= scene.duration:
+        out.append(f"the wave is estimated to reach the coupling line at t = {arrival:.3g} s "
+                   f"(long-wave travel time), not before scene.duration = {scene.duration:g} s: "
+                   "the nearshore stage would not start")
+    face = check_geometry(scene)["face"]
+    still = float(np.min(-bed_at(scene.offshore.bathymetry.as_dict(), face[:, 0], face[:, 1],
+                                 base_dir=str(scene.base_dir))))
+    dx = scene.nearshore.spacing
+    if still < MIN_LAYERS * dx:
+        out.append(f"the still depth on the line is {still:.3g} m = {still / dx:.2g} particle "
+                   f"spacings; the hand-over needs the wave's crest there to reach "
+                   f"{MIN_LAYERS} spacings ({MIN_LAYERS * dx:.3g} m), else it is refused after "
+                   "the offshore stage")
+    return "; ".join(out) or None
+
+
 def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
     p = Plan()
     want = set(scene.outputs)
@@ -307,9 +333,10 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
                                  **nearshore_estimate(scene)}
         if coupled and scene.offshore is not None:
             from coupling.handover import coast_warning
-            warn = coast_warning(scene)
-            if warn:
-                p.stages["nearshore"]["warning"] = warn
+            warns = [w for w in (coast_warning(scene), handover_warning(scene,
+                     p.stages["nearshore"]["estimated_start_s"])) if w]
+            if warns:
+                p.stages["nearshore"]["warning"] = "; ".join(warns)
 
     # loads
     if scene.loads is None:

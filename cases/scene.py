@@ -30,6 +30,11 @@ WALL_MODES = ("expanding", "up_front")
 PROBE_KINDS = ("pressure", "water_level", "force")
 KERNELS = ("wendland", "cubic")
 SECTIONS = ("scene", "offshore", "coupling", "nearshore", "loads")
+# the solvers' own stability bounds, here so that a scene is refused when read, not when its
+# stage starts (tests/cases/test_scene_sections.py holds them equal to the solvers')
+OFFSHORE_MAX_CFL = {"linear": 1.0, "nonlinear": 1.0, "fv2": 0.5}   # offshore.shallow_water.MAX_CFL
+NEARSHORE_MAX_CFL = 0.5                   # nearshore.eisph.EISPHParams: 0 < cfl <= 0.5
+NEARSHORE_ALPHA_MAX = 1.0e-3              # nearshore.eisph.ALPHA_MAX (the lagged sweep's bound)
 REFERENCES = ("none", "ritter", "stoker", "thacker", "synolakis", "martin_moyce", "kleefsman",
               "hydrostatic")
 
@@ -272,11 +277,40 @@ def parse_scene(data: Mapping[str, Any], path: pathlib.Path | None = None) -> Sc
     near = _nearshore(root.table("nearshore"), base) if "nearshore" in data else None
     coup = _coupling(root.table("coupling"), off, near) if "coupling" in data else None
     loads = _loads(root.table("loads"), near) if "loads" in data else None
+    if coup is not None and "east" not in near.open:
+        # the face at the coupling line is the inflow face by definition: open, unlisted
+        near = replace(near, open=near.open + ("east",))
     if not outputs:
         outputs = _default_outputs(off, coup, near, loads)
-    return Scene(name=name, duration=duration, outputs=outputs, path=path, description=description,
-                 reference=reference,
-                 offshore=off, coupling=coup, nearshore=near, loads=loads, raw=frozen(data))
+    scene = Scene(name=name, duration=duration, outputs=outputs, path=path,
+                  description=description, reference=reference,
+                  offshore=off, coupling=coup, nearshore=near, loads=loads, raw=frozen(data))
+    if coup is not None:
+        _check_handover_geometry(scene)
+    return scene
+
+
+def _check_handover_geometry(scene: Scene) -> None:
+    """What the hand-over needs of the three sections together, checked as the scene is read
+    (coupling.handover.check_geometry: the nearshore domain on the offshore grid, the line on
+    its +x face), and the line wet there: its still depth comes from the offshore bed."""
+    import numpy as np
+
+    from coupling.handover import HandoverError, check_geometry
+    from offshore.bathymetry import bed_at
+    try:
+        geo = check_geometry(scene)
+    except HandoverError as err:
+        raise SceneError(f"{err} (nearshore.domain = {list(scene.nearshore.domain_min)} .. "
+                         f"{list(scene.nearshore.domain_max)})") from None
+    face = geo["face"]
+    z = bed_at(scene.offshore.bathymetry.as_dict(), face[:, 0], face[:, 1],
+               base_dir=str(scene.base_dir))
+    if np.any(z >= 0):
+        k = int(np.argmax(z))
+        raise SceneError(f"[coupling] line = {geo['points'].tolist()}: is dry where it meets the "
+                         f"nearshore model (offshore bed z = {z[k]:.4g} m at offshore "
+                         f"({face[k, 0]:.6g}, {face[k, 1]:.6g})); put it offshore of the shoreline")
 
 
 def _default_outputs(off, coup, near, loads) -> tuple[str, ...]:
@@ -354,7 +388,7 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
             raise SceneError(f"[{gt.path}] name = '{name}': gauge names must be unique")
         gauges.append(Gauge(name, gx, gy))
     snap = t.number("snapshot_every", default=None, gt=0, unit="s")
-    cfl = t.number("cfl", default=None, gt=0, le=1.0)
+    cfl = t.number("cfl", default=None, gt=0, le=OFFSHORE_MAX_CFL[scheme])
     thr = t.number("arrival_threshold", default=1e-3, gt=0, unit="m")
     latitude = t.number("latitude", default=38.0, ge=-90.0, le=90.0, unit="degrees")
     coriolis = t.raw("coriolis", "auto")
@@ -632,10 +666,10 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
         tt.done()
     faces_allowed = FACES_3D if dim == 3 else FACES_2D
     open_faces = t.strings("open", faces_allowed, default=["top"])
-    alpha = t.number("alpha", default=0.0002, ge=0, le=1.0)
+    alpha = t.number("alpha", default=0.0002, ge=0, le=NEARSHORE_ALPHA_MAX)
     nu = t.number("nu", default=1e-6, ge=0, unit="m^2/s")
     kernel = t.choice("kernel", KERNELS, default="wendland")
-    cfl = t.number("cfl", default=None, gt=0, le=1.0)
+    cfl = t.number("cfl", default=None, gt=0, le=NEARSHORE_MAX_CFL)
     dt = t.number("dt", default=None, gt=0, unit="s")
     shifting = t.boolean("shifting", False)
     sps = t.boolean("sps", False)
@@ -668,7 +702,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
             if bname not in names:
                 raise p.fail("building", bname, "no such building; buildings here: "
                              + (", ".join(sorted(names)) or "none"))
-            face = p.choice("face", BUILDING_FACES, required=True)
+            face = p.choice("face", faces, required=True)      # 2D: west, east, roof
             probes.append(Probe(pname, kind, building=bname, face=face))
         else:
             n = dim if kind == "pressure" else dim - 1

@@ -96,6 +96,36 @@ def write_boundary(path, times, h, u, v, eta, xs, ys, s, attrs=None) -> pathlib.
     return path
 
 
+def _check_series(name: str, data: dict, dims: dict) -> None:
+    """The shapes and values a boundary series must have (BoundarySeries.open)."""
+    t = data["time"]
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError(f"{name}: time has {t.size} value(s); a series needs at least 2")
+    if not np.all(np.diff(t) > 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise ValueError(f"{name}: time must increase; it goes {t[k]:g} -> {t[k + 1]:g} s at "
+                         f"index {k}")
+    npt = data["x"].size
+    for v in ("x", "y", "s"):
+        if v in data and dims[v] != ("point",):
+            raise ValueError(f"{name}: '{v}' has dimensions {dims[v]}; must be (point,)")
+        if v in data and data[v].size != npt:
+            raise ValueError(f"{name}: '{v}' has {data[v].size} points, x has {npt}")
+    for v in ("h", "u", "v", "eta"):
+        if v not in data:
+            continue
+        if dims[v] != ("time", "point") or data[v].shape != (t.size, npt):
+            raise ValueError(f"{name}: '{v}' has dimensions {dims[v]} and shape "
+                             f"{data[v].shape}; must be (time, point) = ({t.size}, {npt})")
+    for v, a in data.items():
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: '{v}' holds {int((~np.isfinite(a)).sum())} NaN or "
+                             "infinite values")
+    if np.any(data["h"] < 0):
+        raise ValueError(f"{name}: 'h' (water depth) is negative at "
+                         f"{int((data['h'] < 0).sum())} value(s), down to {data['h'].min():.4g} m")
+
+
 class BoundarySeries:
     """boundary.nc read back: h, u, v at (t, s), linear in time and along the line."""
 
@@ -108,20 +138,41 @@ class BoundarySeries:
 
     @classmethod
     def open(cls, path):
+        """Read boundary.nc; a file that is not one -- unreadable, truncated, a variable
+        missing or of the wrong shape, times not increasing, values not finite -- is refused
+        with a ValueError that says what is wrong."""
         import xarray as xr
         path = pathlib.Path(path)
-        if not path.exists():
+        if not path.is_file():
             raise ValueError(f"boundary series {path} does not exist")
-        with xr.open_dataset(path) as ds:
+        if path.stat().st_size == 0:
+            raise ValueError(f"boundary series {path}: the file is empty (0 bytes)")
+        try:
+            ds = xr.open_dataset(path)
+        except (OSError, ValueError, RuntimeError) as err:
+            raise ValueError(f"boundary series {path}: cannot be read as netCDF "
+                             f"({type(err).__name__}: {str(err)[:120]}); the file is truncated, "
+                             "damaged or not a netCDF file") from None
+        with ds:
             for v in ("h", "u", "v", "x", "y"):
                 if v not in ds:
                     raise ValueError(f"{path.name}: variable '{v}' is missing; a boundary series "
                                      "needs h, u, v (time, point) and x, y (point)")
-            s = ds["s"].values if "s" in ds else np.concatenate(
-                [[0.0], np.cumsum(np.hypot(np.diff(ds["x"].values), np.diff(ds["y"].values)))])
-            return cls(ds["time"].values.astype(float), s, ds["h"].values, ds["u"].values,
-                       ds["v"].values, ds["eta"].values if "eta" in ds else None,
-                       ds["x"].values, ds["y"].values, dict(ds.attrs))
+            try:
+                data = {v: np.asarray(ds[v].values, float) for v in
+                        ("h", "u", "v", "eta", "x", "y", "s") if v in ds}
+                data["time"] = np.asarray(ds["time"].values, float)
+                dims = {v: ds[v].dims for v in data if v != "time"}
+                attrs = dict(ds.attrs)
+            except (OSError, RuntimeError, ValueError, TypeError, KeyError) as err:
+                raise ValueError(f"boundary series {path}: its data cannot be read "
+                                 f"({type(err).__name__}: {str(err)[:200]}); the file is "
+                                 "truncated or damaged") from None
+        _check_series(path.name, data, dims)
+        s = data["s"] if "s" in data else np.concatenate(
+            [[0.0], np.cumsum(np.hypot(np.diff(data["x"]), np.diff(data["y"])))])
+        return cls(data["time"], s, data["h"], data["u"], data["v"], data.get("eta"),
+                   data["x"], data["y"], attrs)
 
     def covers(self, t0: float, t1: float) -> bool:
         return self.times[0] <= t0 + 1e-12 and self.times[-1] >= t1 - 1e-9

@@ -107,9 +107,12 @@ def face_columns(near, spacing):
     return lo + (np.arange(int(round((hi - lo) / spacing))) + 0.5) * spacing
 
 
-def check_handover(scene, series: BoundarySeries, spacing: float | None = None) -> dict:
-    """Refuse a bad hand-over (HandoverError); returns the geometry it found:
-    frame, column s, start_time, width."""
+def check_geometry(scene, spacing: float | None = None) -> dict:
+    """The hand-over's geometry, which needs no series (``cases.scene`` checks it when a
+    scene is read): the nearshore domain on the offshore grid, the line inside the grid and
+    on the nearshore +x face, that face open. Raises HandoverError; returns the frame, the
+    face columns (``y``, and ``face`` in offshore coordinates), the line's points and arc
+    lengths and the distance allowed between line and face (``gap``)."""
     c, near, off = scene.coupling, scene.nearshore, scene.offshore
     dx = float(spacing or near.spacing)
     frame = Frame(c.origin, c.rotation)
@@ -143,6 +146,25 @@ def check_handover(scene, series: BoundarySeries, spacing: float | None = None) 
     s_pts = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     _, dist = project_on_line(pts[:, 0], pts[:, 1], s_pts, face[:, 0], face[:, 1])
     gap = max(dx, off.dx)
+    if np.max(dist) > gap:
+        line_near = frame.to_nearshore(pts)
+        raise HandoverError("line", pts.tolist(),
+                            f"must lie on the nearshore model's seaward face x = {hi[0]:g} "
+                            f"(nearshore frame); it lies at nearshore x = "
+                            f"{np.round(line_near[:, 0], 6).tolist()}, up to {np.max(dist):.3g} m "
+                            f"from the face (allowed: {gap:g} m, one spacing or offshore cell)")
+    return {"frame": frame, "y": ycol, "face": face, "points": pts, "s_points": s_pts, "gap": gap}
+
+
+def check_handover(scene, series: BoundarySeries, spacing: float | None = None) -> dict:
+    """Refuse a bad hand-over (HandoverError); returns the geometry it found:
+    frame, column s, start_time, width."""
+    c, near = scene.coupling, scene.nearshore
+    dx = float(spacing or near.spacing)
+    lo, hi = near.domain_min, near.domain_max
+    geo = check_geometry(scene, dx)
+    frame, ycol, face, pts, s_pts, gap = (geo[k] for k in ("frame", "y", "face", "points",
+                                                           "s_points", "gap"))
     xs = np.asarray(series.xs if series.xs is not None else pts[:, 0], float)
     ys = np.asarray(series.ys if series.ys is not None else pts[:, 1], float)
     _, off_line = project_on_line(pts[:, 0], pts[:, 1], s_pts, xs, ys)
@@ -151,13 +173,6 @@ def check_handover(scene, series: BoundarySeries, spacing: float | None = None) 
                             f"(its points lie up to {np.max(off_line):.3g} m from this one): "
                             "give the boundary.nc this scene's offshore stage wrote")
     s_col, _ = project_on_line(xs, ys, series.s, face[:, 0], face[:, 1])
-    if np.max(dist) > gap:
-        line_near = frame.to_nearshore(pts)
-        raise HandoverError("line", pts.tolist(),
-                            f"must lie on the nearshore model's seaward face x = {hi[0]:g} "
-                            f"(nearshore frame); it lies at nearshore x = "
-                            f"{np.round(line_near[:, 0], 6).tolist()}, up to {np.max(dist):.3g} m "
-                            f"from the face (allowed: {gap:g} m, one spacing or offshore cell)")
     # the series at the columns: start time, coverage, wet, crest depth
     eta = series.eta if series.eta is not None else series.h - series.h[:1]
     eta_c = np.stack([np.interp(s_col, series.s, row) for row in eta])

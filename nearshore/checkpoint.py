@@ -233,21 +233,47 @@ def load_checkpoint(path):
     path = pathlib.Path(path)
     if not path.exists():
         raise ValueError(f"path={str(path)!r}: no such checkpoint")
-    with h5py.File(path, "r") as h:
+    if path.stat().st_size == 0:
+        raise ValueError(f"path={str(path)!r}: the checkpoint is empty (0 bytes)")
+    try:
+        h = h5py.File(path, "r")
+    except OSError as err:
+        raise ValueError(f"path={str(path)!r}: cannot be read as HDF5 ({err}); the checkpoint "
+                         "is truncated, damaged or not a checkpoint") from None
+    with h:
         if h.attrs.get("format") != FORMAT:
             raise ValueError(f"path={str(path)!r}: not a sojo nearshore checkpoint")
-        snap = {
-            "time": float(h.attrs["time"]),
-            "step": int(h.attrs["step"]),
-            "particles_state": _get(h["particles"]),
-            "solver": _get(h["solver/state"]) if "state" in h["solver"] else None,
-            "params": json.loads(h["solver"].attrs["params"]) if "params" in h["solver"].attrs else None,
-            "extra": _get(h["extra"]),
-            "rng": _get(h["rng"]) if "rng" in h else None,
-        }
+        missing = [k for k in ("particles", "solver", "extra") if k not in h] + \
+            [f"attribute {k}" for k in ("time", "step") if k not in h.attrs]
+        if missing:
+            raise ValueError(f"path={str(path)!r}: the checkpoint lacks {', '.join(missing)} "
+                             "(written incompletely?)")
+        try:
+            snap = {
+                "time": float(h.attrs["time"]),
+                "step": int(h.attrs["step"]),
+                "particles_state": _get(h["particles"]),
+                "solver": _get(h["solver/state"]) if "state" in h["solver"] else None,
+                "params": json.loads(h["solver"].attrs["params"]) if "params" in h["solver"].attrs else None,
+                "extra": _get(h["extra"]),
+                "rng": _get(h["rng"]) if "rng" in h else None,
+            }
+        except (OSError, KeyError, ValueError, TypeError) as err:
+            raise ValueError(f"path={str(path)!r}: the checkpoint's data cannot be read "
+                             f"({type(err).__name__}: {err}); it is truncated or damaged") from None
         if h["solver"].attrs.get("particles_from_root", False):
             snap["solver"]["particles"] = snap["particles_state"]
-    snap["particles"] = _particles_from_state(snap["particles_state"])
+    bad = [k for k, v in snap["particles_state"].items() if isinstance(v, np.ndarray)
+           and v.dtype.kind == "f" and not np.all(np.isfinite(v))]
+    if bad:
+        raise ValueError(f"path={str(path)!r}: the checkpoint's particle fields {bad} hold NaN "
+                         "or infinite values (damaged; a checkpoint is only written of a "
+                         "finite state)")
+    try:
+        snap["particles"] = _particles_from_state(snap["particles_state"])
+    except (KeyError, ValueError, TypeError, IndexError) as err:
+        raise ValueError(f"path={str(path)!r}: the checkpoint's particles are inconsistent "
+                         f"({type(err).__name__}: {err})") from None
     return snap
 
 

@@ -60,10 +60,7 @@ def test_make_inflow_starts_at_arrival_and_books_the_series_volume(scene, tmp_pa
 
 
 @pytest.mark.parametrize("change, key", [
-    ({"coupling.line": {"x": 1.0}}, "line"),                      # not on the seaward face
-    ({"coupling.origin": [0.0, 5.0]}, "origin"),                  # domain off the offshore grid
     ({"nearshore.spacing": 0.04}, "nearshore.spacing"),          # < 4 particles over the crest
-    ({"nearshore.open": ["top"]}, "nearshore.open"),             # the +x face is a wall
     ({"coupling.threshold": 0.05}, "threshold"),                 # the wave never arrives
     ({"scene.duration": 30.0}, "scene.duration"),                # series ends at 16 s
 ])
@@ -75,16 +72,29 @@ def test_bad_handover_is_refused_naming_the_key(scene, tmp_path, change, key):
     assert isinstance(err.value, ValueError)
 
 
+@pytest.mark.parametrize("change, key", [
+    ({"coupling.line": {"x": 1.0}}, "line"),                      # not on the seaward face
+    ({"coupling.origin": [0.0, 5.0]}, "origin"),                  # domain off the offshore grid
+])
+def test_a_handover_geometry_that_cannot_work_is_refused_when_the_scene_is_read(scene, change, key):
+    from cases.validation import SceneError
+    with pytest.raises(SceneError, match=rf"\[coupling\] {key} = "):
+        scene.with_values(**change)
+
+
+def test_the_face_at_the_coupling_line_is_open_without_being_listed(scene):
+    assert "east" in scene.with_values(**{"nearshore.open": ["top"]}).nearshore.open
+
+
 def test_missing_boundary_series_is_refused(scene):
     with pytest.raises(ValueError, match="--from"):
         make_inflow(scene, None, None, {}, None)
 
 
 def test_line_off_the_seaward_face_is_refused(scene, tmp_path):
-    path = pulse_series(tmp_path / "boundary.nc", x_line=1.0)
-    bad = scene.with_values(**{"coupling.line": {"x": 1.0}})
-    with pytest.raises(HandoverError, match="seaward face"):
-        check_handover(bad, BoundarySeries.open(path))
+    from cases.validation import SceneError
+    with pytest.raises(SceneError, match="seaward face"):
+        scene.with_values(**{"coupling.line": {"x": 1.0}})
 
 
 @pytest.mark.slow
