@@ -269,7 +269,8 @@ def failure_record(err: BaseException, stage: str | None, comm=None) -> dict:
     """summary.json's ``failed`` block: which stage (and, under MPI, which rank) failed,
     the error, and -- for an instability -- where (x, y or particle id and position), when
     (step, time) and which quantity, as the solver's InstabilityError carries them."""
-    rec: dict[str, Any] = {"stage": stage, "error": type(err).__name__, "message": str(err)}
+    rec: dict[str, Any] = {"stage": stage, "error": type(err).__name__, "message": str(err),
+                           "failed_at_unix_s": time.time()}
     if comm is not None and comm.size > 1:
         rec["rank"], rec["ranks"] = int(comm.rank), int(comm.size)
     for key in _FAILURE_FIELDS:
