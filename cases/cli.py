@@ -52,8 +52,18 @@ def cmd_plan(args) -> int:
     print(f"duration {scene.duration:g} s; outputs: {', '.join(scene.outputs)}")
     for line in plan.lines():
         print(line)
-    total = sum(st.get("estimated_wall_s", 0.0) for st in plan.stages.values() if st["run"])
-    print(f"estimated wall time: {total:.3g} s (from measured throughput, cases/costs.py)")
+    from .planner import time_estimate
+    t = time_estimate(scene, plan)
+    kern = (f"compiling {len(t['cold_kernels'])} of {t['kernels']} numba kernels (cold cache, "
+            f"once) {t['compile_s']:.3g} s" + (f" + loading the rest {t['load_s']:.3g} s"
+                                               if t["load_s"] else "")
+            if t["cold"] else f"loading {t['kernels']} cached numba kernels {t['load_s']:.3g} s")
+    print(f"estimated wall time: {t['total_s']:.3g} s on an idle machine = start-up "
+          f"{t['startup_s']:.3g} s + {kern} + stages {t['stages_s']:.3g} s"
+          + (f" + converged start {t['converged_start_s']:.3g} s ({t['converged_start_sweeps']} "
+             "sweeps)" if t["converged_start_sweeps"] else "")
+          + (f" + figures {t['figures_s']:.3g} s" if t["figures_s"] else "")
+          + " (cases/costs.py: measured throughput and start-up)")
     from .planner import disk_room, output_bytes
     files = output_bytes(scene, plan)
     need = sum(files.values())

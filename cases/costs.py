@@ -56,3 +56,42 @@ PNG_BYTES = 400e3                           # one figure (eta_max.png, front.png
 # the last good state a failed nearshore run leaves (checkpoint_last_good.h5, float64)
 CHECKPOINT_BYTES_PER_PARTICLE = NEARSHORE_BYTES_PER_PARTICLE
 FEM_OUTPUT_BYTES_PER_BUILDING = 5e6        # loads.nc + structure_<b>.vtu + .png, order 2
+
+# -- start-up and numba kernels (`sojo plan`'s time: cases.planner.time_estimate) ----------
+# Idle-machine seconds, measured on the shared machine and divided by its slowdown at the
+# time (benchmarks/bench_startup.slowdown: the fv2 throughput against the idle figure
+# above; imports by the wall-clock factor, kernels by the CPU-time factor), 2026-12-19.
+# Imports of each part beyond what an earlier part imported (a run imports a library once).
+IMPORT_S = {"base": 0.18,               # python, numpy, the cases package
+            "offshore": 1.6,            # numba, landlab (with xarray, matplotlib, scipy), netCDF4
+            "nearshore": 1.05,          # numba, h5py, scipy.ndimage, xarray, netCDF4
+            "loads": 0.5}               # scikit-fem
+IMPORT_SHARED_S = 0.85                  # numba and xarray, counted once when both stages run
+FIGURE_S = 0.45                         # matplotlib's first figure (Agg): import + draw + PNG
+KERNEL_FIRST_LOAD_S = 0.17              # the first cached kernel sets up LLVM's target machine
+KERNEL_LOAD_S = 0.01                    # each further cached kernel
+KERNEL_COMPILE_DEFAULT_S = 3.0          # a kernel not in the table below
+# compile seconds of each kernel when its cache is cold (the project's kernels, inclusive of
+# what numba compiles inside them), from `python benchmarks/bench_planner.py` cold runs
+KERNEL_COMPILE_S = {
+    "offshore/fv.py:stage": 48.0, "offshore/fv.py:store": 1.7, "offshore/fv.py:load": 0.6,
+    "offshore/driver.py:_scan": 0.14,
+    "offshore/leapfrog.py:faces_from_cells": 0.8, "offshore/leapfrog.py:store": 0.37,
+    "offshore/leapfrog.py:max_face_rate": 2.4, "offshore/leapfrog.py:nonlinear_momentum": 4.6,
+    "offshore/leapfrog.py:boundary_fluxes": 0.5, "offshore/leapfrog.py:nonlinear_continuity": 1.5,
+}
+# the kernels each part of a run calls (the cache files a cold run of it writes)
+STAGE_KERNELS = {
+    "offshore:fv2": ("offshore/fv.py:load", "offshore/fv.py:store", "offshore/fv.py:stage",
+                     "offshore/driver.py:_scan"),
+    "offshore:nonlinear": ("offshore/leapfrog.py:faces_from_cells", "offshore/leapfrog.py:store",
+                           "offshore/driver.py:_scan", "offshore/leapfrog.py:max_face_rate",
+                           "offshore/leapfrog.py:nonlinear_momentum",
+                           "offshore/leapfrog.py:boundary_fluxes",
+                           "offshore/leapfrog.py:nonlinear_continuity"),
+}
+# the converged start (cases.planner.converged_start_estimate): Jacobi sweeps ~ factor x
+# layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep
+START_SWEEPS_MAX = 20000
+START_SWEEPS_PER_LAYER2 = 10.0
+START_SWEEP_S_PER_PARTICLE = {2: 1.0e-7, 3: 3.0e-7}

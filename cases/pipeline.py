@@ -169,6 +169,21 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     return _run_stages(scene, out, progress, from_boundary, plan, None)
 
 
+def _compile_first(scene, plan, stage: str, progress: bool, summary: dict) -> bool:
+    """Before a stage whose numba kernels are not cached: say so (how many, about how long,
+    once) and run it without a progress bar -- its first step holds the compilation, and
+    a bar would read that as the step rate and predict hours. Returns the progress flag."""
+    from .planner import compile_notice
+    note = compile_notice(scene, plan, stage)
+    if note is None:
+        return progress
+    summary.setdefault("compiled", {})[stage] = note
+    if progress:
+        import sys
+        print(f"sojo: {note}", file=sys.stderr, flush=True)
+    return False
+
+
 def _room_warning(scene, plan, out) -> str | None:
     """The planner's disk-room warning for ``out`` (None when there is room)."""
     from .planner import disk_room, output_bytes
@@ -205,15 +220,20 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
             stage = "offshore"
             from .stage_offshore import run_offshore_stage
             if root:
-                summary["stages"]["offshore"] = run_offshore_stage(scene, out, progress, context,
+                bar = _compile_first(scene, plan, "offshore", progress, summary)
+                summary["stages"]["offshore"] = run_offshore_stage(scene, out, bar, context,
                                                                    summary)
             if comm is not None:
                 _share_offshore(comm, context)
         if plan.runs("nearshore"):
             stage = "nearshore"
             from .stage_nearshore import run_nearshore_stage
-            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress and root, context,
+            bar = _compile_first(scene, plan, "nearshore", progress and root, summary)
+            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, bar, context,
                                                                  summary, from_boundary, comm=comm)
+            solver = getattr(context["nearshore"]["result"], "solver", None)
+            if getattr(solver, "start_sweeps", 0):
+                summary["stages"]["nearshore"]["start_sweeps"] = int(solver.start_sweeps)
         stage = "outputs"
         if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
             if "offshore" in context or "nearshore_inundation" in context:

@@ -446,7 +446,7 @@ def offshore_terms(scene: Scene) -> dict:
     nl_frac = {"linear": 0.0, "fv2": 1.0}.get(off.scheme, leap_nl)
     fr_frac = (float((d < h_f).mean()) if regions else 1.0) if off.manning_n > 0 else 0.0
     # dispersion: the long-wave phase-speed error at the source's length scale
-    from offshore.dispersion import dispersion_matters
+    from offshore.effects import dispersion_matters
     measurable = math.isfinite(width) and width > 0 and depth > 0
     kh = 2 * math.pi * depth / width if measurable else 0.0
     disp_matters, disp_err = dispersion_matters(depth, width) if measurable else (False, 0.0)
@@ -569,3 +569,208 @@ def offshore_effects(scene: Scene) -> dict:
         eff["dispersion"] = {"on": False, "reason": why, "criterion": crit,
                              "estimated_saving_s": d_cost}
     return eff
+
+
+# -- the real time: start-up, numba kernels, the stages ---------------------------------
+_ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def scene_parts(scene: Scene, plan: Plan) -> list[str]:
+    """The parts of the code a run of this plan goes through, as costs.py's tables name them
+    (their imports and their numba kernels)."""
+    parts = ["base"]
+    if plan.runs("offshore"):
+        off = scene.offshore
+        parts += ["offshore", f"offshore:{off.scheme}"]
+        if off.gauges and "gauges" in scene.outputs:
+            parts.append("gauges")
+        if off.source.kind == "okada":
+            parts.append("okada")
+        if offshore_terms(scene)["dispersion"]:
+            parts.append("dispersion")
+        if scene.coupling is not None:
+            parts.append("coupling:sampler")
+    if plan.runs("nearshore"):
+        near = scene.nearshore
+        parts += ["nearshore", f"nearshore:{near.dimension}d"]
+        if near.walls == "expanding":
+            parts.append("nearshore:expanding")
+        if near.probes or (scene.loads is not None and plan.runs("loads")):
+            parts.append("nearshore:probes")
+        if scene.coupling is not None:
+            parts.append("coupling:inflow")
+        if "inundation" in scene.outputs and near.dimension == 3 and scene.offshore is not None:
+            parts.append("nearshore:site_inundation")
+    if plan.runs("loads"):
+        parts.append("loads")
+    return parts
+
+
+def _cache_dir(source) -> "pathlib.Path":
+    """Where numba keeps the cache of functions defined in ``source``: NUMBA_CACHE_DIR's
+    subfolder for the source's folder, else its __pycache__ where writable, else the
+    user-wide cache (numba.core.caching's locators, in their order)."""
+    import hashlib
+    import os
+    import pathlib
+    folder = os.path.dirname(os.path.abspath(source))
+    sub = "_".join([os.path.basename(folder), hashlib.sha1(folder.encode()).hexdigest()])
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return pathlib.Path(os.environ["NUMBA_CACHE_DIR"]) / sub
+    tree = pathlib.Path(folder) / "__pycache__"
+    if os.access(tree if tree.exists() else folder, os.W_OK):
+        return tree
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
+    return pathlib.Path(base) / "numba" / sub
+
+
+class _AnyObject:
+    """Stands in for every numba object in a cache index (the planner never imports numba)."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        pass
+
+
+def _index_stamp(path):
+    """(numba version, source stamp) stored in a numba cache index file (None if unreadable)."""
+    import pickle
+
+    class Lenient(pickle.Unpickler):
+        def find_class(self, module, name):
+            if module.split(".")[0] in ("numba", "llvmlite"):
+                return _AnyObject
+            return super().find_class(module, name)
+
+    import io
+    try:
+        with open(path, "rb") as f:
+            version = pickle.load(f)
+            data = f.read()
+        stamp, _ = Lenient(io.BytesIO(data)).load()
+        return version, stamp
+    except Exception:       # a damaged or foreign index counts as no cache
+        return None
+
+
+def kernel_is_cached(kernel: str) -> bool:
+    """Whether numba has a fresh cache of ``kernel`` ("path/to/module.py:function", relative to
+    the project): an index file of the installed numba whose source stamp (the source file's
+    sha256) is the current file's, as numba's own check (numba.core.caching._load_index)."""
+    import hashlib
+    import sys
+    from importlib.metadata import version as dist_version
+    rel, qualname = kernel.split(":")
+    source = _ROOT / rel
+    if not source.exists():
+        return False
+    folder = _cache_dir(source)
+    pattern = f"{source.stem}.{qualname}-*.py{sys.version_info[0]}{sys.version_info[1]}*.nbi"
+    try:
+        numba_version = dist_version("numba")
+    except Exception:
+        return False
+    digest = None
+    for index in sorted(folder.glob(pattern)) if folder.exists() else ():
+        got = _index_stamp(index)
+        if got is None or got[0] != numba_version:
+            continue
+        if digest is None:
+            digest = hashlib.sha256(source.read_bytes()).digest()
+        if got[1] == digest:
+            return True
+    return False
+
+
+def converged_start_estimate(scene: Scene) -> dict:
+    """The converged start of a nearshore stage with fluid blocks (EISPHParams.start_pressure
+    = "converged": the first step's pressure iterated to the incompressible one at t = 0+):
+    its sweeps and seconds. One function, so that a new start (a sparse linear solve) changes
+    only this.
+
+    Now: Jacobi sweeps until no fluid pressure changes by more than START_TOL rho0 g dx
+    (nearshore.eisph), at most START_SWEEPS_MAX. Jacobi's slowest mode over a column of L
+    layers under a free surface decays as 1 - c / L^2, so the sweeps grow as L^2 (the
+    factor costs.START_SWEEPS_PER_LAYER2 measured on the bundled dam breaks); each sweep costs
+    about costs.START_SWEEP_S_PER_PARTICLE a fluid or wall particle."""
+    near = scene.nearshore
+    if near is None or not near.fluid:
+        return {"sweeps": 0, "seconds": 0.0}
+    layers = max((hi[-1] - lo[-1]) / near.spacing for lo, hi in near.fluid)
+    sweeps = min(costs.START_SWEEPS_MAX, math.ceil(costs.START_SWEEPS_PER_LAYER2 * layers ** 2))
+    n = nearshore_estimate(scene)["particles"]
+    return {"sweeps": sweeps,
+            "seconds": sweeps * n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]}
+
+
+def time_estimate(scene: Scene, plan: Plan) -> dict:
+    """The wall time a `sojo run` of this plan takes, start to end (what `sojo plan` says):
+    start-up (imports of the parts it runs), numba kernels (loaded from the cache, or
+    compiled when the cache is cold: ``cold`` lists them), the stages' stepping
+    (measured throughput), the converged start and the figures it draws. Every figure is
+    an idle machine's (costs.py); a busy machine takes longer."""
+    parts = scene_parts(scene, plan)
+    kernels = list(dict.fromkeys(k for p in parts for k in costs.STAGE_KERNELS.get(p, ())))
+    cold = [k for k in kernels if not kernel_is_cached(k)]
+    warm = len(kernels) - len(cold)
+    compile_s = sum(costs.KERNEL_COMPILE_S.get(k, costs.KERNEL_COMPILE_DEFAULT_S) for k in cold)
+    load_s = (costs.KERNEL_FIRST_LOAD_S if warm else 0.0) + warm * costs.KERNEL_LOAD_S
+    startup = sum(costs.IMPORT_S.get(p, 0.0) for p in parts)
+    if "offshore" in parts and "nearshore" in parts:
+        startup -= costs.IMPORT_SHARED_S
+    stages = {name: st.get("estimated_wall_s", 0.0) for name, st in plan.stages.items()
+              if st["run"]}
+    if plan.runs("loads"):
+        stages["loads"] = costs.FEM_WALL_S_PER_BUILDING * len(scene.loads.buildings)
+    start = converged_start_estimate(scene) if plan.runs("nearshore") else {"sweeps": 0,
+                                                                              "seconds": 0.0}
+    figures = figure_count(scene, plan) * costs.FIGURE_S
+    total = startup + compile_s + load_s + sum(stages.values()) + start["seconds"] + figures
+    return {"total_s": total, "startup_s": startup, "kernels_s": compile_s + load_s,
+            "compile_s": compile_s, "load_s": load_s, "stages_s": sum(stages.values()),
+            "stage_s": stages, "converged_start_s": start["seconds"],
+            "converged_start_sweeps": start["sweeps"], "figures_s": figures,
+            "cold": bool(cold), "kernels": len(kernels), "cold_kernels": cold, "parts": parts}
+
+
+def figure_count(scene: Scene, plan: Plan) -> int:
+    """PNG figures the run draws (eta_max.png, front.png, structure_<b>.png, the report's)."""
+    n = 0
+    if plan.runs("offshore") and ({"snapshots", "maxima", "report"} & set(scene.outputs)):
+        n += 1
+    if plan.runs("nearshore") and scene.reference == "martin_moyce":
+        n += 1
+    if plan.runs("loads"):
+        n += len(scene.loads.buildings)
+    if "report" in scene.outputs:
+        n += 4
+    return n
+
+
+def _stage_of(part: str) -> str | None:
+    if part in ("gauges", "okada", "dispersion", "coupling:sampler") or part.startswith("offshore"):
+        return "offshore"
+    if part == "coupling:inflow" or part.startswith("nearshore"):
+        return "nearshore"
+    return "loads" if part == "loads" else None
+
+
+def compile_notice(scene: Scene, plan: Plan, stage: str) -> str | None:
+    """What a run says before a stage whose numba kernels are not cached yet (a fresh
+    install, an edited module): how many compile, about how long, that it happens once.
+    None when every kernel of the stage loads from the cache."""
+    kernels = [k for p in scene_parts(scene, plan) if _stage_of(p) == stage
+               for k in costs.STAGE_KERNELS.get(p, ())]
+    cold = [k for k in dict.fromkeys(kernels) if not kernel_is_cached(k)]
+    if not cold:
+        return None
+    secs = sum(costs.KERNEL_COMPILE_S.get(k, costs.KERNEL_COMPILE_DEFAULT_S) for k in cold)
+    return (f"compiling the {stage} stage's numba kernels ({len(cold)} of them, about "
+            f"{_duration(secs)} on an idle 2-core machine); this happens once: later runs load "
+            "them from the cache in seconds. No progress bar meanwhile.")
+
+
+def _duration(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.0f} min"

@@ -55,7 +55,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit, prange
 
-from .effects import EPS_DISPERSION
+from .effects import EPS_DISPERSION, dispersion_matters  # noqa: F401  (a criterion: in effects)
 
 __all__ = ["DispersionOperator", "dispersion_matters", "scheme_frequency", "peregrine_frequency",
            "airy_frequency", "SOLVERS", "benchmark"]
@@ -90,18 +90,6 @@ def scheme_frequency(kx, ky, d, dx, dy, dt, g=9.81, dispersive=True):
     arg = 0.5 * dt * np.sqrt(g * d * K2 / (1.0 + beta * d * d * K2 / 3.0))
     with np.errstate(invalid="ignore"):
         return np.where(arg <= 1.0, 2.0 / dt * np.arcsin(np.minimum(arg, 1.0)), np.nan)
-
-
-def dispersion_matters(depth, wavelength, tol=EPS_DISPERSION):
-    """Whether the phase speed of a wave of this length at this depth departs from the long-wave
-    sqrt(g d) by tol or more: phase_error = 1 - sqrt(tanh(k d)/(k d)), k = 2 pi/wavelength
-    (Airy's c/c0; the planner's criterion, ``offshore.effects``).  Returns
-    (phase_error >= tol, phase_error)."""
-    if not (depth > 0.0 and wavelength > 0.0):
-        raise ValueError(f"depth = {depth!r}, wavelength = {wavelength!r}: both must be > 0")
-    kd = 2.0 * math.pi * depth / wavelength
-    err = 1.0 - math.sqrt(math.tanh(kd) / kd)
-    return err >= tol, err
 
 
 # ------------------------------------------------------------------ kernels

@@ -80,3 +80,15 @@ def friction_depth(a0: float, h0: float, k0: float, manning_n: float, g: float =
     if not (math.isfinite(a0) and math.isfinite(h0) and math.isfinite(k0)) or h0 <= 0 or k0 <= 0:
         return math.inf
     return (g * manning_n ** 2 * abs(a0) / (eps * k0 * h0 ** 0.25)) ** (12.0 / 25.0)
+
+
+def dispersion_matters(depth, wavelength, tol=EPS_DISPERSION):
+    """Whether the phase speed of a wave of this length at this depth departs from the long-wave
+    sqrt(g d) by tol or more: phase_error = 1 - sqrt(tanh(k d)/(k d)), k = 2 pi/wavelength
+    (Airy's c/c0; the planner's criterion, ``offshore.effects``).  Returns
+    (phase_error >= tol, phase_error)."""
+    if not (depth > 0.0 and wavelength > 0.0):
+        raise ValueError(f"depth = {depth!r}, wavelength = {wavelength!r}: both must be > 0")
+    kd = 2.0 * math.pi * depth / wavelength
+    err = 1.0 - math.sqrt(math.tanh(kd) / kd)
+    return err >= tol, err
