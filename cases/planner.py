@@ -140,8 +140,23 @@ def _source_x(scene: Scene) -> float | None:
         # a buried dislocation lifts the surface about one source depth beyond its edge
         return min(f["x"] - max(f["depth"], 0.0) for f in s["faults"])
     if s.kind in ("gaussian", "solitary", "dam_break"):
-        return s["x0"]
+        return s["x0"] - _lead(scene)
     return None
+
+
+def _lead(scene: Scene) -> float:
+    """How far ahead of its centre the source's surface already exceeds the coupling
+    threshold: the nearshore stage starts when that front, not the crest, reaches the line.
+    Solitary: H sech^2(k s) = thr at s = acosh(sqrt(H/thr)) / k, k = sqrt(3H/(4 d^3));
+    Gaussian: A exp(-s^2/R^2) = thr at s = R sqrt(ln(A/thr))."""
+    s, c = scene.offshore.source, scene.coupling
+    thr = c.threshold if c is not None else scene.offshore.arrival_threshold
+    if s.kind == "solitary" and s["height"] > thr:
+        d = _source_depth(scene)
+        return math.acosh(math.sqrt(s["height"] / thr)) / math.sqrt(3 * s["height"] / (4 * d ** 3))
+    if s.kind == "gaussian" and abs(s["amplitude"]) > thr:
+        return s["radius"] * math.sqrt(math.log(abs(s["amplitude"]) / thr))
+    return 0.0
 
 
 def arrival_estimate(scene: Scene) -> float:
@@ -655,15 +670,17 @@ def _index_stamp(path):
         return None
 
 
-def kernel_is_cached(kernel: str) -> bool:
+def kernel_is_cached(kernel: str, root=None) -> bool:
     """Whether numba has a fresh cache of ``kernel`` ("path/to/module.py:function", relative to
-    the project): an index file of the installed numba whose source stamp (the source file's
-    sha256) is the current file's, as numba's own check (numba.core.caching._load_index)."""
+    the project, or to ``root``): an index file of the installed numba whose source stamp
+    (the source file's sha256) is the current file's, as numba's own check
+    (numba.core.caching._load_index)."""
     import hashlib
+    import pathlib
     import sys
     from importlib.metadata import version as dist_version
     rel, qualname = kernel.split(":")
-    source = _ROOT / rel
+    source = (pathlib.Path(root) if root is not None else _ROOT) / rel
     if not source.exists():
         return False
     folder = _cache_dir(source)

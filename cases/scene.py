@@ -282,6 +282,10 @@ def parse_scene(data: Mapping[str, Any], path: pathlib.Path | None = None) -> Sc
         near = replace(near, open=near.open + ("east",))
     if not outputs:
         outputs = _default_outputs(off, coup, near, loads)
+    elif "boundary" in outputs and coup is None:
+        raise SceneError("[scene] outputs = " + str(list(outputs)) + ": 'boundary' is the series "
+                         "on the coupling line, and the scene has no [coupling] section; drop "
+                         "'boundary' or add [coupling] line = { x = ... }")
     scene = Scene(name=name, duration=duration, outputs=outputs, path=path,
                   description=description, reference=reference,
                   offshore=off, coupling=coup, nearshore=near, loads=loads, raw=frozen(data))

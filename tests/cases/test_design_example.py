@@ -81,7 +81,15 @@ def test_the_design_example_runs_every_stage(example, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert [k for k, v in summary["stages"].items() if v["ran"]] == ["offshore", "nearshore", "loads"]
     assert summary["stages"]["nearshore"]["steps"] > 0
-    assert 0.0 < summary["coupling"]["start_time"] < 5.5
+    start = summary["coupling"]["start_time"]
+    assert 0.0 < start < 5.5
+    # the planner's start: the solitary wave's front (|eta| > threshold, acosh(sqrt(H/thr))/k
+    # ahead of its crest) carried to the line at the long-wave speed; the run starts one
+    # series sample before the threshold is crossed
+    from cases.cli import _scene
+    from cases.planner import make_plan
+    planned = make_plan(_scene(str(example), [a for a in COARSE if a != "--set"]))
+    assert planned.stages["nearshore"]["estimated_start_s"] == pytest.approx(start, rel=0.15)
     # the front's tail only: 0.6 s of a 1e-3 m rise moves less than one spacing of water in
     assert summary["coupling"]["volume_through_line"] > 0
     for name in ("gauges.nc", "boundary.nc", "inundation.nc", "loads.nc"):

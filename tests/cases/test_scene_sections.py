@@ -55,3 +55,9 @@ def test_a_2d_force_probe_names_a_face_2d_buildings_have():
     with pytest.raises(SceneError, match="face = 'south': unknown"):
         s.with_values(**{"nearshore.buildings": b, "nearshore.probes": [
             {"name": "f", "kind": "force", "building": "B", "face": "south"}]})
+
+
+def test_a_boundary_output_without_a_coupling_line_is_refused():
+    s = load_scene(bundled_scenes()["okada_coast"])
+    with pytest.raises(SceneError, match="'boundary' is the series on the coupling line"):
+        s.with_values(**{"scene.outputs": ["gauges", "boundary"]})
