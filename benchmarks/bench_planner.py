@@ -64,14 +64,19 @@ def probe(scene_arg: str, sets: list[str], out: str, report: str) -> None:
 
     nd.Dispatcher.compile = timed
     from cases import cli
-    rc = cli.main(["run", scene_arg, *sum((["--set", s] for s in sets), []), "--out", out,
-                   "--force", "--quiet"])
-    summary = json.loads((pathlib.Path(out) / "summary.json").read_text())
-    pathlib.Path(report).write_text(json.dumps({
-        "rc": rc, "wall_in_process_s": time.perf_counter() - t_start,
-        "cpu_in_process_s": time.process_time() - cpu_start, "kernels": records,
-        "stages": {k: v.get("wall_s") for k, v in summary["stages"].items() if v.get("ran")},
-        "start_sweeps": summary["stages"].get("nearshore", {}).get("start_sweeps")}))
+    rc = None
+    try:
+        rc = cli.main(["run", scene_arg, *sum((["--set", s] for s in sets), []), "--out", out,
+                       "--force", "--quiet"])
+    finally:        # the kernels' timings are kept even when the run fails
+        path = pathlib.Path(out) / "summary.json"
+        summary = json.loads(path.read_text()) if path.exists() else {"stages": {}}
+        pathlib.Path(report).write_text(json.dumps({
+            "rc": rc, "wall_in_process_s": time.perf_counter() - t_start,
+            "cpu_in_process_s": time.process_time() - cpu_start, "kernels": records,
+            "stages": {k: v.get("wall_s") for k, v in summary["stages"].items() if v.get("ran")},
+            "start_sweeps": summary["stages"].get("nearshore", {}).get("start_sweeps"),
+            "failed": summary.get("failed")}))
 
 
 # -- the parent: plan, run cold, plan, run warm --------------------------------------------

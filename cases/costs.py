@@ -34,6 +34,11 @@ WALL_LAYERS = 3
 
 # the loads stage of `sojo run plant` (scikit-fem, order 2, 12 k dofs, one building; 2026-12-14)
 FEM_WALL_S_PER_BUILDING = 5.4
+# and its growth with the dofs (a sparse direct solve of a 3D mesh: ~dofs^2): flood_building's
+# 19.3 k dofs took 170 s at a wall-clock slowdown of 9.5 (18 s idle; 2026-12-19), 12 k -> 19.3 k
+# dofs x 3.3 in time reads an exponent 2.5, taken as 2.2 between that and the theory's 2
+FEM_REFERENCE_DOFS = 12_078
+FEM_DOFS_EXPONENT = 2.2
 
 # linear Boussinesq dispersion (offshore.dispersion), extra seconds per cell update, one thread:
 # the CG Helmholtz solve at d/dx = 2 (22 iterations) costs 85-95 ns a cell on 200^2 .. 1000^2
@@ -68,30 +73,76 @@ IMPORT_S = {"base": 0.18,               # python, numpy, the cases package
             "loads": 0.5}               # scikit-fem
 IMPORT_SHARED_S = 0.85                  # numba and xarray, counted once when both stages run
 FIGURE_S = 0.45                         # matplotlib's first figure (Agg): import + draw + PNG
-KERNEL_FIRST_LOAD_S = 0.17              # the first cached kernel sets up LLVM's target machine
-KERNEL_LOAD_S = 0.01                    # each further cached kernel
-KERNEL_COMPILE_DEFAULT_S = 3.0          # a kernel not in the table below
+KERNEL_FIRST_LOAD_S = 0.19              # the first cached kernel sets up LLVM's target machine
+KERNEL_LOAD_S = 0.004                   # each further cached kernel
+KERNEL_COMPILE_DEFAULT_S = 2.0          # a kernel not in the table below
 # compile seconds of each kernel when its cache is cold (the project's kernels, inclusive of
-# what numba compiles inside them), from `python benchmarks/bench_planner.py` cold runs
+# what numba compiles inside them): CPU seconds of cold `python benchmarks/bench_planner.py`
+# probes over the CPU slowdown at the time (2.4-3.6), the mean where two probes compiled it
 KERNEL_COMPILE_S = {
-    "offshore/fv.py:stage": 48.0, "offshore/fv.py:store": 1.7, "offshore/fv.py:load": 0.6,
-    "offshore/driver.py:_scan": 0.14,
-    "offshore/leapfrog.py:faces_from_cells": 0.8, "offshore/leapfrog.py:store": 0.37,
-    "offshore/leapfrog.py:max_face_rate": 2.4, "offshore/leapfrog.py:nonlinear_momentum": 4.6,
-    "offshore/leapfrog.py:boundary_fluxes": 0.5, "offshore/leapfrog.py:nonlinear_continuity": 1.5,
+    # offshore: fv2 (okada_coast, coupled_beach), the leapfrogs (dam_break_1d, scheme set)
+    "offshore/fv.py:stage": 50.0, "offshore/fv.py:store": 1.25, "offshore/fv.py:load": 0.5,
+    "offshore/fv.py:rotate": 0.26, "offshore/driver.py:_scan": 0.12,
+    "offshore/okada.py:_sum_faults": 0.92,
+    "offshore/leapfrog.py:faces_from_cells": 0.93, "offshore/leapfrog.py:store": 0.47,
+    "offshore/leapfrog.py:depth_from_eta": 0.48, "offshore/leapfrog.py:max_speed_rate": 1.68,
+    "offshore/leapfrog.py:linear_momentum": 1.5, "offshore/leapfrog.py:linear_continuity": 0.71,
+    "offshore/leapfrog.py:boundary_fluxes": 0.67, "offshore/leapfrog.py:max_face_rate": 2.8,
+    "offshore/leapfrog.py:nonlinear_momentum": 5.3,
+    "offshore/leapfrog.py:nonlinear_continuity": 1.66,
+    # nearshore (dam_break_3d, coupled_beach; one compile serves 2D and 3D)
+    "nearshore/momentum.py:predict": 5.4, "nearshore/momentum.py:correct": 4.7,
+    "nearshore/pressure.py:density": 3.9, "nearshore/pressure.py:wall_extrapolate": 4.0,
+    "nearshore/pressure.py:pressure_sweep": 3.7, "nearshore/pressure.py:buffer_bins": 0.2,
+    "nearshore/pressure.py:buffer_hydrostatic": 0.27, "nearshore/kernels.py:w_k": 0.2,
+    "nearshore/kernels.py:dw_k": 0.1, "nearshore/eisph.py:speed_check": 0.13,
+    "nearshore/eisph.py:fluid_z_extent": 0.16, "nearshore/neighbours.py:_bounds": 0.11,
+    "nearshore/neighbours.py:build_cells": 0.34, "nearshore/neighbours.py:_plan": 0.08,
+    "nearshore/neighbours.py:_overflow": 0.1, "nearshore/probes.py:_point_partials": 0.72,
+    "nearshore/probes.py:_point_finish": 0.66, "nearshore/expanding.py:_mark_candidates": 0.64,
+    "coupling/inflow.py:_classify": 0.12, "coupling/inflow.py:_measure": 0.22,
+    "coupling/inflow.py:_impose": 0.24, "coupling/inflow.py:_trim": 0.23,
+    "coupling/inflow.py:_sink": 0.11, "nearshore/probes.py:_face_planes": 0.16,
+    "nearshore/probes.py:_face_extents": 0.22, "nearshore/probes.py:_face_pressure_sums": 0.25,
 }
-# the kernels each part of a run calls (the cache files a cold run of it writes)
+# the kernels each part of a run (cases.planner.scene_parts) calls from its first steps on
+# (the cache files a short cold run of it writes); kernels of rarer paths (a neighbour-list
+# overflow) are left out, so a warm cache is never taken for a cold one
+_FV2 = ("offshore/fv.py:load", "offshore/fv.py:store", "offshore/fv.py:stage",
+        "offshore/driver.py:_scan")
+_LEAP = ("offshore/leapfrog.py:faces_from_cells", "offshore/leapfrog.py:store",
+         "offshore/leapfrog.py:boundary_fluxes", "offshore/driver.py:_scan")
 STAGE_KERNELS = {
-    "offshore:fv2": ("offshore/fv.py:load", "offshore/fv.py:store", "offshore/fv.py:stage",
-                     "offshore/driver.py:_scan"),
-    "offshore:nonlinear": ("offshore/leapfrog.py:faces_from_cells", "offshore/leapfrog.py:store",
-                           "offshore/driver.py:_scan", "offshore/leapfrog.py:max_face_rate",
-                           "offshore/leapfrog.py:nonlinear_momentum",
-                           "offshore/leapfrog.py:boundary_fluxes",
-                           "offshore/leapfrog.py:nonlinear_continuity"),
+    "offshore:fv2": _FV2,
+    "offshore:linear": _LEAP + ("offshore/leapfrog.py:depth_from_eta",
+                                "offshore/leapfrog.py:max_speed_rate",
+                                "offshore/leapfrog.py:linear_momentum",
+                                "offshore/leapfrog.py:linear_continuity"),
+    "offshore:nonlinear": _LEAP + ("offshore/leapfrog.py:max_face_rate",
+                                   "offshore/leapfrog.py:nonlinear_momentum",
+                                   "offshore/leapfrog.py:nonlinear_continuity"),
+    "coriolis:fv2": ("offshore/fv.py:rotate",),
+    "okada": ("offshore/okada.py:_sum_faults",),
+    "nearshore": ("nearshore/kernels.py:w_k", "nearshore/kernels.py:dw_k",
+                  "nearshore/eisph.py:speed_check", "nearshore/eisph.py:fluid_z_extent",
+                  "nearshore/neighbours.py:_bounds", "nearshore/neighbours.py:build_cells",
+                  "nearshore/momentum.py:predict", "nearshore/pressure.py:density",
+                  "nearshore/pressure.py:buffer_bins", "nearshore/pressure.py:wall_extrapolate",
+                  "nearshore/pressure.py:pressure_sweep", "nearshore/momentum.py:correct"),
+    # the neighbour list, on by default in 2D (EISPHParams.neighbour_list)
+    "nearshore:2d": ("nearshore/neighbours.py:_plan", "nearshore/neighbours.py:_overflow"),
+    "nearshore:probes": ("nearshore/probes.py:_point_partials", "nearshore/probes.py:_point_finish"),
+    "nearshore:expanding": ("nearshore/expanding.py:_mark_candidates",),
+    "nearshore:force": ("nearshore/probes.py:_face_planes", "nearshore/probes.py:_face_extents",
+                        "nearshore/probes.py:_face_pressure_sums"),
+    "coupling:inflow": ("coupling/inflow.py:_classify", "coupling/inflow.py:_measure",
+                        "coupling/inflow.py:_impose", "coupling/inflow.py:_trim",
+                        "coupling/inflow.py:_sink", "nearshore/pressure.py:buffer_hydrostatic"),
 }
 # the converged start (cases.planner.converged_start_estimate): Jacobi sweeps ~ factor x
 # layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep
 START_SWEEPS_MAX = 20000
-START_SWEEPS_PER_LAYER2 = 10.0
-START_SWEEP_S_PER_PARTICLE = {2: 1.0e-7, 3: 3.0e-7}
+# (dam_break_3d at 0.08 m: 386 sweeps over 6.9 layers; 0.05 s a sweep of 7.8 k particles at
+# a wall-clock slowdown of 14)
+START_SWEEPS_PER_LAYER2 = 8.2
+START_SWEEP_S_PER_PARTICLE = {2: 1.5e-7, 3: 4.6e-7}

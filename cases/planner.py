@@ -358,12 +358,12 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
         p.stages["loads"] = {"run": False, "reason": "the scene has no [loads] section"}
     elif "loads" not in want:
         p.stages["loads"] = {"run": False, "reason": "'loads' is not among scene.outputs",
-                             "estimated_saving_s": costs.FEM_WALL_S_PER_BUILDING
-                             * len(scene.loads.buildings)}
+                             "estimated_saving_s": loads_estimate(scene)}
     elif not p.runs("nearshore"):
         p.stages["loads"] = {"run": False, "reason": "the nearshore stage does not run"}
     else:
-        p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings)}
+        p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings),
+                             "estimated_wall_s": loads_estimate(scene)}
         thin = [f"{b.name} ({b.wall / scene.nearshore.spacing:.2g} spacings)"
                 for b in scene.nearshore.buildings
                 if b.name in scene.loads.buildings and b.wall < 2 * scene.nearshore.spacing]
@@ -601,8 +601,11 @@ def scene_parts(scene: Scene, plan: Plan) -> list[str]:
             parts.append("gauges")
         if off.source.kind == "okada":
             parts.append("okada")
-        if offshore_terms(scene)["dispersion"]:
+        terms = offshore_terms(scene)
+        if terms["dispersion"]:
             parts.append("dispersion")
+        if terms["coriolis_f"] != 0.0:
+            parts.append(f"coriolis:{off.scheme}")
         if scene.coupling is not None:
             parts.append("coupling:sampler")
     if plan.runs("nearshore"):
@@ -612,6 +615,8 @@ def scene_parts(scene: Scene, plan: Plan) -> list[str]:
             parts.append("nearshore:expanding")
         if near.probes or (scene.loads is not None and plan.runs("loads")):
             parts.append("nearshore:probes")
+        if any(q.kind == "force" for q in near.probes) or plan.runs("loads"):
+            parts.append("nearshore:force")
         if scene.coupling is not None:
             parts.append("coupling:inflow")
         if "inundation" in scene.outputs and near.dimension == 3 and scene.offshore is not None:
@@ -739,8 +744,6 @@ def time_estimate(scene: Scene, plan: Plan) -> dict:
         startup -= costs.IMPORT_SHARED_S
     stages = {name: st.get("estimated_wall_s", 0.0) for name, st in plan.stages.items()
               if st["run"]}
-    if plan.runs("loads"):
-        stages["loads"] = costs.FEM_WALL_S_PER_BUILDING * len(scene.loads.buildings)
     start = converged_start_estimate(scene) if plan.runs("nearshore") else {"sweeps": 0,
                                                                               "seconds": 0.0}
     figures = figure_count(scene, plan) * costs.FIGURE_S
@@ -750,6 +753,22 @@ def time_estimate(scene: Scene, plan: Plan) -> dict:
             "stage_s": stages, "converged_start_s": start["seconds"],
             "converged_start_sweeps": start["sweeps"], "figures_s": figures,
             "cold": bool(cold), "kernels": len(kernels), "cold_kernels": cold, "parts": parts}
+
+
+def loads_estimate(scene: Scene) -> float:
+    """Seconds of the loads stage: per loaded building, the FEM at the plant's measured time
+    scaled by its dofs (3 x the order-2 hexahedra's nodes: vertices, edges, faces, cells of
+    the mesh coupling.structure makes, as the scene check made it) to FEM_DOFS_EXPONENT."""
+    from coupling.structure import building_mesh_from_scene
+    total = 0.0
+    for b in scene.nearshore.buildings:
+        if b.name not in scene.loads.buildings:
+            continue
+        m = building_mesh_from_scene(b.as_dict(), size=scene.loads.mesh_size, order=scene.loads.order)
+        nodes = m.nvertices + (m.nedges + m.nfacets + m.nelements if scene.loads.order == 2 else 0)
+        total += costs.FEM_WALL_S_PER_BUILDING * (3 * nodes / costs.FEM_REFERENCE_DOFS) \
+            ** costs.FEM_DOFS_EXPONENT
+    return total
 
 
 def figure_count(scene: Scene, plan: Plan) -> int:
@@ -767,7 +786,8 @@ def figure_count(scene: Scene, plan: Plan) -> int:
 
 
 def _stage_of(part: str) -> str | None:
-    if part in ("gauges", "okada", "dispersion", "coupling:sampler") or part.startswith("offshore"):
+    if part in ("gauges", "okada", "dispersion", "coupling:sampler") or \
+            part.startswith(("offshore", "coriolis")):
         return "offshore"
     if part == "coupling:inflow" or part.startswith("nearshore"):
         return "nearshore"
