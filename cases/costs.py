@@ -142,7 +142,8 @@ STAGE_KERNELS = {
 # the converged start (cases.planner.converged_start_estimate): Jacobi sweeps ~ factor x
 # layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep
 START_SWEEPS_MAX = 20000
-# (dam_break_3d at 0.08 m: 386 sweeps over 6.9 layers; 0.05 s a sweep of 7.8 k particles at
-# a wall-clock slowdown of 14)
-START_SWEEPS_PER_LAYER2 = 8.2
-START_SWEEP_S_PER_PARTICLE = {2: 1.5e-7, 3: 4.6e-7}
+# (2D: dam_break_2d at 0.01 m, 818 sweeps over 20 layers, 0.39 s of sweeps for 568 particles
+# at a wall-clock slowdown of 6.6; 3D: dam_break_3d at 0.08 m, 386 sweeps over 6.9 layers and
+# flood_building at 0.05 m, 576 over 9, 0.05 s a sweep of 7.8 k particles at a slowdown of 14)
+START_SWEEPS_PER_LAYER2 = {2: 2.0, 3: 7.6}
+START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}

@@ -721,7 +721,8 @@ def converged_start_estimate(scene: Scene) -> dict:
     if near is None or not near.fluid:
         return {"sweeps": 0, "seconds": 0.0}
     layers = max((hi[-1] - lo[-1]) / near.spacing for lo, hi in near.fluid)
-    sweeps = min(costs.START_SWEEPS_MAX, math.ceil(costs.START_SWEEPS_PER_LAYER2 * layers ** 2))
+    sweeps = min(costs.START_SWEEPS_MAX,
+                 math.ceil(costs.START_SWEEPS_PER_LAYER2[near.dimension] * layers ** 2))
     n = nearshore_estimate(scene)["particles"]
     return {"sweeps": sweeps,
             "seconds": sweeps * n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]}
