@@ -12,6 +12,12 @@ its parts (start-up, kernels, stages), the measured wall and CPU time (user + sy
 run's process) and their ratios, with the load average: on a shared machine the CPU time
 is the better stand-in for what an idle machine's wall time would be.
 
+The machine's state is measured beside each run (bench_startup.slowdown: the fv2
+throughput now against its idle figure, by wall clock and by CPU time); the "idle" columns
+divide the measured wall time by the wall-clock factor and the CPU time by the CPU factor,
+two estimates of what an idle machine would take, to compare with the plan (the planner's
+figures are an idle machine's).
+
 Each run is a child process (``--probe``) that times every numba dispatcher's compile or
 cache load (``Dispatcher.compile`` wrapped, nested calls booked to the innermost) and
 writes them with the run's summary; ``--json`` keeps them, the figures behind
@@ -124,28 +130,34 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from cases.bundled import bundled_scenes
     scenes = a.scenes or list(bundled_scenes())
-    rows, keep = [], {}
+    rows = []
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs at the start")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_startup import slowdown
     head = (f"{'scene':16s} {'cache':5s} {'planned_s':>9s} {'startup':>7s} {'kernels':>7s} "
-            f"{'stages':>7s} {'wall_s':>8s} {'cpu_s':>8s} {'wall/plan':>9s} {'cpu/plan':>8s}  load")
+            f"{'stages':>7s} {'wall_s':>8s} {'cpu_s':>8s} {'load':>5s} {'slow_w':>6s} "
+            f"{'slow_c':>6s} {'idle_w/plan':>11s} {'idle_c/plan':>11s}")
     print(head, flush=True)
     for scene in scenes:
         with tempfile.TemporaryDirectory(prefix="sojo_numba_") as cache, \
                 tempfile.TemporaryDirectory(prefix="sojo_out_") as outs:
             for k, state in enumerate(("cold", "warm")):
                 est = _plan(scene, a.set, cache)
+                sw, sc = slowdown(), slowdown(cpu=True)
                 run = _run(scene, a.set, cache, str(pathlib.Path(outs) / f"run{k}"))
                 load = os.getloadavg()[0]
+                sw, sc = 0.5 * (sw + slowdown()), 0.5 * (sc + slowdown(cpu=True))
                 row = {"scene": scene, "cache": state, "planned": est, "measured": run,
-                       "load": load}
+                       "load": load, "slowdown_wall": sw, "slowdown_cpu": sc}
                 rows.append(row)
-                print(f"{scene:16s} {state:5s} {est['total_s']:9.3g} {est['startup_s']:7.3g} "
-                      f"{est['kernels_s']:7.3g} {est['stages_s']:7.3g} {run['wall_s']:8.3g} "
-                      f"{run['cpu_s']:8.3g} {run['wall_s'] / est['total_s']:9.2f} "
-                      f"{run['cpu_s'] / est['total_s']:8.2f}  {load:.1f}", flush=True)
+                tot = est["total_s"]
+                print(f"{scene:16s} {state:5s} {tot:9.3g} {est['startup_s']:7.3g} "
+                      f"{est['kernels_s']:7.3g} {est['stages_s'] + est['converged_start_s']:7.3g} "
+                      f"{run['wall_s']:8.3g} {run['cpu_s']:8.3g} {load:5.1f} {sw:6.2f} {sc:6.2f} "
+                      f"{run['wall_s'] / sw / tot:11.2f} {run['cpu_s'] / sc / tot:11.2f}",
+                      flush=True)
                 if est["cold"] != (state == "cold"):
                     print(f"  note: the planner took the cache for {'cold' if est['cold'] else 'warm'}")
-            keep[scene] = rows[-2:]
     if a.json:
         pathlib.Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0
