@@ -45,12 +45,35 @@ def cmd_plan(args) -> int:
     from .planner import make_plan
     scene = _scene(args.scene, args.set)
     plan = make_plan(scene, from_boundary=bool(getattr(args, "from_boundary", None)))
+    if args.from_boundary and plan.runs("nearshore"):
+        from .pipeline import check_boundary_file
+        check_boundary_file(scene, args.from_boundary)
     print(f"scene {scene.name}: {scene.description}")
     print(f"duration {scene.duration:g} s; outputs: {', '.join(scene.outputs)}")
     for line in plan.lines():
         print(line)
-    total = sum(st.get("estimated_wall_s", 0.0) for st in plan.stages.values() if st["run"])
-    print(f"estimated wall time: {total:.3g} s (from measured throughput, cases/costs.py)")
+    from .planner import time_estimate
+    t = time_estimate(scene, plan)
+    kern = (f"compiling {len(t['cold_kernels'])} of {t['kernels']} numba kernels (cold cache, "
+            f"once) {t['compile_s']:.3g} s" + (f" + loading the rest {t['load_s']:.3g} s"
+                                               if t["load_s"] else "")
+            if t["cold"] else f"loading {t['kernels']} cached numba kernels {t['load_s']:.3g} s")
+    print(f"estimated wall time: {t['total_s']:.3g} s on an idle machine = start-up "
+          f"{t['startup_s']:.3g} s + {kern} + stages {t['stages_s']:.3g} s"
+          + (f" + converged start {t['converged_start_s']:.3g} s ({t['converged_start_sweeps']} "
+             "sweeps)" if t["converged_start_sweeps"] else "")
+          + (f" + figures {t['figures_s']:.3g} s" if t["figures_s"] else "")
+          + " (cases/costs.py: measured throughput and start-up)")
+    from .planner import disk_room, output_bytes
+    files = output_bytes(scene, plan)
+    need = sum(files.values())
+    out = pathlib.Path(args.out or f"out_{scene.name}")
+    free, warn = disk_room(out, need)
+    print(f"outputs: about {need / 1e6:.3g} MB in {out}/ ("
+          + ", ".join(f"{k} {v / 1e6:.2g} MB" for k, v in files.items()) + f"); "
+          f"{free / 1e9:.3g} GB free there")
+    if warn:
+        print(f"warning: {warn}")
     if args.ranks:
         from .scaling import predict_ranks
         for line in predict_ranks(scene, args.ranks):
@@ -110,7 +133,7 @@ def _number(text: str):
 
 def cmd_validate(args) -> int:
     from .validate import run_validate
-    ok = run_validate(args.names, quick=args.quick)
+    ok = run_validate(args.names)
     return 0 if ok else 1
 
 
@@ -143,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("scene")
     pl.add_argument("--ranks", type=int, default=0, help="predict the slice-grid balance on N ranks")
     pl.add_argument("--from", dest="from_boundary")
+    pl.add_argument("--out", help="the output folder the run would write (default out_<scene>): "
+                    "its disk is checked for room")
     pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scene key, e.g. --set nearshore.spacing=0.3")
     pl.set_defaults(func=cmd_plan)
@@ -157,7 +182,6 @@ def build_parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_study)
     v = sub.add_parser("validate", help="the bundled analytic and experimental checks")
     v.add_argument("names", nargs="*")
-    v.add_argument("--quick", action="store_true", help="the coarse (CI) versions")
     v.set_defaults(func=cmd_validate)
     c = sub.add_parser("cases", help="list bundled scenes")
     c.set_defaults(func=cmd_cases)
@@ -191,10 +215,18 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)
         return 130
-    except RuntimeError as err:
-        if type(err).__name__ == "InstabilityError":
-            print(f"sojo: the run went unstable: {err}", file=sys.stderr)
+    except Exception as err:
+        # the solvers' and the hand-over's own errors, known by name: importing their modules
+        # here would load every solver to run one command
+        name = type(err).__name__
+        if name == "InstabilityError":
+            if _rank() == 0:
+                print(f"sojo: the run went unstable: {err}", file=sys.stderr)
             return 3
+        if name == "HandoverError":
+            if _rank() == 0:
+                print(f"sojo: error: {err}", file=sys.stderr)
+            return 2
         raise
 
 

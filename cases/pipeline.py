@@ -32,12 +32,29 @@ from .planner import make_plan
 from .scene import Scene
 
 
+class OutputFolderError(FileExistsError):
+    """An output folder that cannot take the run's files (the CLI exits with status 2)."""
+
+
 def prepare_out(out: pathlib.Path, force: bool) -> None:
+    """Make ``out`` ready for the run's files, or refuse it before anything runs: a file in
+    its place (or above it), a non-empty folder without ``--force``, a folder this process
+    cannot create or write into (tried for real: permissions, a read-only file system)."""
     if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out}: exists and is not a folder")
+        raise OutputFolderError(f"--out {out}: exists and is not a folder")
     if out.exists() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"--out {out}: the folder is not empty; pass --force to write into it")
-    out.mkdir(parents=True, exist_ok=True)
+        raise OutputFolderError(f"--out {out}: the folder is not empty; pass --force to write into it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot create the folder ({err.strerror or err})") from None
+    probe = out / f".sojo_write_test_{os.getpid()}"
+    try:
+        probe.write_bytes(b"sojo")
+        probe.unlink()
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot write into the folder "
+                                f"({err.strerror or err}); give a writable --out") from None
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
@@ -94,6 +111,24 @@ def world_comm():
     return c if c.size > 1 else None
 
 
+def check_boundary_file(scene: Scene, path) -> None:
+    """``--from boundary.nc``, checked before anything runs: a file that cannot be read
+    (truncated, damaged, not a boundary series) or that does not fit the scene's hand-over
+    (another line, too short a window, a dry line) is refused with a SceneError."""
+    from coupling.boundary import BoundarySeries
+    from coupling.handover import HandoverError, check_handover
+
+    from .validation import SceneError
+    if scene.coupling is None or scene.nearshore is None:
+        raise SceneError(f"--from {path}: the scene has no [coupling] to feed from a boundary "
+                         "series")
+    try:
+        series = BoundarySeries.open(path)
+        check_handover(scene, series)
+    except (HandoverError, ValueError) as err:
+        raise SceneError(f"--from {path}: {err}") from None
+
+
 def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bool = True,
               from_boundary: str | None = None, comm=None) -> dict:
     """Run the scene's stages into ``out``; returns the summary (summary.json's content).
@@ -108,6 +143,8 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     out = pathlib.Path(out)
     comm = world_comm() if comm is None else comm
     plan = make_plan(scene, from_boundary=bool(from_boundary))
+    if from_boundary and plan.runs("nearshore"):
+        check_boundary_file(scene, from_boundary)
     if comm is not None and comm.size > 1:
         from nearshore import mpi as _mpi
         from .validation import SceneError
@@ -121,15 +158,36 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
         if comm.rank == 0:
             try:
                 prepare_out(out, force)
-            except FileExistsError as e:
+            except OutputFolderError as e:
                 err = str(e)
         err = comm.bcast(err, root=0)
         if err is not None:
-            raise FileExistsError(err)
+            raise OutputFolderError(err)
         with _mpi.abort_on_error(comm):
             return _run_stages(scene, out, progress, from_boundary, plan, comm)
     prepare_out(out, force)
     return _run_stages(scene, out, progress, from_boundary, plan, None)
+
+
+def _compile_first(scene, plan, stage: str, progress: bool, summary: dict) -> bool:
+    """Before a stage whose numba kernels are not cached: say so (how many, about how long,
+    once) and run it without a progress bar -- its first step holds the compilation, and
+    a bar would read that as the step rate and predict hours. Returns the progress flag."""
+    from .planner import compile_notice
+    note = compile_notice(scene, plan, stage)
+    if note is None:
+        return progress
+    summary.setdefault("compiled", {})[stage] = note
+    if progress:
+        import sys
+        print(f"sojo: {note}", file=sys.stderr, flush=True)
+    return False
+
+
+def _room_warning(scene, plan, out) -> str | None:
+    """The planner's disk-room warning for ``out`` (None when there is room)."""
+    from .planner import disk_room, output_bytes
+    return disk_room(out, sum(output_bytes(scene, plan).values()))[1]
 
 
 def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
@@ -142,6 +200,11 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                     "numba_threads": _numba_threads(), "mpi_ranks": 1 if comm is None else comm.size},
     }
     warnings = [f"{name}: {st['warning']}" for name, st in plan.stages.items() if "warning" in st]
+    room = _room_warning(scene, plan, out) if root else None
+    if room:
+        import sys
+        print(f"sojo: warning: {room}", file=sys.stderr)
+        warnings.append(f"outputs: {room}")
     if warnings:
         summary["warnings"] = warnings
     for name, st in plan.stages.items():
@@ -151,18 +214,27 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                                           if "estimated_saving_s" in st else {})}
     t_all = time.perf_counter()
     context: dict[str, Any] = {}
+    stage = None            # the stage running now: the failed block names it
     try:
         if plan.runs("offshore"):
+            stage = "offshore"
             from .stage_offshore import run_offshore_stage
             if root:
-                summary["stages"]["offshore"] = run_offshore_stage(scene, out, progress, context,
+                bar = _compile_first(scene, plan, "offshore", progress, summary)
+                summary["stages"]["offshore"] = run_offshore_stage(scene, out, bar, context,
                                                                    summary)
             if comm is not None:
                 _share_offshore(comm, context)
         if plan.runs("nearshore"):
+            stage = "nearshore"
             from .stage_nearshore import run_nearshore_stage
-            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, progress and root, context,
+            bar = _compile_first(scene, plan, "nearshore", progress and root, summary)
+            summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, bar, context,
                                                                  summary, from_boundary, comm=comm)
+            solver = getattr(context["nearshore"]["result"], "solver", None)
+            if getattr(solver, "start_sweeps", 0):
+                summary["stages"]["nearshore"]["start_sweeps"] = int(solver.start_sweeps)
+        stage = "outputs"
         if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
             if "offshore" in context or "nearshore_inundation" in context:
                 from .inundation import write_inundation
@@ -172,25 +244,31 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                 summary["outputs_skipped"] = {"inundation": "no offshore grid in this run "
                                               "(--from boundary.nc) and no nearshore map"}
         if plan.runs("loads"):
+            stage = "loads"
             from .stage_loads import run_loads_stage
             summary["stages"]["loads"] = run_loads_stage(scene, out, context, summary, comm=comm)
+        stage = "report"
         if "report" in scene.outputs and root:
             from .report import write_report
             write_report(scene, out, summary)
     except BaseException as err:
-        if not root:
-            raise
-        summary["failed"] = {"error": type(err).__name__, "message": str(err)}
+        summary["failed"] = failure_record(err, stage, comm)
+        if stage == "offshore" and root:
+            kept = keep_offshore_last_good(scene, out, err)
+            if kept:
+                summary["failed"]["last_good"] = kept
         for name, st in plan.stages.items():
             if st["run"] and name not in summary["stages"]:
                 summary["stages"][name] = {"ran": False, "reason": f"not completed: "
                                            f"{type(err).__name__}: {err}"}
         summary["wall_s"] = time.perf_counter() - t_all
+        summary["stages"] = _in_order(summary["stages"])
+        # under MPI the failing rank writes it: its MPI_Abort (nearshore.mpi.abort_on_error)
+        # ends rank 0 too, which then cannot
         write_json(out / "summary.json", summary)
         raise
     summary["wall_s"] = time.perf_counter() - t_all
-    summary["stages"] = {k: summary["stages"][k] for k in ("offshore", "nearshore", "loads")
-                         if k in summary["stages"]}
+    summary["stages"] = _in_order(summary["stages"])
     if root:
         write_json(out / "summary.json", summary)
     if comm is not None:
@@ -198,6 +276,54 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
         from nearshore.mpi import idle_barrier
         idle_barrier(comm)
     return summary
+
+
+def _in_order(stages: dict) -> dict:
+    return {k: stages[k] for k in ("offshore", "nearshore", "loads") if k in stages}
+
+
+_FAILURE_FIELDS = ("step", "time", "quantity", "value", "x", "y", "particle_id", "position")
+
+
+def failure_record(err: BaseException, stage: str | None, comm=None) -> dict:
+    """summary.json's ``failed`` block: which stage (and, under MPI, which rank) failed,
+    the error, and -- for an instability -- where (x, y or particle id and position), when
+    (step, time) and which quantity, as the solver's InstabilityError carries them."""
+    rec: dict[str, Any] = {"stage": stage, "error": type(err).__name__, "message": str(err),
+                           "failed_at_unix_s": time.time()}
+    if comm is not None and comm.size > 1:
+        rec["rank"], rec["ranks"] = int(comm.rank), int(comm.size)
+    for key in _FAILURE_FIELDS:
+        v = getattr(err, key, None)
+        if v is None or callable(v):
+            continue
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        elif isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        if isinstance(v, float) and not np.isfinite(v):
+            v = str(v)          # JSON has no nan/inf
+        rec[key] = v
+    last = getattr(err, "last_good", None)
+    if last:
+        rec["last_good"] = str(last)
+    return rec
+
+
+def keep_offshore_last_good(scene: Scene, out: pathlib.Path, err) -> str | None:
+    """An offshore instability keeps its last good state: offshore.nc with the snapshots
+    taken before the failure (``InstabilityError.result``, offshore.driver), its maxima and
+    arrival times so far. Returns what was written (None when there is nothing to keep)."""
+    res = getattr(err, "result", None)
+    if res is None or not len(res.times):
+        return None
+    from offshore.output import write_offshore
+    write_offshore(out / "offshore.nc", res.x, res.y, res.times, res.eta_snapshots,
+                   res.eta_max, res.arrival_time, res.z,
+                   attrs={"scene": scene.name, "scheme": scene.offshore.scheme,
+                          "dx": scene.offshore.dx, "completed": 0})
+    return (f"offshore.nc: {len(res.times)} snapshot(s) up to t = {res.times[-1]:.6g} s, "
+            f"maxima and arrival times to t = {res.t_end:.6g} s")
 
 
 def _share_offshore(comm, context: dict) -> None:

@@ -103,7 +103,9 @@ def _updates(scene: Scene) -> tuple[int, int, float]:
         math.sqrt(G * depth) if off.source.kind == "dam_break" else 0.0)
     cfl = off.cfl or costs.DEFAULT_CFL[off.scheme]
     dt = cfl * off.dx / max(speed, 1e-9)
-    return off.cells, math.ceil(scene.duration / dt), dt
+    # the run loop cuts dt to land on every snapshot (offshore.driver)
+    steps = max(math.ceil(scene.duration / dt), _snapshots(scene.duration, off.snapshot_every) - 1)
+    return off.cells, steps, dt
 
 
 def offshore_estimate(scene: Scene) -> dict:
@@ -138,8 +140,23 @@ def _source_x(scene: Scene) -> float | None:
         # a buried dislocation lifts the surface about one source depth beyond its edge
         return min(f["x"] - max(f["depth"], 0.0) for f in s["faults"])
     if s.kind in ("gaussian", "solitary", "dam_break"):
-        return s["x0"]
+        return s["x0"] - _lead(scene)
     return None
+
+
+def _lead(scene: Scene) -> float:
+    """How far ahead of its centre the source's surface already exceeds the coupling
+    threshold: the nearshore stage starts when that front, not the crest, reaches the line.
+    Solitary: H sech^2(k s) = thr at s = acosh(sqrt(H/thr)) / k, k = sqrt(3H/(4 d^3));
+    Gaussian: A exp(-s^2/R^2) = thr at s = R sqrt(ln(A/thr))."""
+    s, c = scene.offshore.source, scene.coupling
+    thr = c.threshold if c is not None else scene.offshore.arrival_threshold
+    if s.kind == "solitary" and s["height"] > thr:
+        d = _source_depth(scene)
+        return math.acosh(math.sqrt(s["height"] / thr)) / math.sqrt(3 * s["height"] / (4 * d ** 3))
+    if s.kind == "gaussian" and abs(s["amplitude"]) > thr:
+        return s["radius"] * math.sqrt(math.log(abs(s["amplitude"]) / thr))
+    return 0.0
 
 
 def arrival_estimate(scene: Scene) -> float:
@@ -203,6 +220,99 @@ def nearshore_estimate(scene: Scene) -> dict:
             "memory_mb_per_rank": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6 / ranks}
 
 
+_FIELD_BYTES = {"position": 4, "velocity": 4, "pressure": 4, "density": 4, "mass": 4,
+                "kind": 1, "id": 8, "rank": 4}       # nearshore.output: float32, kind int8, id int64
+_VECTORS = ("position", "velocity")
+
+
+def _snapshots(window: float, every: float | None) -> int:
+    """Snapshots taken over a window: t = start, every `every` s, and t = end (as the run
+    loops count them: offshore.driver._snapshot_times)."""
+    if not every:
+        return 2
+    k = math.floor(window / every + 1e-9)
+    return k + 1 + (window - k * every > 1e-9 * max(window, 1.0))
+
+
+def output_bytes(scene: Scene, plan: "Plan") -> dict:
+    """Bytes each planned output takes on disk (upper bounds, cases/costs.py), by file."""
+    want, out = set(scene.outputs), {}
+    off = plan.stages.get("offshore", {})
+    if plan.runs("offshore"):
+        cells, steps = off["cells"], off["steps"]
+        if {"snapshots", "maxima", "report"} & want:
+            n = _snapshots(scene.duration, scene.offshore.snapshot_every)
+            out["offshore.nc"] = cells * (n * costs.OFFSHORE_SNAPSHOT_BYTES_PER_CELL
+                                          + costs.OFFSHORE_MAP_BYTES_PER_CELL)
+            out["eta_max.png"] = costs.PNG_BYTES
+        if "gauges" in want and scene.offshore.gauges:
+            out["gauges.nc"] = steps * len(scene.offshore.gauges) * costs.GAUGE_BYTES_PER_STEP
+        if scene.coupling is not None and ("boundary" in want or plan.runs("nearshore")):
+            pts = scene.coupling.points
+            length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+            points = scene.coupling.samples or math.ceil(length / scene.offshore.dx) + 1
+            out["boundary.nc"] = steps * points * costs.BOUNDARY_BYTES_PER_STEP_POINT
+        if "inundation" in want:
+            out["inundation.nc"] = cells * costs.INUNDATION_BYTES_PER_CELL
+    if plan.runs("nearshore"):
+        st, near = plan.stages["nearshore"], scene.nearshore
+        n = st["particles"]
+        if "particles" in want:
+            per = sum(_FIELD_BYTES[f] * (near.dimension if f in _VECTORS else 1)
+                      for f in near.fields)
+            out["particles/"] = _snapshots(st["window_s"], near.snapshot_every) * n * per
+        if near.probes and "probes" in want:
+            out["probes.nc"] = st["steps"] * len(near.probes) * 2 * 8
+        out["checkpoint_last_good.h5 (if it fails)"] = n * costs.CHECKPOINT_BYTES_PER_PARTICLE
+    if plan.runs("loads"):
+        out["loads.nc, structure_*.vtu"] = (costs.FEM_OUTPUT_BYTES_PER_BUILDING
+                                            * len(scene.loads.buildings))
+    return out
+
+
+def disk_room(out_dir, need: float) -> tuple[float, str | None]:
+    """Free bytes where ``out_dir`` is (or would be made), and a warning when fewer than
+    ``need``. The nearest existing folder on the path is asked (the output folder may not
+    exist yet)."""
+    import pathlib
+    import shutil
+    p = pathlib.Path(out_dir).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    free = float(shutil.disk_usage(p).free)
+    if free < need:
+        return free, (f"the disk at {p} has {free / 1e6:.4g} MB free; the planned outputs need "
+                      f"about {need / 1e6:.4g} MB (cases/planner.output_bytes): free room or "
+                      "give another --out")
+    return free, None
+
+
+def handover_warning(scene: Scene, arrival: float) -> str | None:
+    """What may stop the hand-over once the offshore stage has run, said before it runs: the
+    wave estimated to reach the line after scene.duration (arrival_estimate), and a still
+    depth on the line under MIN_LAYERS particle spacings (coupling.handover refuses a crest
+    below that). Both depend on the offshore answer, so they are warnings, not refusals."""
+    import numpy as np
+
+    from coupling.handover import MIN_LAYERS, check_geometry
+    from offshore.bathymetry import bed_at
+    out = []
+    if arrival >= scene.duration:
+        out.append(f"the wave is estimated to reach the coupling line at t = {arrival:.3g} s "
+                   f"(long-wave travel time), not before scene.duration = {scene.duration:g} s: "
+                   "the nearshore stage would not start")
+    face = check_geometry(scene)["face"]
+    still = float(np.min(-bed_at(scene.offshore.bathymetry.as_dict(), face[:, 0], face[:, 1],
+                                 base_dir=str(scene.base_dir))))
+    dx = scene.nearshore.spacing
+    if still < MIN_LAYERS * dx:
+        out.append(f"the still depth on the line is {still:.3g} m = {still / dx:.2g} particle "
+                   f"spacings; the hand-over needs the wave's crest there to reach "
+                   f"{MIN_LAYERS} spacings ({MIN_LAYERS * dx:.3g} m), else it is refused after "
+                   "the offshore stage")
+    return "; ".join(out) or None
+
+
 def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
     p = Plan()
     want = set(scene.outputs)
@@ -238,21 +348,22 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
                                  **nearshore_estimate(scene)}
         if coupled and scene.offshore is not None:
             from coupling.handover import coast_warning
-            warn = coast_warning(scene)
-            if warn:
-                p.stages["nearshore"]["warning"] = warn
+            warns = [w for w in (coast_warning(scene), handover_warning(scene,
+                     p.stages["nearshore"]["estimated_start_s"])) if w]
+            if warns:
+                p.stages["nearshore"]["warning"] = "; ".join(warns)
 
     # loads
     if scene.loads is None:
         p.stages["loads"] = {"run": False, "reason": "the scene has no [loads] section"}
     elif "loads" not in want:
         p.stages["loads"] = {"run": False, "reason": "'loads' is not among scene.outputs",
-                             "estimated_saving_s": costs.FEM_WALL_S_PER_BUILDING
-                             * len(scene.loads.buildings)}
+                             "estimated_saving_s": loads_estimate(scene)}
     elif not p.runs("nearshore"):
         p.stages["loads"] = {"run": False, "reason": "the nearshore stage does not run"}
     else:
-        p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings)}
+        p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings),
+                             "estimated_wall_s": loads_estimate(scene)}
         thin = [f"{b.name} ({b.wall / scene.nearshore.spacing:.2g} spacings)"
                 for b in scene.nearshore.buildings
                 if b.name in scene.loads.buildings and b.wall < 2 * scene.nearshore.spacing]
@@ -350,7 +461,7 @@ def offshore_terms(scene: Scene) -> dict:
     nl_frac = {"linear": 0.0, "fv2": 1.0}.get(off.scheme, leap_nl)
     fr_frac = (float((d < h_f).mean()) if regions else 1.0) if off.manning_n > 0 else 0.0
     # dispersion: the long-wave phase-speed error at the source's length scale
-    from offshore.dispersion import dispersion_matters
+    from offshore.effects import dispersion_matters
     measurable = math.isfinite(width) and width > 0 and depth > 0
     kh = 2 * math.pi * depth / width if measurable else 0.0
     disp_matters, disp_err = dispersion_matters(depth, width) if measurable else (False, 0.0)
@@ -473,3 +584,231 @@ def offshore_effects(scene: Scene) -> dict:
         eff["dispersion"] = {"on": False, "reason": why, "criterion": crit,
                              "estimated_saving_s": d_cost}
     return eff
+
+
+# -- the real time: start-up, numba kernels, the stages ---------------------------------
+_ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def scene_parts(scene: Scene, plan: Plan) -> list[str]:
+    """The parts of the code a run of this plan goes through, as costs.py's tables name them
+    (their imports and their numba kernels)."""
+    parts = ["base"]
+    if plan.runs("offshore"):
+        off = scene.offshore
+        parts += ["offshore", f"offshore:{off.scheme}"]
+        if off.gauges and "gauges" in scene.outputs:
+            parts.append("gauges")
+        if off.source.kind == "okada":
+            parts.append("okada")
+        terms = offshore_terms(scene)
+        if terms["dispersion"]:
+            parts.append("dispersion")
+        if terms["coriolis_f"] != 0.0:
+            parts.append(f"coriolis:{off.scheme}")
+        if scene.coupling is not None:
+            parts.append("coupling:sampler")
+    if plan.runs("nearshore"):
+        near = scene.nearshore
+        parts += ["nearshore", f"nearshore:{near.dimension}d"]
+        if near.walls == "expanding":
+            parts.append("nearshore:expanding")
+        if near.probes or (scene.loads is not None and plan.runs("loads")):
+            parts.append("nearshore:probes")
+        if any(q.kind == "force" for q in near.probes) or plan.runs("loads"):
+            parts.append("nearshore:force")
+        if scene.coupling is not None:
+            parts.append("coupling:inflow")
+        if "inundation" in scene.outputs and near.dimension == 3 and scene.offshore is not None:
+            parts.append("nearshore:site_inundation")
+    if plan.runs("loads"):
+        parts.append("loads")
+    return parts
+
+
+def _cache_dir(source) -> "pathlib.Path":
+    """Where numba keeps the cache of functions defined in ``source``: NUMBA_CACHE_DIR's
+    subfolder for the source's folder, else its __pycache__ where writable, else the
+    user-wide cache (numba.core.caching's locators, in their order)."""
+    import hashlib
+    import os
+    import pathlib
+    folder = os.path.dirname(os.path.abspath(source))
+    sub = "_".join([os.path.basename(folder), hashlib.sha1(folder.encode()).hexdigest()])
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return pathlib.Path(os.environ["NUMBA_CACHE_DIR"]) / sub
+    tree = pathlib.Path(folder) / "__pycache__"
+    if os.access(tree if tree.exists() else folder, os.W_OK):
+        return tree
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
+    return pathlib.Path(base) / "numba" / sub
+
+
+class _AnyObject:
+    """Stands in for every numba object in a cache index (the planner never imports numba)."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def __setstate__(self, state):
+        pass
+
+
+def _index_stamp(path):
+    """(numba version, source stamp) stored in a numba cache index file (None if unreadable)."""
+    import pickle
+
+    class Lenient(pickle.Unpickler):
+        def find_class(self, module, name):
+            if module.split(".")[0] in ("numba", "llvmlite"):
+                return _AnyObject
+            return super().find_class(module, name)
+
+    import io
+    try:
+        with open(path, "rb") as f:
+            version = pickle.load(f)
+            data = f.read()
+        stamp, _ = Lenient(io.BytesIO(data)).load()
+        return version, stamp
+    except Exception:       # a damaged or foreign index counts as no cache
+        return None
+
+
+def kernel_is_cached(kernel: str, root=None) -> bool:
+    """Whether numba has a fresh cache of ``kernel`` ("path/to/module.py:function", relative to
+    the project, or to ``root``): an index file of the installed numba whose source stamp
+    (the source file's sha256) is the current file's, as numba's own check
+    (numba.core.caching._load_index)."""
+    import hashlib
+    import pathlib
+    import sys
+    from importlib.metadata import version as dist_version
+    rel, qualname = kernel.split(":")
+    source = (pathlib.Path(root) if root is not None else _ROOT) / rel
+    if not source.exists():
+        return False
+    folder = _cache_dir(source)
+    pattern = f"{source.stem}.{qualname}-*.py{sys.version_info[0]}{sys.version_info[1]}*.nbi"
+    try:
+        numba_version = dist_version("numba")
+    except Exception:
+        return False
+    digest = None
+    for index in sorted(folder.glob(pattern)) if folder.exists() else ():
+        got = _index_stamp(index)
+        if got is None or got[0] != numba_version:
+            continue
+        if digest is None:
+            digest = hashlib.sha256(source.read_bytes()).digest()
+        if got[1] == digest:
+            return True
+    return False
+
+
+def converged_start_estimate(scene: Scene) -> dict:
+    """The converged start of a nearshore stage with fluid blocks (EISPHParams.start_pressure
+    = "converged": the first step's pressure iterated to the incompressible one at t = 0+):
+    its sweeps and seconds. One function, so that a new start (a sparse linear solve) changes
+    only this.
+
+    Now: Jacobi sweeps until no fluid pressure changes by more than START_TOL rho0 g dx
+    (nearshore.eisph), at most START_SWEEPS_MAX. Jacobi's slowest mode over a column of L
+    layers under a free surface decays as 1 - c / L^2, so the sweeps grow as L^2 (the
+    factor costs.START_SWEEPS_PER_LAYER2 measured on the bundled dam breaks); each sweep costs
+    about costs.START_SWEEP_S_PER_PARTICLE a fluid or wall particle."""
+    near = scene.nearshore
+    if near is None or not near.fluid:
+        return {"sweeps": 0, "seconds": 0.0}
+    layers = max((hi[-1] - lo[-1]) / near.spacing for lo, hi in near.fluid)
+    sweeps = min(costs.START_SWEEPS_MAX,
+                 math.ceil(costs.START_SWEEPS_PER_LAYER2[near.dimension] * layers ** 2))
+    n = nearshore_estimate(scene)["particles"]
+    return {"sweeps": sweeps,
+            "seconds": sweeps * n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]}
+
+
+def time_estimate(scene: Scene, plan: Plan) -> dict:
+    """The wall time a `sojo run` of this plan takes, start to end (what `sojo plan` says):
+    start-up (imports of the parts it runs), numba kernels (loaded from the cache, or
+    compiled when the cache is cold: ``cold`` lists them), the stages' stepping
+    (measured throughput), the converged start and the figures it draws. Every figure is
+    an idle machine's (costs.py); a busy machine takes longer."""
+    parts = scene_parts(scene, plan)
+    kernels = list(dict.fromkeys(k for p in parts for k in costs.STAGE_KERNELS.get(p, ())))
+    cold = [k for k in kernels if not kernel_is_cached(k)]
+    warm = len(kernels) - len(cold)
+    compile_s = sum(costs.KERNEL_COMPILE_S.get(k, costs.KERNEL_COMPILE_DEFAULT_S) for k in cold)
+    load_s = (costs.KERNEL_FIRST_LOAD_S if warm else 0.0) + warm * costs.KERNEL_LOAD_S
+    startup = sum(costs.IMPORT_S.get(p, 0.0) for p in parts)
+    if "offshore" in parts and "nearshore" in parts:
+        startup -= costs.IMPORT_SHARED_S
+    stages = {name: st.get("estimated_wall_s", 0.0) for name, st in plan.stages.items()
+              if st["run"]}
+    start = converged_start_estimate(scene) if plan.runs("nearshore") else {"sweeps": 0,
+                                                                              "seconds": 0.0}
+    figures = figure_count(scene, plan) * costs.FIGURE_S
+    total = startup + compile_s + load_s + sum(stages.values()) + start["seconds"] + figures
+    return {"total_s": total, "startup_s": startup, "kernels_s": compile_s + load_s,
+            "compile_s": compile_s, "load_s": load_s, "stages_s": sum(stages.values()),
+            "stage_s": stages, "converged_start_s": start["seconds"],
+            "converged_start_sweeps": start["sweeps"], "figures_s": figures,
+            "cold": bool(cold), "kernels": len(kernels), "cold_kernels": cold, "parts": parts}
+
+
+def loads_estimate(scene: Scene) -> float:
+    """Seconds of the loads stage: per loaded building, the FEM at the plant's measured time
+    scaled by its dofs (3 x the order-2 hexahedra's nodes: vertices, edges, faces, cells of
+    the mesh coupling.structure makes, as the scene check made it) to FEM_DOFS_EXPONENT."""
+    from coupling.structure import building_mesh_from_scene
+    total = 0.0
+    for b in scene.nearshore.buildings:
+        if b.name not in scene.loads.buildings:
+            continue
+        m = building_mesh_from_scene(b.as_dict(), size=scene.loads.mesh_size, order=scene.loads.order)
+        nodes = m.nvertices + (m.nedges + m.nfacets + m.nelements if scene.loads.order == 2 else 0)
+        total += costs.FEM_WALL_S_PER_BUILDING * (3 * nodes / costs.FEM_REFERENCE_DOFS) \
+            ** costs.FEM_DOFS_EXPONENT
+    return total
+
+
+def figure_count(scene: Scene, plan: Plan) -> int:
+    """PNG figures the run draws (eta_max.png, front.png, structure_<b>.png, the report's)."""
+    n = 0
+    if plan.runs("offshore") and ({"snapshots", "maxima", "report"} & set(scene.outputs)):
+        n += 1
+    if plan.runs("nearshore") and scene.reference == "martin_moyce":
+        n += 1
+    if plan.runs("loads"):
+        n += len(scene.loads.buildings)
+    if "report" in scene.outputs:
+        n += 4
+    return n
+
+
+def _stage_of(part: str) -> str | None:
+    if part in ("gauges", "okada", "dispersion", "coupling:sampler") or \
+            part.startswith(("offshore", "coriolis")):
+        return "offshore"
+    if part == "coupling:inflow" or part.startswith("nearshore"):
+        return "nearshore"
+    return "loads" if part == "loads" else None
+
+
+def compile_notice(scene: Scene, plan: Plan, stage: str) -> str | None:
+    """What a run says before a stage whose numba kernels are not cached yet (a fresh
+    install, an edited module): how many compile, about how long, that it happens once.
+    None when every kernel of the stage loads from the cache."""
+    kernels = [k for p in scene_parts(scene, plan) if _stage_of(p) == stage
+               for k in costs.STAGE_KERNELS.get(p, ())]
+    cold = [k for k in dict.fromkeys(kernels) if not kernel_is_cached(k)]
+    if not cold:
+        return None
+    secs = sum(costs.KERNEL_COMPILE_S.get(k, costs.KERNEL_COMPILE_DEFAULT_S) for k in cold)
+    return (f"compiling the {stage} stage's numba kernels ({len(cold)} of them, about "
+            f"{_duration(secs)} on an idle 2-core machine); this happens once: later runs load "
+            "them from the cache in seconds. No progress bar meanwhile.")
+
+
+def _duration(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.0f} min"

@@ -30,6 +30,11 @@ WALL_MODES = ("expanding", "up_front")
 PROBE_KINDS = ("pressure", "water_level", "force")
 KERNELS = ("wendland", "cubic")
 SECTIONS = ("scene", "offshore", "coupling", "nearshore", "loads")
+# the solvers' own stability bounds, here so that a scene is refused when read, not when its
+# stage starts (tests/cases/test_scene_sections.py holds them equal to the solvers')
+OFFSHORE_MAX_CFL = {"linear": 1.0, "nonlinear": 1.0, "fv2": 0.5}   # offshore.shallow_water.MAX_CFL
+NEARSHORE_MAX_CFL = 0.5                   # nearshore.eisph.EISPHParams: 0 < cfl <= 0.5
+NEARSHORE_ALPHA_MAX = 1.0e-3              # nearshore.eisph.ALPHA_MAX (the lagged sweep's bound)
 REFERENCES = ("none", "ritter", "stoker", "thacker", "synolakis", "martin_moyce", "kleefsman",
               "hydrostatic")
 
@@ -272,11 +277,44 @@ def parse_scene(data: Mapping[str, Any], path: pathlib.Path | None = None) -> Sc
     near = _nearshore(root.table("nearshore"), base) if "nearshore" in data else None
     coup = _coupling(root.table("coupling"), off, near) if "coupling" in data else None
     loads = _loads(root.table("loads"), near) if "loads" in data else None
+    if coup is not None and "east" not in near.open:
+        # the face at the coupling line is the inflow face by definition: open, unlisted
+        near = replace(near, open=near.open + ("east",))
     if not outputs:
         outputs = _default_outputs(off, coup, near, loads)
-    return Scene(name=name, duration=duration, outputs=outputs, path=path, description=description,
-                 reference=reference,
-                 offshore=off, coupling=coup, nearshore=near, loads=loads, raw=frozen(data))
+    elif "boundary" in outputs and coup is None:
+        raise SceneError("[scene] outputs = " + str(list(outputs)) + ": 'boundary' is the series "
+                         "on the coupling line, and the scene has no [coupling] section; drop "
+                         "'boundary' or add [coupling] line = { x = ... }")
+    scene = Scene(name=name, duration=duration, outputs=outputs, path=path,
+                  description=description, reference=reference,
+                  offshore=off, coupling=coup, nearshore=near, loads=loads, raw=frozen(data))
+    if coup is not None:
+        _check_handover_geometry(scene)
+    return scene
+
+
+def _check_handover_geometry(scene: Scene) -> None:
+    """What the hand-over needs of the three sections together, checked as the scene is read
+    (coupling.handover.check_geometry: the nearshore domain on the offshore grid, the line on
+    its +x face), and the line wet there: its still depth comes from the offshore bed."""
+    import numpy as np
+
+    from coupling.handover import HandoverError, check_geometry
+    from offshore.bathymetry import bed_at
+    try:
+        geo = check_geometry(scene)
+    except HandoverError as err:
+        raise SceneError(f"{err} (nearshore.domain = {list(scene.nearshore.domain_min)} .. "
+                         f"{list(scene.nearshore.domain_max)})") from None
+    face = geo["face"]
+    z = bed_at(scene.offshore.bathymetry.as_dict(), face[:, 0], face[:, 1],
+               base_dir=str(scene.base_dir))
+    if np.any(z >= 0):
+        k = int(np.argmax(z))
+        raise SceneError(f"[coupling] line = {geo['points'].tolist()}: is dry where it meets the "
+                         f"nearshore model (offshore bed z = {z[k]:.4g} m at offshore "
+                         f"({face[k, 0]:.6g}, {face[k, 1]:.6g})); put it offshore of the shoreline")
 
 
 def _default_outputs(off, coup, near, loads) -> tuple[str, ...]:
@@ -296,7 +334,7 @@ def _default_outputs(off, coup, near, loads) -> tuple[str, ...]:
 
 # -- offshore ---------------------------------------------------------------------------
 PROFILE_KEYS = {
-    "flat": {"depth": dict(required=True, gt=0)},
+    "flat": {"depth": dict(required=True, ge=0)},           # 0: a dry bed (Ritter)
     "plane_beach": {"depth": dict(required=True, gt=0), "slope": dict(required=True, gt=0, le=10),
                     "shore_x": dict(default=0.0)},
     "parabolic_bowl": {"h0": dict(required=True, gt=0), "a": dict(required=True, gt=0),
@@ -323,7 +361,7 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
         raise g.fail("dx", dx, f"gives {ncell:.3g} cells; at most 4e8 fit in memory here")
 
     bathy = _bathymetry(t.table("bathymetry", required=True), extent, base)
-    source = _source(t.table("source", required=True), extent, bathy, base)
+    source = _source(t.table("source", required=True), extent, bathy, base, dx)
     scheme = t.choice("scheme", SCHEMES, default="fv2")
     manning = t.number("manning_n", default=0.0, ge=0, le=0.2, unit="s/m^(1/3)")
     b = t.table("boundaries")
@@ -354,7 +392,7 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
             raise SceneError(f"[{gt.path}] name = '{name}': gauge names must be unique")
         gauges.append(Gauge(name, gx, gy))
     snap = t.number("snapshot_every", default=None, gt=0, unit="s")
-    cfl = t.number("cfl", default=None, gt=0, le=1.0)
+    cfl = t.number("cfl", default=None, gt=0, le=OFFSHORE_MAX_CFL[scheme])
     thr = t.number("arrival_threshold", default=1e-3, gt=0, unit="m")
     latitude = t.number("latitude", default=38.0, ge=-90.0, le=90.0, unit="degrees")
     coriolis = t.raw("coriolis", "auto")
@@ -436,7 +474,7 @@ def _bathymetry(t: Table, extent, base: pathlib.Path) -> Spec:
 FAULT_KEYS = ("x", "y", "depth", "length", "width", "strike", "dip", "rake", "slip")
 
 
-def _source(t: Table, extent, bathy: Spec, base: pathlib.Path) -> Spec:
+def _source(t: Table, extent, bathy: Spec, base: pathlib.Path, dx: float) -> Spec:
     kind = t.choice("type", SOURCES, required=True)
     x0, x1, y0, y1 = extent
     p: dict[str, Any] = {}
@@ -491,6 +529,20 @@ def _source(t: Table, extent, bathy: Spec, base: pathlib.Path) -> Spec:
             if t.has(opt):
                 names.append(t.string(opt))
         ds, path = _open_netcdf(t, "file", base, names)
+        # the grid's nodes must lie on the file (to a small fraction of a cell: rounding)
+        import numpy as np
+
+        from offshore.sources import covers
+        gx = x0 + dx * np.arange(round((x1 - x0) / dx) + 1)      # as make_grid's nodes
+        gy = y0 + dx * np.arange(round((y1 - y0) / dx) + 1)
+        for name in names:
+            fx, fy = ds[name]["x"].values, ds[name]["y"].values
+            if not covers(fx, fy, gx, gy):
+                ds.close()
+                raise t.fail("file", t.data["file"], f"variable '{name}' covers x {fx.min():.10g}.."
+                             f"{fx.max():.10g}, y {fy.min():.10g}..{fy.max():.10g}; the grid's "
+                             f"nodes need x {gx[0]:.10g}..{gx[-1]:.10g}, y {gy[0]:.10g}.."
+                             f"{gy[-1]:.10g}")
         ds.close()
         p.update(file=str(path), eta=names[0], u=t.string("u"), v=t.string("v"))
     t.done()
@@ -618,10 +670,10 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
         tt.done()
     faces_allowed = FACES_3D if dim == 3 else FACES_2D
     open_faces = t.strings("open", faces_allowed, default=["top"])
-    alpha = t.number("alpha", default=0.0002, ge=0, le=1.0)
+    alpha = t.number("alpha", default=0.0002, ge=0, le=NEARSHORE_ALPHA_MAX)
     nu = t.number("nu", default=1e-6, ge=0, unit="m^2/s")
     kernel = t.choice("kernel", KERNELS, default="wendland")
-    cfl = t.number("cfl", default=None, gt=0, le=1.0)
+    cfl = t.number("cfl", default=None, gt=0, le=NEARSHORE_MAX_CFL)
     dt = t.number("dt", default=None, gt=0, unit="s")
     shifting = t.boolean("shifting", False)
     sps = t.boolean("sps", False)
@@ -654,7 +706,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
             if bname not in names:
                 raise p.fail("building", bname, "no such building; buildings here: "
                              + (", ".join(sorted(names)) or "none"))
-            face = p.choice("face", BUILDING_FACES, required=True)
+            face = p.choice("face", faces, required=True)      # 2D: west, east, roof
             probes.append(Probe(pname, kind, building=bname, face=face))
         else:
             n = dim if kind == "pressure" else dim - 1
