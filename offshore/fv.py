@@ -53,6 +53,7 @@ from numba import njit, prange
 
 G = 2  # ghost layers per side
 WALL, OPEN, SERIES = 0, 1, 2
+NEST = 3  # ghost cells held in the padded state itself (filled by offshore.nesting each stage)
 
 
 @njit(inline="always", cache=True)
@@ -167,7 +168,8 @@ def _prims_cells(nx, h, qx, qy, z, h_dry, ph, pe, pu, pv):
 def _prims_row(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, ph, pe, pu, pv):
     """Primitives h, eta = h + z, u, v of padded row p + G (p in [-2, ny + 1]) into row buffers,
     ghost cells included (wall: mirror, normal velocity negated; open: copy of the edge cell;
-    series: prescribed h, u, v over the ghost's bed).  Corner ghosts are never read: left out."""
+    series: prescribed h, u, v over the ghost's bed; nest: the padded state's own ghost cells,
+    over the padded bed's ghost cells).  Corner ghosts are never read: left out."""
     ny = h.shape[0] - 2 * G
     nx = h.shape[1] - 2 * G
     if 0 <= p < ny:
@@ -194,6 +196,12 @@ def _prims_row(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, ph, pe, pu, pv):
                     pe[ig] = pe[ie]
                     pu[ig] = pu[ie]
                     pv[ig] = pv[ie]
+                elif kind == NEST:
+                    hg = h[J, ig]
+                    ph[ig] = hg
+                    pe[ig] = hg + z[J, ig]
+                    pu[ig] = _velocity(hg, qx[J, ig], h_dry)
+                    pv[ig] = _velocity(hg, qy[J, ig], h_dry)
                 else:
                     hb = max(bh[side, p], 0.0)
                     ph[ig] = hb
@@ -214,6 +222,10 @@ def _prims_row(p, h, qx, qy, z, kinds, bh, bu, bv, h_dry, ph, pe, pu, pv):
         jm = G + ny - 1 - layer
         je = G + ny - 1
     kind = kinds[side]
+    if kind == NEST:
+        # the ghost row itself holds the state (over the ghost's bed)
+        _prims_cells(nx, h[jg], qx[jg], qy[jg], z[jg], h_dry, ph, pe, pu, pv)
+        return
     if kind == SERIES:
         for i in range(nx):
             I = G + i
@@ -446,10 +458,35 @@ def _y_face_row(f, wk, c, g):
              wk[c, wy], wk[c, wy + 1], wk[c, wy + 2], wk[c, wy + 3])
 
 
+@njit(inline="always", cache=True)
+def _record_row(j, ny, nx, rec, w, fxh, fys, fyn, rs, rc, rn, fx_rec, fy_rec):
+    """Row j's donor-scaled mass fluxes times w into the face records (``stage``'s ``rec``):
+    its x-faces, the y-faces south of it and, on the last row, north of it.  Each row is owned
+    by one chunk, so the writes are race-free."""
+    if rec == 1:
+        for f in range(nx + 1):
+            fx_rec[j, f] = 0.0
+        for i in range(nx):
+            fy_rec[j, i] = 0.0
+        if j == ny - 1:
+            for i in range(nx):
+                fy_rec[ny, i] = 0.0
+    for f in range(nx + 1):
+        fx = fxh[f]
+        fx_rec[j, f] += w * (_donor(fx, rc[f], rc[f + 1]) * fx)
+    for i in range(nx):
+        fy = fys[i]
+        fy_rec[j, i] += w * (_donor(fy, rs[i + 1], rc[i + 1]) * fy)
+    if j == ny - 1:
+        for i in range(nx):
+            fy = fyn[i]
+            fy_rec[ny, i] += w * (_donor(fy, rc[i + 1], rn[i + 1]) * fy)
+
+
 @njit(parallel=True, cache=True)
 def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0, a1, dt, dx, dy,
           g, theta, h_dry, final, n2, use_y, h_f, eta_f, u_f, v_f, rows, outx, out_s, out_n, wk,
-          rot_c=1.0, rot_s=0.0):
+          rot_c, rot_s, rec, rec_w, fx_rec, fy_rec):
     """One SSP-RK stage: out = a0 U0 + a1 (U + dt L(U)) on the interior (a0 = 0, a1 = 1: Euler;
     1/2, 1/2: Heun), all in one sweep over the rows.
 
@@ -467,6 +504,12 @@ def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0,
     ``rot_s``: the Coriolis half rotation of the momenta applied before the fields (``rotate``).
     Returns (boundary outflow rate (m^3/s) of this stage, CFL rate or 0 if not ``final``);
     ``outx`` (ny,), ``out_s``, ``out_n`` (nx,) are work space that keep its summation order fixed.
+
+    ``rec`` (0: off, 1: write, 2: add): the mass flux of every face as the update used it (the
+    donor's draining factor applied), times ``rec_w``, into ``fx_rec`` (ny, nx + 1; face f of row j
+    between cells f - 1 and f) and ``fy_rec`` (ny + 1, nx; face j of column i between rows j - 1
+    and j): with rec_w = dt/2 for both Heun stages, write then add, they hold int F dt of the step
+    per unit face length (m^2), what the nested grids' refluxing needs (``offshore.nesting``).
     """
     ny = h.shape[0] - 2 * G
     nx = h.shape[1] - 2 * G
@@ -521,6 +564,9 @@ def stage(h0, qx0, qy0, h, qx, qy, hout, qxout, qyout, z, kinds, bh, bu, bv, a0,
                         qyout[J], a0, a1, rdx, rdy, rs, rc, rn, fxh, wk[c, wx + 1],
                         wk[c, wx + 2], wk[c, wx + 3], wk[c, ws], wk[c, ws + 2], wk[c, ws + 3],
                         wk[c, wn], wk[c, wn + 1], wk[c, wn + 3])
+            if rec != 0:
+                _record_row(j, ny, nx, rec, rec_w, fxh, wk[c, ws], wk[c, wn], rs, rc, rn,
+                            fx_rec, fy_rec)
             if final:
                 rows[j] = _store_row(nx, j, hout[J], qxout[J], qyout[J], z[J], dt, g, n2, h_dry,
                                      dx, dy, use_y, h_f, eta_f, u_f, v_f, wk[c, _RATE],

@@ -242,6 +242,9 @@ class ShallowWater(Component):
             self._out_s = np.zeros(nx)
             self._out_n = np.zeros(nx)
             self._work = None  # fv.stage's per-chunk ring buffers, sized by _fv_work
+            # face mass-flux records of fv.stage (offshore.nesting turns them on; off here)
+            self._flux_rec = None
+            self._no_rec = np.zeros((1, 1))
         else:
             self._d = np.ascontiguousarray(np.maximum(-self._z2, 0.0))
             self._wet = (self._d > 0.0).astype(np.float64)
@@ -426,13 +429,23 @@ class ShallowWater(Component):
             self._work = fv.work_space(nch, self._nx)
         return self._work
 
+    def _before_stage(self, U, t):
+        """Hook run before each fv2 stage on the state U it reads at time t (offshore.nesting
+        fills its ghost cells here); nothing for a single grid."""
+
     def _stage_fv2(self, U, t, dt, out, a0, final, rot_c=1.0, rot_s=0.0):
         self._fill_series(t)
+        self._before_stage(U, t)
         hf, uf, vf, ef = self._fields()
+        # Heun: U2 - U0 = dt/2 (L(U0) + L(U1)); the records (if on) hold that step's int F dt
+        rec = self._flux_rec
+        mode, fxr, fyr = (0, self._no_rec, self._no_rec) if rec is None else \
+            (1 if a0 == 0.0 else 2, rec[0], rec[1])
         return fv.stage(*self._U0, *U, *out, self._zp, self._kinds, self._bh, self._bu, self._bv,
                         a0, 1.0 - a0, dt, self._dx, self._dy, self._g, self._theta, self._h_dry,
                         final, self._n2, self._use_y, hf, ef, uf, vf, self._rows, self._outx,
-                        self._out_s, self._out_n, self._fv_work(), rot_c, rot_s)
+                        self._out_s, self._out_n, self._fv_work(), rot_c, rot_s, mode, 0.5 * dt,
+                        fxr, fyr)
 
     def _step_fv2(self, dt):
         # Coriolis, Strang-split: half a rotation before the RK2 step, half in its last stage.
