@@ -68,6 +68,16 @@ class Gauge:
 
 
 @dataclass(frozen=True)
+class Nest:
+    """One ``[[offshore.nests]]`` table: a child grid refining its parent by ``ratio``."""
+    name: str
+    extent: tuple[float, float, float, float]
+    ratio: int = 3
+    parent: str | None = None                   # a nest's name; None: the base grid
+    bathymetry: Spec | None = None              # None: the parent's bed, interpolated
+
+
+@dataclass(frozen=True)
 class Offshore:
     dx: float
     extent: tuple[float, float, float, float]
@@ -85,6 +95,8 @@ class Offshore:
     dispersion: str | bool = "auto"             # "auto": the planner's phase-speed criterion
     nonlinear_depth: str | float = "auto"       # m, "auto" or "everywhere" (nonlinear scheme)
     friction_depth: str | float = "auto"        # m, "auto" or "everywhere" (nonlinear scheme)
+    nests: tuple[Nest, ...] = ()
+    levels: tuple = ()                          # offshore.nest_layout.LevelGeometry, base first
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -369,11 +381,49 @@ def _offshore(t: Table, duration: float, base: pathlib.Path) -> Offshore:
         raise t.fail("dispersion", dispersion, "scheme 'fv2' has no dispersive form: use "
                      "scheme = 'linear' or 'nonlinear' (leapfrog) with dispersion = true")
     regions = {key: _region_depth(t, key) for key in ("nonlinear_depth", "friction_depth")}
+    nests, levels = _nests(t, extent, dx, bounds, scheme, base)
     t.done()
     return Offshore(dx=dx, extent=extent, bathymetry=bathy, source=source, scheme=scheme,
                     manning_n=manning, boundaries=frozen(bounds), gauges=tuple(gauges),
                     snapshot_every=snap, cfl=cfl, arrival_threshold=thr, latitude=latitude,
-                    coriolis=coriolis, dispersion=dispersion, **regions)
+                    coriolis=coriolis, dispersion=dispersion, **regions, nests=nests,
+                    levels=levels)
+
+
+def _nests(t: Table, extent, dx, bounds, scheme, base: pathlib.Path):
+    """``[[offshore.nests]]``: each checked, laid out on its parent's cells
+    (offshore.nest_layout; refusals name the nest's table and key)."""
+    tables = t.tables("nests")
+    if not tables:
+        return (), ()
+    if scheme != "fv2":
+        raise t.fail("scheme", scheme, "nests run scheme 'fv2' only (its fluxes sit on the "
+                     "cell faces a nest shares with its parent); use scheme = 'fv2' or drop "
+                     "[[offshore.nests]]")
+    from offshore.nest_layout import NestError, base_geometry, nest_layout
+    raw = []
+    for nt in tables:
+        d = {"name": nt.string("name", required=True), "extent": nt.raw("extent", required=True),
+             "ratio": nt.raw("ratio", 3), "parent": nt.string("parent")}
+        if not isinstance(d["ratio"], int) or isinstance(d["ratio"], bool):
+            raise nt.fail("ratio", d["ratio"], "must be an integer >= 2 (each parent cell holds "
+                          "ratio x ratio of the nest's cells)")
+        raw.append(d)
+    try:
+        levels = nest_layout(base_geometry(extent, dx, bounds), raw)
+    except NestError as err:
+        nt = tables[err.index]
+        raise nt.fail(err.key, err.value, err.allowed) from None
+    by_name = {g.name: g for g in levels}
+    nests = []
+    for nt, d in zip(tables, raw):
+        g = by_name[d["name"]]
+        bt = nt.table("bathymetry")
+        bathy = _bathymetry(bt, g.node_extent, base) if bt is not None else None
+        nt.done()
+        nests.append(Nest(name=d["name"], extent=tuple(float(v) for v in d["extent"]),
+                          ratio=int(d["ratio"]), parent=d["parent"], bathymetry=bathy))
+    return tuple(nests), tuple(levels)
 
 
 def _region_depth(t: Table, key: str) -> str | float:

@@ -38,14 +38,91 @@ class MaxTracker:
                 self.runup = max(self.runup, float(f["water_surface__elevation"][wet].max()))
 
 
-def build_offshore(scene: Scene):
-    """The grid with its bed and initial water, and the solver, ready to run."""
+# sources given by a formula of position, evaluated on each nest's own nodes; the others
+# (an Okada dislocation behind the Kajiura filter, a file, a solitary wave whose crest may lie
+# outside the nest) are carried onto a nest from its parent (offshore.nesting.prolong_surface)
+LOCAL_SOURCES = ("gaussian", "dam_break", "none")
+
+
+def _bed_points(spec, X, Y, base_dir) -> np.ndarray:
+    """A nest's own bathymetry (``Spec``) at points (X, Y): a profile, or a DEM bilinear,
+    clamped at its edges (the ghost ring may reach a cell past a DEM cut to the nest)."""
+    from offshore.bathymetry import _bilinear, bed_at
+    if spec.kind != "file":
+        return bed_at(spec.as_dict(), X, Y, base_dir=str(base_dir))
+    import xarray as xr
+    with xr.open_dataset(spec["file"]) as ds:
+        da = ds[spec["variable"]].transpose("y", "x").sortby("x").sortby("y").load()
+    return _bilinear(da["x"].values.astype(float), da["y"].values.astype(float),
+                     np.asarray(da.values, float), np.asarray(X, float), np.asarray(Y, float))
+
+
+def level_beds(scene: Scene):
+    """The base grid (``make_grid``) and each level's own bed: [(geometry, z (ny, nx), z over
+    the cells and ghost ring (ny + 4, nx + 4) or None for the base)], base first.  A nest's
+    bed is its ``bathymetry`` or its parent's interpolated bilinearly (before any averaging:
+    offshore.nesting.average_beds sets a parent's bed under a nest at build time)."""
     from offshore.bathymetry import make_grid
+    from offshore.nest_layout import base_geometry
+    from offshore.nesting import bilinear, ghost_centres
+
+    off = scene.offshore
+    grid = make_grid(off.extent, off.dx, off.bathymetry.as_dict(), base_dir=str(scene.base_dir))
+    levels = off.levels or (base_geometry(off.extent, off.dx, off.boundaries),)
+    g0 = levels[0]
+    out = [(g0, grid.at_node["topographic__elevation"].reshape(g0.ny, g0.nx).copy(), None)]
+    specs = {n.name: n.bathymetry for n in off.nests}
+    G = 2
+    for g in levels[1:]:
+        X, Y = ghost_centres(g)
+        p, zp, _ = out[g.parent]
+        spec = specs[g.name]
+        zpad = (bilinear(p.x, p.y, zp, X, Y) if spec is None
+                else _bed_points(spec, X, Y, scene.base_dir))
+        out.append((g, np.ascontiguousarray(zpad[G:-G, G:-G]), zpad))
+    return grid, out
+
+
+def _build_nested(scene: Scene, grid, beds, x, y, init, kw):
+    """The NestedShallowWater of a scene with nests (offshore.nesting): beds moved by the
+    source's dz (bilinear from the parent), local sources evaluated on each nest."""
+    from offshore.nesting import bilinear, build_nested, ghost_centres
+    from offshore.sources import initial_condition
+
+    off = scene.offshore
+    src = off.source
+    G = 2
+    dz = [np.broadcast_to(np.asarray(init[3], float), (beds[0][0].ny, beds[0][0].nx))]
+    bed_fns, state_fns = {}, {}
+    for k, (g, _, zpad) in enumerate(beds):
+        if k == 0:
+            continue
+        p = beds[g.parent][0]
+        X, Y = ghost_centres(g)
+        dzp = bilinear(p.x, p.y, dz[g.parent], X, Y)
+        dz.append(dzp[G:-G, G:-G])
+        zk = zpad + dzp
+        bed_fns[k] = (lambda XX, YY, zk=zk: zk)
+        if src.kind in LOCAL_SOURCES:
+            def state(xs, ys, z, g=g):
+                if src.kind == "none":
+                    return np.maximum(-z, 0.0), 0.0, 0.0
+                st = initial_condition(src.as_dict(), xs, ys, z.copy(),
+                                       base_dir=str(scene.base_dir))
+                return np.maximum(np.asarray(st.eta) - z, 0.0), st.u, st.v
+            state_fns[k] = state
+    return build_nested(grid, list(off.levels), bed_fns=bed_fns, state_fns=state_fns,
+                        boundaries=kw.pop("boundaries"), **kw)
+
+
+def build_offshore(scene: Scene):
+    """The grid with its bed and initial water, and the solver, ready to run (with
+    ``[[offshore.nests]]``: an ``offshore.nesting.NestedShallowWater`` over the base grid)."""
     from offshore.shallow_water import ShallowWater
     from offshore.sources import initial_condition
 
     off = scene.offshore
-    grid = make_grid(off.extent, off.dx, off.bathymetry.as_dict(), base_dir=str(scene.base_dir))
+    grid, beds = level_beds(scene)
     ny, nx = grid.shape
     x = grid.x_of_node.reshape(ny, nx)[0].copy()
     y = grid.y_of_node.reshape(ny, nx)[:, 0].copy()
@@ -71,6 +148,9 @@ def build_offshore(scene: Scene):
           "friction_depth": terms["friction_depth"], "dispersion": terms["dispersion"]}
     if off.cfl:
         kw["cfl"] = off.cfl
+    if off.nests:
+        sw = _build_nested(scene, grid, beds, x, y, (eta, u, v, dz), kw)
+        return sw, x, y
     sw = ShallowWater(grid, **kw)
     return sw, x, y
 
@@ -85,17 +165,31 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     t0 = time.perf_counter()
     sw, x, y = build_offshore(scene)
     ny, nx = sw.grid.shape
-    gauges = (Gauges([g.name for g in off.gauges], [g.x for g in off.gauges],
-                     [g.y for g in off.gauges], x, y) if off.gauges else None)
+    nested = getattr(sw, "levels", None) is not None
+    if off.gauges and nested:
+        from offshore.nest_gauges import LevelGauges
+        gauges = LevelGauges([g.name for g in off.gauges], [g.x for g in off.gauges],
+                             [g.y for g in off.gauges], sw)
+    else:
+        gauges = (Gauges([g.name for g in off.gauges], [g.x for g in off.gauges],
+                         [g.y for g in off.gauges], x, y) if off.gauges else None)
     depth = off.bathymetry.get("depth")
-    tracker = MaxTracker(sw, RUNUP_WET * depth if scene.reference == "synolakis" else None)
+    runup_depth = RUNUP_WET * depth if scene.reference == "synolakis" else None
+    tracker = MaxTracker(sw, runup_depth)
     hooks = [tracker]
+    level_trackers = []
+    if nested and runup_depth is not None:
+        # the run-up is read on every level at its own steps; the finest holds the tip
+        for k, lev in enumerate(sw.levels[1:], start=1):
+            tr = MaxTracker(lev.sw, runup_depth)
+            sw.add_hook(k, lambda t, lv, tr=tr: tr(t, lv.sw))
+            level_trackers.append(tr)
     # the line is sampled only for someone who reads it: boundary.nc asked for, or SPH fed by it
     sample_line = scene.coupling is not None and ("boundary" in scene.outputs
                                                   or make_plan(scene).runs("nearshore"))
     if sample_line:
         from coupling.boundary import BoundarySampler
-        sampler = BoundarySampler.from_scene(scene, x, y)
+        sampler = BoundarySampler.from_scene(scene, x, y, hierarchy=sw if nested else None)
         hooks.append(sampler)
         context["boundary_sampler"] = sampler
     setup_s = time.perf_counter() - t0
@@ -111,7 +205,14 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
         if scene.coupling is not None:
             pts = np.array(scene.coupling.points)
             lines = [(pts[:, 0], pts[:, 1], "coupling line")]
+        for lr in result.nests:
+            lines.append(_box(lr.x, lr.y, lr.dx, f"nest {lr.name}"))
         plot_eta_max(out / "eta_max.png", x, y, result.eta_max, z, extra_lines=lines)
+        for lr in result.nests:
+            # each nest in the form of offshore.nc, at the same snapshot times
+            write_offshore(out / f"offshore_{lr.name}.nc", lr.x, lr.y, result.times,
+                           lr.eta_snapshots, lr.eta_max, lr.arrival_time, lr.z,
+                           attrs=dict(attrs, dx=lr.dx, level=lr.name))
     if gauges is not None and "gauges" in scene.outputs:
         write_gauges(out / "gauges.nc", gauges.names, gauges.times, gauges.eta, gauges.u, gauges.v,
                      attrs=attrs, xs=gauges.xs, ys=gauges.ys)
@@ -121,10 +222,14 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
                            "max_depth": tracker.max_depth.reshape(ny, nx),
                            "max_speed": tracker.max_speed.reshape(ny, nx), "sw": sw,
                            "result": result}
+    if level_trackers:
+        tracker.runup = max([tracker.runup] + [tr.runup for tr in level_trackers])
     st = result.summary()
     st.update({"ran": True, "setup_s": setup_s, "wall_s": time.perf_counter() - t0,
                "scheme": off.scheme, "cells": int(nx * ny), "shape": [ny, nx],
                "cell_updates_per_s": nx * ny * result.steps / max(result.wall_s, 1e-12)})
+    if nested:
+        st.update(_level_books(sw, result, gauges))
     # what actually ran, next to the planner's estimate in the effects block
     effects = summary.setdefault("effects", {})
     st["coriolis_f"] = sw.coriolis_f
@@ -140,6 +245,32 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     if check:
         summary["checks"][check["name"]] = check
     return st
+
+
+def _box(x, y, dx, label):
+    """A nest's cell outline, for the eta_max map."""
+    a, b, c, d = x[0] - dx / 2, x[-1] + dx / 2, y[0] - dx / 2, y[-1] + dx / 2
+    return (np.array([a, b, b, a, a]), np.array([c, c, d, d, c]), label)
+
+
+def _level_books(sw, result, gauges) -> dict:
+    """summary.json's nested-grid figures: per level its size, steps, dt range, wall time,
+    throughput, eta_max and arrival range; the cells over all levels; which level each gauge
+    and the coupling line read."""
+    levels = sw.level_summary()
+    fields = {lr.name: lr for lr in result.nests}
+    for lv in levels:
+        lr = fields.get(lv["name"])
+        em, at = (result.eta_max, result.arrival_time) if lr is None else \
+            (lr.eta_max, lr.arrival_time)
+        lv["eta_max_m"] = float(np.nanmax(em)) if np.isfinite(em).any() else None
+        lv["first_arrival_s"] = float(np.nanmin(at)) if np.isfinite(at).any() else None
+        lv["output"] = "offshore.nc" if lr is None else f"offshore_{lv['name']}.nc"
+    out = {"levels": levels, "cells_all_levels": int(sum(lv["cells"] for lv in levels)),
+           "cell_updates_all_levels": int(sum(lv["cells"] * lv["steps"] for lv in levels))}
+    if gauges is not None and hasattr(gauges, "level_names"):
+        out["gauge_levels"] = dict(zip(gauges.names, gauges.level_names))
+    return out
 
 
 def offshore_check(scene: Scene, sw, result, tracker, x, y) -> dict | None:

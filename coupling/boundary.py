@@ -28,44 +28,106 @@ def line_points(points, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 class BoundarySampler:
-    """on_step callback of the offshore run: records h, u, v, eta along the line each step."""
+    """on_step callback of the offshore run: records h, u, v, eta along the line each step.
 
-    def __init__(self, xs, ys, s, x, y, attrs=None):
+    On nested grids (``hierarchy``: an ``offshore.nesting.NestedShallowWater``) each point
+    reads the finest level whose nodes surround it (``offshore.nesting.finest_level``): the
+    line sees the coast of the finest grid over it."""
+
+    def __init__(self, xs, ys, s, x, y, attrs=None, hierarchy=None):
         self.xs, self.ys, self.s = np.asarray(xs), np.asarray(ys), np.asarray(s)
-        # Gauges interpolates any three fields with fixed bilinear weights: reuse it twice
-        self._hv = Gauges([f"p{i}" for i in range(len(self.xs))], self.xs, self.ys, x, y)
-        self._eta = Gauges([f"p{i}" for i in range(len(self.xs))], self.xs, self.ys, x, y)
+        self.hierarchy = hierarchy
+        n = len(self.xs)
+        if hierarchy is None:
+            self.level = np.zeros(n, dtype=int)
+            grids = {0: (x, y)}
+        else:
+            from offshore.nesting import finest_level
+            self.level = finest_level(hierarchy.levels, self.xs, self.ys)
+            grids = {int(k): (hierarchy.levels[int(k)].geometry.x,
+                              hierarchy.levels[int(k)].geometry.y)
+                     for k in np.unique(self.level)}
+        # Gauges interpolates any three fields with fixed bilinear weights: reuse it per level
+        self._groups = []
+        for k, (gx, gy) in grids.items():
+            idx = np.flatnonzero(self.level == k)
+            self._groups.append((k, idx, Gauges([f"p{i}" for i in idx], self.xs[idx],
+                                                self.ys[idx], gx, gy)))
+        self._n = 0
+        self._t = np.empty(256)
+        self._data = np.empty((4, 256, n))
         self.attrs = dict(attrs or {})
 
     @classmethod
-    def from_scene(cls, scene, x, y):
+    def from_scene(cls, scene, x, y, hierarchy=None):
+        """The scene's line, sampled about one cell of the finest level over it apart (one
+        offshore cell without nests)."""
         c = scene.coupling
         dx = scene.offshore.dx
+        if hierarchy is not None:
+            from offshore.nesting import finest_level
+            pts = np.asarray(c.points, float)
+            probe = line_points(pts, min(lv.geometry.dx for lv in hierarchy.levels))
+            lev = finest_level(hierarchy.levels, probe[0], probe[1])
+            dx = min(hierarchy.levels[int(k)].geometry.dx for k in np.unique(lev))
         spacing = dx if not c.samples else None
         if c.samples:
             pts = np.asarray(c.points)
             length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
             spacing = length / max(c.samples - 1, 1)
         xs, ys, s = line_points(c.points, spacing)
-        return cls(xs, ys, s, x, y, attrs={"origin_x": c.origin[0], "origin_y": c.origin[1],
-                                           "rotation_deg": c.rotation, "line_axis": c.axis})
+        attrs = {"origin_x": c.origin[0], "origin_y": c.origin[1], "rotation_deg": c.rotation,
+                 "line_axis": c.axis}
+        out = cls(xs, ys, s, x, y, attrs=attrs, hierarchy=hierarchy)
+        if hierarchy is not None:
+            names = [hierarchy.levels[int(k)].name for k in out.level]
+            out.attrs["levels_read"] = ", ".join(
+                f"{nm} ({names.count(nm)} points)" for nm in dict.fromkeys(names))
+        return out
+
+    def _grow(self):
+        cap = 2 * self._t.size
+        self._t = np.concatenate([self._t, np.empty(cap - self._t.size)])
+        grown = np.empty((4, cap, self._data.shape[2]))
+        grown[:, : self._n] = self._data[:, : self._n]
+        self._data = grown
 
     def record(self, t: float, h, u, v, eta) -> None:
-        self._hv.record(t, h, u, v)
-        self._eta.record(t, eta, eta, eta)
+        """A sample of single-grid fields (flat or (ny, nx)) at time t."""
+        self.record_levels(t, {0: (h, u, v, eta)})
+
+    def record_levels(self, t: float, fields) -> None:
+        """A sample at time t from ``fields[level] = (h, u, v, eta)``."""
+        if self._n == self._t.size:
+            self._grow()
+        self._t[self._n] = t
+        for k, idx, gauges in self._groups:
+            h, u, v, eta = fields[k]
+            self._data[:3, self._n, idx] = gauges.sample(h, u, v)
+            self._data[3, self._n, idx] = gauges.sample(eta, eta, eta)[0]
+        self._n += 1
 
     def __call__(self, t, sw):
-        f = sw.grid.at_node
-        self.record(t, f["surface_water__depth"], f["surface_water__x_velocity"],
-                    f["surface_water__y_velocity"], f["water_surface__elevation"])
+        if self.hierarchy is None:
+            f = sw.grid.at_node
+            self.record(t, f["surface_water__depth"], f["surface_water__x_velocity"],
+                        f["surface_water__y_velocity"], f["water_surface__elevation"])
+            return
+        fields = {}
+        for k, _, _ in self._groups:
+            f = self.hierarchy.levels[k].sw.grid.at_node
+            fields[k] = (f["surface_water__depth"], f["surface_water__x_velocity"],
+                         f["surface_water__y_velocity"], f["water_surface__elevation"])
+        self.record_levels(t, fields)
 
     @property
     def times(self):
-        return self._hv.times
+        return self._t[: self._n]
 
     def write(self, path: pathlib.Path) -> pathlib.Path:
-        return write_boundary(path, self.times, self._hv.eta, self._hv.u, self._hv.v,
-                              self._eta.eta, self.xs, self.ys, self.s, self.attrs)
+        d = self._data[:, : self._n]
+        return write_boundary(path, self.times, d[0], d[1], d[2], d[3], self.xs, self.ys,
+                              self.s, self.attrs)
 
 
 def write_boundary(path, times, h, u, v, eta, xs, ys, s, attrs=None) -> pathlib.Path:

@@ -18,6 +18,12 @@ velocities and eta are finite and updates
 then gauges are sampled and each ``on_step(t, sw)`` is called.
 Mass balance: mass_error = (V_end + outflow - V_start) / V_start, outflow counted from
 the start of this run.
+
+Nested grids (``offshore.nesting.NestedShallowWater``, which has the same interface with the
+base grid's meaning): the loop above runs the base grid; every nest is scanned the same way
+after each of its own sub-steps (eta_max, arrival time and finiteness per level), and its eta
+is kept at the same snapshot times (all levels are at the same time there).  The result's
+``nests`` holds one ``LevelResult`` per nest; the hierarchy's volume is the base grid's.
 """
 from __future__ import annotations
 
@@ -30,7 +36,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 from numba import njit
 
-__all__ = ["run_offshore", "OffshoreResult", "InstabilityError", "H_DRY"]
+__all__ = ["run_offshore", "OffshoreResult", "LevelResult", "InstabilityError", "H_DRY"]
 
 H_DRY = 1e-6  # m; below this a node counts as dry for eta_max and arrival
 
@@ -48,6 +54,25 @@ class InstabilityError(RuntimeError):
             f"offshore solver unstable at step {step}, t = {time:.6g} s: {quantity} = {value} "
             f"at the node (x = {x:.6g} m, y = {y:.6g} m); last good snapshot kept "
             f"(try a smaller CFL number, a finer bathymetry smoothing, or the 'fv2' scheme)")
+
+
+@dataclasses.dataclass
+class LevelResult:
+    """One nest's fields over a nested run: node coordinates, bed (as the level holds it),
+    eta snapshots at the base run's snapshot times, eta_max, arrival_time (ny, nx)."""
+
+    name: str
+    dx: float
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    eta_snapshots: np.ndarray
+    eta_max: np.ndarray
+    arrival_time: np.ndarray
+
+    @property
+    def cells(self) -> int:
+        return int(self.z.size)
 
 
 @dataclasses.dataclass
@@ -72,6 +97,7 @@ class OffshoreResult:
     outflow: float
     mass_error: float
     completed: bool
+    nests: tuple = ()
 
     @property
     def cells(self) -> int:
@@ -148,6 +174,7 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
     v_start = float(sw.volume())
     out_start = float(sw.boundary_outflow)
 
+    nests = _level_books(sw, snap_t.size)
     t, steps, n_snap = 0.0, 0, 0
     dt_min, dt_max = math.inf, 0.0
     wall0 = _time.perf_counter()
@@ -162,7 +189,19 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
             eta_max=eta_max.reshape(ny, nx), arrival_time=arrival.reshape(ny, nx),
             gauges=gauges, steps=steps, t_end=t, dt_min=dt_min if steps else float("nan"),
             dt_max=dt_max if steps else float("nan"), wall_s=wall, v_start=v_start,
-            v_end=v_end, outflow=outflow, mass_error=err, completed=completed)
+            v_end=v_end, outflow=outflow, mass_error=err, completed=completed,
+            nests=tuple(b.result(n_snap) for b in nests))
+
+    def on_level(tl, lev):
+        book = nests[lev.index - 1]
+        bad = book.scan(tl, arrival_threshold)
+        if bad is not None:
+            x_b, y_b, qi, val = bad
+            raise InstabilityError(steps + 1, tl, x_b, y_b, f"{_QUANTITIES[qi]} (nest "
+                                   f"'{lev.name}')", val, result(False))
+
+    for k in range(1, len(nests) + 1):
+        sw.add_hook(k, on_level)
 
     def check(step_no):
         h, u, v, eta = fields()
@@ -179,6 +218,9 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
 
     eta = check(0)
     snaps[0] = eta.reshape(ny, nx)
+    for b in nests:
+        b.scan(0.0, arrival_threshold)
+        b.snap(0)
     n_snap = 1
 
     bar = None
@@ -211,6 +253,8 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
                 cb(t, sw)
             if reach:
                 snaps[n_snap] = eta.reshape(ny, nx)
+                for b in nests:
+                    b.snap(n_snap)
                 n_snap += 1
             if bar is not None:
                 now = _time.perf_counter()
@@ -223,4 +267,48 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
     finally:
         if bar is not None:
             bar.close()
+        for k in range(1, len(nests) + 1):
+            sw.levels[k].hooks.remove(on_level)
     return result(True)
+
+
+class _LevelBook:
+    """eta_max, arrival and snapshots of one nest of a nested run (``run_offshore``)."""
+
+    def __init__(self, lev, n_snaps):
+        self.lev = lev
+        g = lev.geometry
+        self.shape = (g.ny, g.nx)
+        self.eta_max = np.full(g.cells, np.nan)
+        self.arrival = np.full(g.cells, np.nan)
+        self.snaps = np.empty((n_snaps, g.ny, g.nx), dtype=np.float32)
+        at = lev.sw.grid.at_node
+        self.fields = tuple(np.asarray(at[q]) for q in _QUANTITIES)
+        self.z = np.asarray(at["topographic__elevation"], float).reshape(self.shape).copy()
+
+    def scan(self, t, threshold):
+        h, u, v, eta = self.fields
+        bad = _scan(h, u, v, eta, self.eta_max, self.arrival, t, threshold, H_DRY)
+        if bad < 0:
+            return None
+        node, qi = divmod(int(bad), 4)
+        grid = self.lev.sw.grid
+        return float(grid.x_of_node[node]), float(grid.y_of_node[node]), qi, \
+            (h, u, v, eta)[qi][node]
+
+    def snap(self, k):
+        self.snaps[k] = self.fields[3].reshape(self.shape)
+
+    def result(self, n_snap):
+        g = self.lev.geometry
+        return LevelResult(name=g.name, dx=g.dx, x=g.x, y=g.y, z=self.z,
+                           eta_snapshots=self.snaps[:n_snap],
+                           eta_max=self.eta_max.reshape(self.shape),
+                           arrival_time=self.arrival.reshape(self.shape))
+
+
+def _level_books(sw, n_snaps):
+    levels = getattr(sw, "levels", None)
+    if not levels or len(levels) < 2:
+        return []
+    return [_LevelBook(lev, n_snaps) for lev in levels[1:]]

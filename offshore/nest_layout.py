@@ -2,7 +2,8 @@
 
 A nest refines a rectangle of its parent's cells by an integer ``ratio`` r (3 by default): it
 covers the parent cells whose centres lie in its ``extent = [x0, x1, y0, y1]`` (m, both ends
-included), edge to edge, so each parent cell under it holds exactly r x r of its cells and the
+included; an edge between the parent's outer cell face and its outermost centre counts as on
+the parent's edge), edge to edge, so each parent cell under it holds exactly r x r of its cells and the
 parent's cell faces along its edge are the nest's.  Its nodes (cell centres) are
 
     x_k = X0 + (k + 1/2) dx / r,   k = 0 .. r (i1 - i0 + 1) - 1,   X0 = x_parent[i0] - dx/2
@@ -45,7 +46,7 @@ class NestError(ValueError):
     """A nest that cannot be laid out; ``index`` is its position in the list, ``key`` the key."""
 
     def __init__(self, index: int, key: str, value, allowed: str):
-        self.index, self.key, self.value = index, key, value
+        self.index, self.key, self.value, self.allowed = index, key, value, allowed
         super().__init__(f"nests[{index}] {key} = {value!r}: {allowed}")
 
 
@@ -199,10 +200,15 @@ def _place(i: int, n: Mapping, parent: LevelGeometry, parent_index: int) -> Leve
     j0 = math.ceil((y0 - parent.y0) / dxp - tol)
     j1 = math.floor((y1 - parent.y0) / dxp + tol)
     px0, px1, py0, py1 = parent.node_extent
-    if i0 < 0 or j0 < 0 or i1 > parent.nx - 1 or j1 > parent.ny - 1:
+    cx0, cx1, cy0, cy1 = parent.cell_extent
+    t = 1e-9 * max(1.0, abs(cx0), abs(cx1), abs(cy0), abs(cy1))
+    if x0 < cx0 - t or x1 > cx1 + t or y0 < cy0 - t or y1 > cy1 + t:
         raise NestError(i, "extent", list(n["extent"]), f"leaves its parent "
-                        f"'{parent.name}' (cell centres x {px0:g} .. {px1:g}, y {py0:g} .. "
-                        f"{py1:g} m)")
+                        f"'{parent.name}', whose cells cover x {cx0:g} .. {cx1:g}, y {cy0:g} .. "
+                        f"{cy1:g} m")
+    # an edge between the parent's outer cell face and its first cell centre: on that edge
+    i0, j0 = max(i0, 0), max(j0, 0)
+    i1, j1 = min(i1, parent.nx - 1), min(j1, parent.ny - 1)
     if i1 - i0 + 1 < MIN_CELLS or j1 - j0 + 1 < MIN_CELLS:
         raise NestError(i, "extent", list(n["extent"]), f"covers {max(i1 - i0 + 1, 0)} x "
                         f"{max(j1 - j0 + 1, 0)} cell centres of its parent '{parent.name}' "
@@ -215,9 +221,13 @@ def _place(i: int, n: Mapping, parent: LevelGeometry, parent_index: int) -> Leve
             sides.append("wall")
             continue
         if gap < MARGIN:
+            wall_at = {"west": f"x0 <= {px0:g}", "east": f"x1 >= {px1:g}",
+                       "south": f"y0 <= {py0:g}", "north": f"y1 >= {py1:g}"}[side]
             what = (f"its {side} edge lies on the parent's {side} edge, which is "
                     f"'{parent.sides[k]}' (a nest may share only a wall)" if gap == 0 else
-                    f"its {side} edge lies {gap} parent cell(s) from the parent's")
+                    f"its {side} edge lies {gap} parent cell(s) from the parent's "
+                    f"(the parent's first cell centre there: {wall_at} m puts it on that "
+                    f"edge)")
             raise NestError(i, "extent", list(n["extent"]), f"{what}; keep at least {MARGIN} "
                             f"parent cells ({MARGIN * dxp:g} m of '{parent.name}') between them, "
                             "or put the edge on a wall")
