@@ -37,6 +37,11 @@ class Plan:
                     v = st[key]
                     out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
                                else f"           {key:17s} {v}")
+            for lv in st.get("levels", ()):
+                out.append(f"           level {lv['name']:9s} dx {lv['dx']:.4g} m, {lv['cells']} "
+                           f"cells, {lv['steps_per_parent_step']} step(s) per parent step, "
+                           f"{lv['steps']} steps, {lv['memory_mb']:.3g} MB, "
+                           f"~{lv['estimated_wall_s']:.3g} s")
             if "warning" in st:
                 out.append(f"           warning: {st['warning']}")
         out.append("effects:")
@@ -110,8 +115,16 @@ def offshore_estimate(scene: Scene) -> dict:
     off = scene.offshore
     cells, steps, dt = _updates(scene)
     terms = offshore_terms(scene)
-    return {"cells": cells, "shape": list(off.shape), "dt": dt, "steps": steps, "memory_mb": cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
-            "estimated_wall_s": cells * steps * _seconds_per_update(off.scheme, terms)}
+    est = {"cells": cells, "shape": list(off.shape), "dt": dt, "steps": steps, "memory_mb": cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
+           "estimated_wall_s": cells * steps * _seconds_per_update(off.scheme, terms)}
+    if off.nests:       # nested grids: every level sized (cases.plan_nests)
+        from .plan_nests import nest_estimates
+        n = nest_estimates(scene, est, _amplitude(scene), _seconds_per_update(off.scheme, terms))
+        est.update(cells=n["cells"], memory_mb=n["memory_mb"],
+                   estimated_wall_s=n["estimated_wall_s"], levels=n["levels"])
+        if n["warnings"]:
+            est["warning"] = "; ".join(n["warnings"])
+    return est
 
 
 def _seconds_per_update(scheme: str, terms: dict) -> float:

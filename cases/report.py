@@ -167,6 +167,18 @@ def _header_tables(scene, summary: Mapping) -> list:
     items.append(Table("Stages", ["stage", "status", "reason", "wall (s)", "cells",
                                   "particles (max)", "steps", "dt range (s)", "mass error"], rows))
 
+    levels = (stages.get("offshore") or {}).get("levels")
+    if levels:                                      # nested offshore grids, base first
+        items.append(Table("Offshore levels (nested grids, two-way)",
+                           ["level", "parent", "ratio", "dx (m)", "cells", "steps",
+                            "dt range (s)", "wall (s)", "cell-updates/s", "eta_max (m)",
+                            "file"],
+                           [[lv["name"], lv.get("parent") or "–", _fmt(lv.get("ratio")),
+                             _fmt(lv.get("dx")), _fmt(lv.get("cells")), _fmt(lv.get("steps")),
+                             f"{_fmt(lv.get('dt_min'))} – {_fmt(lv.get('dt_max'))}",
+                             _fmt(lv.get("wall_s")), _fmt(lv.get("cell_updates_per_s")),
+                             _fmt(lv.get("eta_max_m")), lv.get("output", "–")]
+                            for lv in levels]))
     eff = summary.get("effects", {}) or {}
     if eff:
         items.append(Table("Effects", ["effect", "on", "reason"],

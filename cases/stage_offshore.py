@@ -44,43 +44,16 @@ class MaxTracker:
 LOCAL_SOURCES = ("gaussian", "dam_break", "none")
 
 
-def _bed_points(spec, X, Y, base_dir) -> np.ndarray:
-    """A nest's own bathymetry (``Spec``) at points (X, Y): a profile, or a DEM bilinear,
-    clamped at its edges (the ghost ring may reach a cell past a DEM cut to the nest)."""
-    from offshore.bathymetry import _bilinear, bed_at
-    if spec.kind != "file":
-        return bed_at(spec.as_dict(), X, Y, base_dir=str(base_dir))
-    import xarray as xr
-    with xr.open_dataset(spec["file"]) as ds:
-        da = ds[spec["variable"]].transpose("y", "x").sortby("x").sortby("y").load()
-    return _bilinear(da["x"].values.astype(float), da["y"].values.astype(float),
-                     np.asarray(da.values, float), np.asarray(X, float), np.asarray(Y, float))
-
-
 def level_beds(scene: Scene):
-    """The base grid (``make_grid``) and each level's own bed: [(geometry, z (ny, nx), z over
-    the cells and ghost ring (ny + 4, nx + 4) or None for the base)], base first.  A nest's
-    bed is its ``bathymetry`` or its parent's interpolated bilinearly (before any averaging:
-    offshore.nesting.average_beds sets a parent's bed under a nest at build time)."""
-    from offshore.bathymetry import make_grid
+    """The base grid and each level's own bed (offshore.nesting.level_beds) of the scene."""
     from offshore.nest_layout import base_geometry
-    from offshore.nesting import bilinear, ghost_centres
+    from offshore.nesting import level_beds as beds_of
 
     off = scene.offshore
-    grid = make_grid(off.extent, off.dx, off.bathymetry.as_dict(), base_dir=str(scene.base_dir))
     levels = off.levels or (base_geometry(off.extent, off.dx, off.boundaries),)
-    g0 = levels[0]
-    out = [(g0, grid.at_node["topographic__elevation"].reshape(g0.ny, g0.nx).copy(), None)]
-    specs = {n.name: n.bathymetry for n in off.nests}
-    G = 2
-    for g in levels[1:]:
-        X, Y = ghost_centres(g)
-        p, zp, _ = out[g.parent]
-        spec = specs[g.name]
-        zpad = (bilinear(p.x, p.y, zp, X, Y) if spec is None
-                else _bed_points(spec, X, Y, scene.base_dir))
-        out.append((g, np.ascontiguousarray(zpad[G:-G, G:-G]), zpad))
-    return grid, out
+    return beds_of(levels, off.bathymetry.as_dict(),
+                   {n.name: (n.bathymetry.as_dict() if n.bathymetry is not None else None)
+                    for n in off.nests}, base_dir=str(scene.base_dir))
 
 
 def _build_nested(scene: Scene, grid, beds, x, y, init, kw):
@@ -122,7 +95,12 @@ def build_offshore(scene: Scene):
     from offshore.sources import initial_condition
 
     off = scene.offshore
-    grid, beds = level_beds(scene)
+    if off.nests:
+        grid, beds = level_beds(scene)
+    else:
+        from offshore.bathymetry import make_grid
+        grid, beds = make_grid(off.extent, off.dx, off.bathymetry.as_dict(),
+                               base_dir=str(scene.base_dir)), None
     ny, nx = grid.shape
     x = grid.x_of_node.reshape(ny, nx)[0].copy()
     y = grid.y_of_node.reshape(ny, nx)[:, 0].copy()

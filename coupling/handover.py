@@ -219,9 +219,11 @@ def offshore_bed_held(scene, world) -> np.ndarray:
     from offshore.bathymetry import _bilinear, make_grid
 
     off = scene.offshore
+    world = np.asarray(world, float)
+    if off.nests:
+        return _nested_bed_held(scene, world)[0]
     x0, x1, y0, y1 = off.extent
     dxo = float(off.dx)
-    world = np.asarray(world, float)
     # a window of the grid's own nodes around the points (at least 2 x 2, none beyond the grid)
     ni, nj = int(round((x1 - x0) / dxo)), int(round((y1 - y0) / dxo))
     i0 = min(max(math.floor((world[:, 0].min() - x0) / dxo) - 1, 0), ni - 1)
@@ -235,6 +237,29 @@ def offshore_bed_held(scene, world) -> np.ndarray:
     xs = grid.x_of_node.reshape(ny, nx)[0]
     ys = grid.y_of_node.reshape(ny, nx)[:, 0]
     return _bilinear(xs, ys, z, world[:, 0], world[:, 1])
+
+
+def _nested_bed_held(scene, world):
+    """Nested offshore grids: the bed at ``world`` of the finest level whose nodes surround each
+    point (``offshore.nesting.finest_level``), as that level holds it (its own bed, its
+    parent's interpolated or its DEM, averaged under its own nests), bilinear between its nodes;
+    and the cell size of the finest level read."""
+    from offshore.nesting import average_beds, bilinear, finest_level, level_beds
+
+    off = scene.offshore
+    levels = list(off.levels)
+    _, beds = level_beds(levels, off.bathymetry.as_dict(),
+                         {n.name: (n.bathymetry.as_dict() if n.bathymetry is not None else None)
+                          for n in off.nests}, base_dir=str(scene.base_dir))
+    held = [z for _, z, _ in beds]
+    average_beds(levels, held)
+    k = finest_level(levels, world[:, 0], world[:, 1])
+    z = np.empty(world.shape[0])
+    for kk in np.unique(k):
+        m = k == kk
+        g = levels[int(kk)]
+        z[m] = bilinear(g.x, g.y, held[int(kk)], world[m, 0], world[m, 1])
+    return z, min(levels[int(kk)].dx for kk in np.unique(k))
 
 
 def coast_mismatch(scene, points_per_axis=121) -> dict:
@@ -253,7 +278,8 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     Returns {"max_rise_m": the largest height of the nearshore terrain over the offshore bed
     on a ``points_per_axis`` grid over the nearshore domain (plan), "at": its nearshore plan
     coordinates, "buildings": [(name, height of its top over the offshore bed)] for the
-    buildings inside the domain, "offshore_dx": the offshore cell}."""
+    buildings inside the domain, "offshore_dx": the offshore cell (with nested grids: the
+    finest level's over the domain, whose bed is the one compared)}."""
     near, off, c = scene.nearshore, scene.offshore, scene.coupling
     frame = Frame(c.origin, c.rotation)
     lo, hi = near.domain_min, near.domain_max
@@ -261,8 +287,11 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     ys = np.linspace(lo[1], hi[1], points_per_axis) if near.dimension == 3 else np.zeros(1)
     X, Y = np.meshgrid(xs, ys)
     plan = np.stack([X.ravel(), Y.ravel()], axis=1)
-    z_off = offshore_bed_held(scene, frame.to_offshore(plan))
-    dxo = float(off.dx)
+    if off.nests:       # the finest grid over the site is the coast the line answers for
+        z_off, dxo = _nested_bed_held(scene, frame.to_offshore(plan))
+    else:
+        z_off = offshore_bed_held(scene, frame.to_offshore(plan))
+        dxo = float(off.dx)
     terr = _terrain(near)
     xy = plan[:, :1] if near.dimension == 2 else plan
     z_near = terr(xy) if terr is not None else np.full(plan.shape[0], lo[-1])

@@ -47,7 +47,8 @@ from .nest_layout import SIDES, LevelGeometry
 from .shallow_water import ShallowWater
 
 __all__ = ["NestLevel", "Level", "NestedShallowWater", "SCHEMES", "level_grid", "ghost_centres",
-           "average_beds", "prolong_surface", "bilinear", "finest_level"]
+           "average_beds", "prolong_surface", "bilinear", "finest_level", "level_beds",
+           "build_nested", "bed_points"]
 
 SCHEMES = ("fv2",)
 WINDOW = 2          # parent cells around a nest that its ghost interpolation reads
@@ -66,6 +67,45 @@ def ghost_centres(geom: LevelGeometry) -> tuple[np.ndarray, np.ndarray]:
     xs = geom.x0 + geom.dx * np.arange(-G, geom.nx + G)
     ys = geom.y0 + geom.dx * np.arange(-G, geom.ny + G)
     return np.meshgrid(xs, ys)
+
+
+def bed_points(bathymetry, X, Y, base_dir: str = ".") -> np.ndarray:
+    """A nest's own bathymetry (a profile or ``{file, variable}`` mapping, as
+    ``offshore.bathymetry``) at points (X, Y); a DEM bilinear and clamped at its edges (the ghost
+    ring may reach a cell past a DEM cut to the nest)."""
+    import os
+
+    from .bathymetry import _bilinear, bed_at
+    if "file" not in bathymetry:
+        return bed_at(bathymetry, X, Y, base_dir=base_dir)
+    import xarray as xr
+    path = os.path.join(base_dir, str(bathymetry["file"]))
+    with xr.open_dataset(path) as ds:
+        da = ds[bathymetry["variable"]].transpose("y", "x").sortby("x").sortby("y").load()
+    return _bilinear(da["x"].values.astype(float), da["y"].values.astype(float),
+                     np.asarray(da.values, float), np.asarray(X, float), np.asarray(Y, float))
+
+
+def level_beds(levels: Sequence[LevelGeometry], base_bathymetry, nest_bathymetry,
+               base_dir: str = "."):
+    """The base grid (``offshore.bathymetry.make_grid``) and each level's own bed:
+    ``[(geometry, z (ny, nx), z over its cells and ghost ring (ny + 2G, nx + 2G), None for
+    the base)]``, base first.  ``nest_bathymetry[name]``: the nest's bathymetry mapping, or None
+    for its parent's bed interpolated bilinearly (before ``average_beds``)."""
+    from .bathymetry import make_grid
+
+    g0 = levels[0]
+    ext = (g0.x0, g0.x0 + (g0.nx - 1) * g0.dx, g0.y0, g0.y0 + (g0.ny - 1) * g0.dx)
+    grid = make_grid(ext, g0.dx, base_bathymetry, base_dir=base_dir)
+    out = [(g0, grid.at_node["topographic__elevation"].reshape(g0.ny, g0.nx).copy(), None)]
+    G = fv.G
+    for g in levels[1:]:
+        X, Y = ghost_centres(g)
+        p, zp, _ = out[g.parent]
+        spec = nest_bathymetry.get(g.name)
+        zpad = bilinear(p.x, p.y, zp, X, Y) if spec is None else bed_points(spec, X, Y, base_dir)
+        out.append((g, np.ascontiguousarray(zpad[G:-G, G:-G]), zpad))
+    return grid, out
 
 
 def level_grid(geom: LevelGeometry, z: np.ndarray) -> RasterModelGrid:
