@@ -92,11 +92,15 @@ def test_water_is_conserved_to_round_off_with_wet_dry_fronts_crossing_the_interf
 def test_the_base_volume_is_the_hierarchy_s_water():
     # the parent cells under a nest hold the nest's water: V_base = V_outside + V_nest
     grid = make_grid((0.0, 2.0, 0.0, 1.5), 0.05, {"profile": "flat", "depth": 1.0})
-    grid.at_node["topographic__elevation"][:] = nc.basin_bed(grid.x_of_node, grid.y_of_node)
+    x, y = grid.x_of_node, grid.y_of_node
+    z = nc.basin_bed(x, y)
+    grid.at_node["topographic__elevation"][:] = z
+    hump = 0.1 * np.exp(-((x - 0.6) ** 2 + (y - 0.75) ** 2) / 0.02)   # across the nest's edge
+    grid.add_field("surface_water__depth", np.maximum(hump - z, 0.0), at="node", clobber=True)
     lv = nest_layout(base_geometry((0.0, 2.0, 0.0, 1.5), 0.05),
                      [{"name": "a", "extent": [0.6, 1.6, 0.3, 1.2]}])
     hier = build_nested(grid, lv, bed_fns={1: nc.basin_bed}, scheme="fv2")
-    for _ in range(5):
+    for _ in range(20):
         hier.run_one_step(hier.calc_time_step())
     base, nest = hier.levels
     g = nest.geometry
