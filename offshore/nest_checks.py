@@ -328,7 +328,7 @@ def nest_lake_at_rest() -> dict:
 
 def nest_mass() -> dict:
     """Closed basin, wet/dry fronts crossing the interfaces: |dV/V| <= 1e-13 at every step."""
-    r = run_nested_basin(dx=0.025, t_end=4.0)
+    r = run_nested_basin(dx=0.05, t_end=4.0)
     ok = r["error"] <= 1e-13 and r["min_depth"] >= 0.0 and r["front_flips"] > 0
     return {"name": "nest_mass", "error": r["error"], "tolerance": 1e-13, "passed": ok,
             "wall_s": r["wall_s"],

@@ -123,6 +123,8 @@ def test_a_wave_crossing_a_nest_reflects_under_1pct_and_matches_the_uniform_fine
 def test_synolakis_runup_with_the_beach_in_a_nest_matches_the_uniform_fine_run():
     r = nc.run_nested_runup(dx=0.05)
     assert r["error"] <= 0.01
+    # the nest does the work: the parent's grid alone is an order of magnitude further off
+    assert r["error"] < r["coarse_error"] / 5
     assert r["cost_fraction_updates"] < 0.5
     assert r["law_error_nested"] <= 0.02     # Synolakis (1987), as the uniform run (issue 2)
 
