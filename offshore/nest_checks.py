@@ -353,9 +353,12 @@ def nest_runup() -> dict:
     """Synolakis' run-up with the beach in a nest: within 1 % of the uniform fine run."""
     r = run_nested_runup(dx=0.025)
     return {"name": "nest_runup", "error": r["error"], "tolerance": 0.01,
-            "passed": r["error"] <= 0.01, "wall_s": r["wall_nested_s"] + r["wall_fine_s"],
+            "passed": r["error"] <= 0.01 and r["error"] < r["coarse_error"] / 5,
+            "wall_s": r["wall_nested_s"] + r["wall_fine_s"],
             "note": f"run-up {r['runup_nested']:.5g} m nested, {r['runup_fine']:.5g} m uniform "
-                    f"(law {r['runup_law']:.5g} m); cost nested/uniform: "
+                    f"at the nest's cell, {r['runup_coarse']:.5g} m uniform at the parent's "
+                    f"({100 * r['coarse_error']:.2g}% off; law {r['runup_law']:.5g} m); cost "
+                    f"nested/uniform: "
                     f"{r['cost_fraction_updates']:.2f} of the cell updates, "
                     f"{r['cost_fraction_wall']:.2f} of the wall time "
                     f"({r['wall_nested_s']:.1f} s against {r['wall_fine_s']:.1f} s)"}

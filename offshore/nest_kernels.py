@@ -31,8 +31,8 @@ lost sum_k W_k dY/r (its own sub-steps' records).  The parent cell takes
 so it lost what the nest's cells gained: with the restriction, the water in the whole hierarchy
 changes only through the base grid's own boundaries.  Should the correction leave it below zero
 (the nest drew more than the parent cell held), the deficit is taken back from the nest's cells
-under the neighbouring parent cell, in proportion to their water (``reflux``'s second pass), so
-h >= 0 and the sum stays exact.  Momentum is not refluxed: with a bed it is not conserved by the
+under the neighbouring parent cell, in proportion to their water, and what those lack from the
+whole nest (``reflux``'s second pass), so h >= 0 and the sum stays exact.  Momentum is not refluxed: with a bed it is not conserved by the
 scheme either (the bed source), and refluxing its hydrostatic part would break the lake at rest.
 """
 from __future__ import annotations
@@ -171,36 +171,38 @@ def restrict(hc, qxc, qyc, r, hp, qxp, qyp, j0, i0, nj, ni):
 
 
 @njit(cache=True)
-def _borrow(hc, qxc, qyc, r, a, b, need):
+def _borrow(hc, qxc, qyc, under, j0, j1, i0, i1, need):
     """Take the volume ``need`` (in nest-cell depth units: m summed over cells) from the nest's
-    r x r cells under its parent cell (a, b), in proportion to their water; returns what could
-    not be taken (0 unless they hold less)."""
+    cells [j0, j1) x [i0, i1) not under a nest of its own (``under``: their restriction would
+    put it back), in proportion to their water; returns what could not be taken (0 unless they
+    hold less)."""
     have = 0.0
-    for p in range(r):
-        for q in range(r):
-            have += hc[G + a * r + p, G + b * r + q]
+    for j in range(j0, j1):
+        for i in range(i0, i1):
+            if not under[j, i]:
+                have += hc[G + j, G + i]
     if have <= 0.0:
         return need
     f = min(need / have, 1.0)
-    for p in range(r):
-        for q in range(r):
-            J = G + a * r + p
-            I = G + b * r + q
-            keep = 1.0 - f
-            hc[J, I] *= keep
-            qxc[J, I] *= keep
-            qyc[J, I] *= keep
-    return need - f * have
+    keep = 1.0 - f
+    for j in range(j0, j1):
+        for i in range(i0, i1):
+            if not under[j, i]:
+                hc[G + j, G + i] *= keep
+                qxc[G + j, G + i] *= keep
+                qyc[G + j, G + i] *= keep
+    return max(need - f * have, 0.0)      # round-off may leave -1e-19
 
 
 @njit(cache=True)
-def reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, west, east, south, north, nest_sides, r,
-           i0, i1, j0, j1, dxp, dyp):
+def reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, under, west, east, south, north, nest_sides,
+           r, i0, i1, j0, j1, dxp, dyp):
     """Refluxing of one nest into its parent (module docstring): the parent's outside cells
     along the nest's ``nest_sides`` take (F_P - mean of the nest's fluxes) / d, the nest's
     fluxes being its edge records ``west``, ``east`` (ny_c,), ``south``, ``north`` (nx_c,)
     summed over its sub-steps.  A cell left below zero is emptied and the deficit is taken
-    from the nest's cells under the neighbouring parent cell.
+    from the nest's cells under the neighbouring parent cell, and what they lack from the whole
+    nest, in proportion to the water (never from cells ``under`` a nest of the nest's own).
 
     Returns (cells that borrowed, volume borrowed in m^3, volume that could not be borrowed in
     m^3: 0 unless the nest's cells there held less)."""
@@ -247,7 +249,11 @@ def reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, west, east, south, north, nest_
                 continue
             # the nest drew more than the parent cell held: take the rest back from the nest
             need = -hn * (dxp * dyp) / area_c            # in nest-cell depth units
-            left = _borrow(hc, qxc, qyc, r, a, b, need)
+            left = _borrow(hc, qxc, qyc, under, a * r, a * r + r, b * r, b * r + r, need)
+            if left > 0.0:
+                nyc = hc.shape[0] - 2 * G
+                nxc = hc.shape[1] - 2 * G
+                left = _borrow(hc, qxc, qyc, under, 0, nyc, 0, nxc, left)
             hp[J, I] = 0.0
             qxp[J, I] = 0.0
             qyp[J, I] = 0.0

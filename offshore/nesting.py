@@ -252,6 +252,7 @@ class Level:
         self.prims = [np.zeros(shape) for _ in range(3)] + [np.zeros(shape, dtype=np.bool_)]
         self.t0, self.t1 = 0.0, 1.0
         self.edges = [np.zeros(ny), np.zeros(ny), np.zeros(nx), np.zeros(nx)]
+        self.under = np.zeros((ny, nx), dtype=np.bool_)     # its cells under its own nests
         sw.filler = self._fill
 
     @property
@@ -285,7 +286,8 @@ class Level:
         hp, qxp, qyp = p.sw._U0
         hc, qxc, qyc = self.sw._U0
         fxp, fyp = p.sw._flux_rec
-        nb, borrowed, short = nk.reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, *self.edges,
+        nb, borrowed, short = nk.reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, self.under,
+                                        *self.edges,
                                         self.sw._nest_sides, g.ratio, g.i0, g.i1, g.j0, g.j1,
                                         p.sw._dx, p.sw._dy)
         if nb:
@@ -341,6 +343,8 @@ class NestedShallowWater:
             lev = Level(k, sw, g, parent)
             if parent is not None:
                 parent.children.append(lev)
+                if parent.parent is not None:
+                    parent.under[g.j0:g.j1 + 1, g.i0:g.i1 + 1] = True
             self.levels.append(lev)
         for lev in self.levels:
             lev.sw.reload()

@@ -166,3 +166,35 @@ def test_the_hierarchy_refuses_a_plain_solver_as_a_nest():
         NestedShallowWater([hier.levels[0].sw, ShallowWater(hier.levels[1].sw.grid)],
                            [hier.levels[0].geometry, hier.levels[1].geometry])
     assert math.isfinite(hier.calc_time_step())
+
+
+def test_refluxing_that_would_empty_a_parent_cell_borrows_from_the_nest_and_conserves():
+    # one nest (ratio 3) over parent cells 3..4 x 3..4 of a 8 x 8 parent; its west interface:
+    # the parent's record says 1e-3 m^2 left the outside cell, the nest's edge records a mean
+    # of 4e-3 m^2 that came in, but the outside cell holds 1e-4 m: the refluxing would leave
+    # it at 1e-4 + 1e-3 - 4e-3 = -2.9e-3 m
+    from offshore import nest_kernels as nk
+    G, r = 2, 3
+    hp, qxp, qyp = (np.zeros((8 + 2 * G, 8 + 2 * G)) for _ in range(3))
+    hp[G + 3, G + 2] = 1e-4
+    fxp, fyp = np.zeros((8, 9)), np.zeros((9, 8))
+    fxp[3, 3] = 1e-3
+    hc, qxc, qyc = (np.zeros((6 + 2 * G, 6 + 2 * G)) for _ in range(3))
+    hc[G:-G, G:-G] = 1e-5                 # the block next to the face lacks the deficit
+    hc[G + 3:G + 6, G + 3:G + 6] = 0.5    # the nest's water lies further in
+    under = np.zeros((6, 6), dtype=np.bool_)
+    under[4:6, 4:6] = True                # under a nest of the nest's own: not to be touched
+    west = np.zeros(6)
+    west[0:3] = 4e-3
+    zeros = np.zeros(6)
+    sides = np.array([True, False, False, False])
+    v0 = hp.sum() * 1.0 + hc.sum() / 9.0          # parent cells 1 x 1 m, nest cells 1/3 m
+    kept = hc[G + 4:G + 6, G + 4:G + 6].copy()
+    nb, borrowed, short = nk.reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, under, west, zeros,
+                                    zeros, zeros, sides, r, 3, 4, 3, 4, 1.0, 1.0)
+    assert nb == 1 and short == 0.0 and hp.min() == 0.0 and hc.min() >= 0.0
+    assert borrowed == pytest.approx(2.9e-3 * 1.0)
+    # the total changes by the correction alone, (F_P - mean of the nest's) x 1 m x 1 m: the
+    # borrowing moved water, it made or lost none
+    assert hp.sum() + hc.sum() / 9.0 == pytest.approx(v0 + (1e-3 - 4e-3), abs=1e-15)
+    assert (hc[G + 4:G + 6, G + 4:G + 6] == kept).all()
