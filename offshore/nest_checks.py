@@ -240,9 +240,10 @@ def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
                      cot_beta: float = 19.85, d: float = 1.0, t_end: float = 25.0,
                      nest_x1: float = 5.0, wet: float = 1e-3) -> dict:
     """Synolakis' solitary wave on a 1:cot_beta beach (as ``offshore.checks.run_runup``: 1D
-    channel [-5, 70] m, east open, crest half a wavelength seaward of the toe) twice: uniform at
-    the nest's cell dx, and on a base grid of ratio * dx with a nest (ratio) over the beach from
-    the channel's west wall to x = nest_x1 (still depth nest_x1 / cot_beta).  The run-up is the
+    channel [-5, 70] m, east open, crest half a wavelength seaward of the toe) three times:
+    uniform at the nest's cell dx, on a base grid of ratio * dx with a nest (ratio) over the beach
+    from the channel's west wall to x = nest_x1 (still depth nest_x1 / cot_beta), and uniform
+    at ratio * dx (``coarse_error``: what the nest is there to remove).  The run-up is the
     highest eta = h + z of a cell deeper than wet * d, on any level.  Returns both run-ups, their
     relative difference (the error), each against the law, and the cost of each run (wall
     time, cell updates)."""
@@ -257,7 +258,7 @@ def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
         return h, np.where(h > 0, u, 0.0)
 
     results = {}
-    for key in ("fine", "nested"):
+    for key in ("fine", "nested", "coarse"):
         cell = dx if key == "fine" else ratio * dx
         ext = (-5.0, 70.0, 0.0, cell)
         grid = make_grid(ext, cell, bathy)
@@ -266,7 +267,7 @@ def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
         grid.add_field("surface_water__depth", h, at="node", clobber=True)
         grid.add_field("surface_water__x_velocity", u, at="node", clobber=True)
         bnd = {"east": "open"}
-        if key == "fine":
+        if key != "nested":
             sw = ShallowWater(grid, scheme="fv2", boundaries=bnd)
             levels = [sw]
         else:
@@ -298,16 +299,18 @@ def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
         t0 = time.perf_counter()
         while sw.time < t_end * (1 - 1e-14):
             sw.run_one_step(min(sw.calc_time_step(), t_end - sw.time))
-            if key == "fine":
+            if key != "nested":
                 track(sw)
         wall = time.perf_counter() - t0
-        if key == "fine":
+        if key != "nested":
             updates = sw.grid.number_of_nodes * sw.steps
         else:
             updates = sum(lv.geometry.cells * lv.steps for lv in sw.levels)
         results[key] = {"runup": runup[0], "wall_s": wall, "cell_updates": int(updates)}
     rf, rn = results["fine"]["runup"], results["nested"]["runup"]
+    rc = results["coarse"]["runup"]
     return {"error": abs(rn / rf - 1.0), "runup_nested": rn, "runup_fine": rf, "runup_law": law,
+            "runup_coarse": rc, "coarse_error": abs(rc / rf - 1.0),
             "law_error_nested": abs(rn / law - 1.0), "law_error_fine": abs(rf / law - 1.0),
             "wall_nested_s": results["nested"]["wall_s"], "wall_fine_s": results["fine"]["wall_s"],
             "updates_nested": results["nested"]["cell_updates"],
