@@ -98,11 +98,12 @@ class LevelGeometry:
         return (a - h, b + h, c - h, d + h)
 
     def covers(self, x, y) -> np.ndarray:
-        """Whether points lie within its node box (bilinear interpolation needs four nodes)."""
-        a, b, c, d = self.node_extent
-        tol = 1e-9 * max(1.0, abs(a), abs(b), abs(c), abs(d))
+        """Whether points lie within its node box (bilinear interpolation needs four nodes);
+        exact comparisons against ``x``, ``y`` (a point a rounding error outside reads the
+        parent)."""
+        xs, ys = self.x, self.y
         x, y = np.asarray(x, float), np.asarray(y, float)
-        return (x >= a - tol) & (x <= b + tol) & (y >= c - tol) & (y <= d + tol)
+        return (x >= xs[0]) & (x <= xs[-1]) & (y >= ys[0]) & (y <= ys[-1])
 
 
 def base_geometry(extent, dx: float, boundaries: Mapping[str, str] | None = None) -> LevelGeometry:
