@@ -330,6 +330,11 @@ def _fig_eta_max(scene, out, summary):
             ax.contour(x, y, z, levels=[0.0], colors="k", linewidths=0.8)
         if line is not None:
             ax.plot(line[:, 0], line[:, 1], "g-", lw=2, label="coupling line")
+        for lv in ((summary.get("stages") or {}).get("offshore") or {}).get("levels", [])[1:]:
+            a, b, c, d = lv["extent"]                    # a nest's cells, face to face
+            ax.plot([a, b, b, a, a], [c, c, d, d, c], "m--", lw=1.0)
+            ax.annotate(f"{lv['name']} ({lv['dx']:.3g} m)", (a, d), fontsize=7, color="m",
+                        xytext=(2, 2), textcoords="offset points")
         if gx is not None:
             ax.plot(gx, gy, "k^", ms=5, label="gauges")
             for xi, yi, n in zip(gx, gy, names):
@@ -340,9 +345,12 @@ def _fig_eta_max(scene, out, summary):
         kind = "map; black: coastline z = 0"
     ax.set_title("maximum water-surface elevation eta_max")
     fig.tight_layout()
+    nested = bool(((summary.get("stages") or {}).get("offshore") or {}).get("levels"))
     return [Figure("eta_max", "Maximum water level offshore",
                    f"offshore.nc eta_max, {kind}"
-                   + ("; green: the coupling line" if line is not None else "") + ".", _png(fig))]
+                   + ("; green: the coupling line" if line is not None else "")
+                   + ("; magenta dashed: the nested grids (each in offshore_<name>.nc)"
+                      if nested and not _is_strip(x, y) else "") + ".", _png(fig))]
 
 
 def _fig_gauges(scene, out, summary):

@@ -23,6 +23,7 @@ COARSER = {
     "plant": {"coupling.threshold": 1.5, "scene.outputs": ["gauges", "boundary", "particles",
                                                         "probes", "inundation", "loads"]},
     "flood_building": {"nearshore.spacing": 0.05, "scene.duration": 0.4},
+    "okada_nested": {"scene.duration": 600.0},
 }
 
 
