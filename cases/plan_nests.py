@@ -8,7 +8,11 @@ deepest water: dt_level = dt_base (dx_level / dx_base) (c_base / c_level),
 c = sqrt(g (h_max + a0)) over the level's own bed, so it follows whatever the planner takes
 for the base grid.  Wall time: cells x steps at the fv2 rate of ``cases.costs`` plus
 STEP_OVERHEAD_S per step (the Python work of a nest's step and its ghost filling, refluxing and
-restriction, measured by ``benchmarks/bench_offshore.py --nested``).
+restriction).  Measured on an 18 x 18-cell nest (its cells cost next to nothing): 2.7 ms per
+step inside its step and 0.5 ms of refluxing and restriction per step, at a load of ~9 on this
+2-core machine, while a plain numba loop beside it ran 13-16x slower than its ~1 ns per element;
+scaled, ~0.25 ms on a quiet core, taken as 3e-4 s (the fv2 cell rate of ``cases.costs`` is a
+quiet machine's too).
 
 Warnings, per nest side that is not a wall, from its parent's bed in the parent cells just
 outside the nest and just inside it:
@@ -28,7 +32,7 @@ import numpy as np
 from . import costs
 
 G = 9.81
-STEP_OVERHEAD_S = 4e-4      # s per level step (bench_offshore.py --nested, 1 thread, busy machine)
+STEP_OVERHEAD_S = 3e-4      # s per nest step beyond its cells (module docstring)
 STEEP = 0.25
 SHALLOW_AMPLITUDES = 10.0
 
