@@ -10,10 +10,12 @@ SPH domain and the coupling line and takes a 1 m site DEM: the ground of
 buildings as solid blocks up to their roofs.  It prints the coupling books and the offshore
 levels.
 
-    python benchmarks/plant_nested.py [--out DIR] [--no-buildings] [--offshore-only]
-                                      [--set KEY=VALUE ...]
+    python benchmarks/plant_nested.py [--out DIR] [--no-buildings] [--sph-box]
+                                      [--offshore-only] [--set KEY=VALUE ...]
 
-``--offshore-only`` runs the offshore stage alone (the levels, no SPH); ``--set`` passes
+``--sph-box`` also puts the SPH domain's closed faces (its west, south and north walls) into that
+DEM, so the offshore grid holds the box the SPH water is held in; ``--offshore-only`` runs the
+offshore stage alone (the levels, no SPH); ``--set`` passes
 overrides to ``sojo run`` (e.g. ``nearshore.spacing=1.25``).
 """
 from __future__ import annotations
@@ -52,10 +54,12 @@ bathymetry = { file = "plant_site_nest.nc", variable = "z" }
 """
 
 
-def site_dem(scene, buildings: bool) -> xr.Dataset:
+def site_dem(scene, buildings: bool, sph_box: bool = False) -> xr.Dataset:
     """The finest nest's DEM: plant_dems.bed (seawall, platform) on 1 m over x [-100, 120],
     y [-60, 60]; with ``buildings``, each nearshore building raised to its roof as a solid block
-    (offshore frame = nearshore frame here: origin (0, 0), no rotation)."""
+    (offshore frame = nearshore frame here: origin (0, 0), no rotation); with ``sph_box``, the
+    SPH domain's closed faces (west, south, north) as 4 m thick walls up to its top, so that
+    the offshore grid holds the box the SPH water is held in."""
     c = scene.coupling
     if tuple(c.origin) != (0.0, 0.0) or c.rotation != 0.0:
         raise ValueError("the plant's nearshore frame is the offshore one; this script assumes it")
@@ -63,6 +67,13 @@ def site_dem(scene, buildings: bool) -> xr.Dataset:
     y = np.arange(-60.0, 61.0, 1.0)
     X, Y = np.meshgrid(x, y)
     z = plant_dems.bed(X, Y, seawall=True)
+    if sph_box:
+        near = scene.nearshore
+        (x0, y0, _), (x1, y1, top) = near.domain_min, near.domain_max
+        west = (X >= x0 - 4.0) & (X < x0) & (Y >= y0 - 4.0) & (Y <= y1 + 4.0)
+        sides = (X >= x0 - 4.0) & (X <= x1) & (((Y >= y0 - 4.0) & (Y < y0)) |
+                                               ((Y > y1) & (Y <= y1 + 4.0)))
+        z = np.where(west | sides, np.maximum(z, top), z)
     if buildings:
         for b in scene.nearshore.buildings:
             inside = (X >= b.min[0]) & (X <= b.max[0]) & (Y >= b.min[1]) & (Y <= b.max[1])
@@ -73,13 +84,13 @@ def site_dem(scene, buildings: bool) -> xr.Dataset:
                              "source": "benchmarks/plant_nested.py"})
 
 
-def nested_scene(folder: pathlib.Path, buildings: bool = True,
-                 offshore_only: bool = False) -> pathlib.Path:
+def nested_scene(folder: pathlib.Path, buildings: bool = True, offshore_only: bool = False,
+                 sph_box: bool = False) -> pathlib.Path:
     """Write the plant scene with its nests and site DEM into ``folder``; the TOML path."""
     src = resolve("plant")
     here = src.parent
     scene = load_scene(src)
-    site_dem(scene, buildings).to_netcdf(folder / "plant_site_nest.nc")
+    site_dem(scene, buildings, sph_box).to_netcdf(folder / "plant_site_nest.nc")
     for f in ("plant_bathymetry.nc", "plant_site.nc"):
         shutil.copy(here / f, folder / f)
     text = src.read_text()
@@ -98,13 +109,16 @@ def main(argv=None) -> None:
     ap.add_argument("--no-buildings", action="store_true",
                     help="the site DEM without the buildings (seawall and platform only)")
     ap.add_argument("--offshore-only", action="store_true", help="run the offshore stage alone")
+    ap.add_argument("--sph-box", action="store_true",
+                    help="put the SPH domain's closed faces into the site DEM as walls")
     ap.add_argument("--set", action="append", default=[], help="KEY=VALUE for sojo run")
     a = ap.parse_args(argv)
     root = pathlib.Path(a.out or tempfile.mkdtemp(prefix="plant_nested_"))
     root.mkdir(parents=True, exist_ok=True)
     scene_dir = root / "scene"
     scene_dir.mkdir(exist_ok=True)
-    path = nested_scene(scene_dir, buildings=not a.no_buildings, offshore_only=a.offshore_only)
+    path = nested_scene(scene_dir, buildings=not a.no_buildings, offshore_only=a.offshore_only,
+                        sph_box=a.sph_box)
     out = root / "run"
     cmd = [sys.executable, "-m", "cases.cli", "run", str(path), "--out", str(out), "--force"]
     for kv in a.set:
