@@ -142,6 +142,8 @@ class Probe:
     at: tuple[float, ...] = ()
     building: str | None = None
     face: str | None = None
+    normal: tuple[float, ...] | None = None     # pressure probe on a wall: out of it into the water
+    bandwidth_hz: float | None = None           # pressure probe: sensor low-pass (nearshore.probes)
 
     def as_dict(self) -> dict:
         d = {"name": self.name, "kind": self.kind}
@@ -149,6 +151,10 @@ class Probe:
             d.update(building=self.building, face=self.face)
         else:
             d["at"] = list(self.at)
+        if self.normal is not None:
+            d["normal"] = list(self.normal)
+        if self.bandwidth_hz is not None:
+            d["bandwidth_hz"] = self.bandwidth_hz
         return d
 
 
@@ -664,7 +670,15 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                 if not axis[0] <= v <= axis[1]:
                     raise p.fail("at", list(at), f"lies outside the nearshore domain {list(lo)} .. "
                                  f"{list(hi)}; points are {coord}")
-            probes.append(Probe(pname, kind, at=at))
+            extra = {}
+            if kind == "pressure":
+                extra["bandwidth_hz"] = p.number("bandwidth_hz", default=None, gt=0, unit="Hz")
+                nrm = p.numbers("normal", dim, default=None)
+                if nrm is not None and not any(nrm):
+                    raise p.fail("normal", list(nrm), "must be a non-zero vector (out of the "
+                                 "wall into the water)")
+                extra["normal"] = tuple(nrm) if nrm is not None else None
+            probes.append(Probe(pname, kind, at=at, **extra))
         p.done()
         if sum(q.name == pname for q in probes) > 1:
             raise p.fail("name", pname, "probe names must be unique")
@@ -673,12 +687,16 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                                   "rank", "mass"), default=None) or Nearshore.fields
     ck = t.number("checkpoint_every", default=None, gt=0, unit="s")
     t.done()
-    return Nearshore(spacing=spacing, domain_min=lo, domain_max=hi, dimension=dim, fluid=fluid,
+    near = Nearshore(spacing=spacing, domain_min=lo, domain_max=hi, dimension=dim, fluid=fluid,
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
                      sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
+    # a pressure probe inside a solid would read the wall's own particles' absence: refused
+    from .stage_nearshore import check_probe_sites
+    check_probe_sites(near, t)
+    return near
 
 
 def _loads(t: Table, near: Nearshore | None) -> Loads:

@@ -33,6 +33,51 @@ def _geometry(near) -> dict:
                 open=near.open, terrain_walls=near.terrain_walls)
 
 
+def _site_solids(near):
+    """The scene's solids as nearshore.probes reads them, and its terrain as z_t(xy)."""
+    from nearshore.walls import terrain_height
+    terrain = site_terrain(near)
+    return dict(dim=near.dimension, domain_min=near.domain_min, domain_max=near.domain_max,
+                obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
+                buildings=[b.as_dict() for b in near.buildings],
+                terrain=terrain_height(terrain, near.dimension) if terrain else None)
+
+
+def check_probe_sites(near, table=None) -> None:
+    """Scene check: a pressure probe outside the domain or inside a solid is refused, with
+    its name, before anything runs (nearshore.probes.check_probe_sites)."""
+    from nearshore.probes import check_probe_sites as check
+    from .validation import SceneError
+    specs = [p.as_dict() for p in near.probes]
+    if not specs:
+        return
+    try:
+        check(specs, **_site_solids(near))
+    except ValueError as err:
+        where = f"[{table.path}.probes]" if table is not None else "[nearshore.probes]"
+        raise SceneError(f"{where} {err}") from None
+
+
+def probe_specs(near) -> list[dict]:
+    """The probes' specs for nearshore.probes.Probes: a pressure probe on a wall, obstacle or
+    terrain face (within half a spacing of it: a sensor on the face, as Kleefsman's P1-P8)
+    gets that face's normal into the water, unless the scene gives one, so it also reads
+    half a spacing into the fluid."""
+    from nearshore.probes import wall_normal_at
+    solids = None
+    out = []
+    for p in near.probes:
+        d = p.as_dict()
+        if p.kind == "pressure" and p.normal is None:
+            solids = solids or _site_solids(near)
+            nrm = wall_normal_at(d["at"], open_faces=near.open, within=0.5 * near.spacing,
+                                 **solids)
+            if nrm is not None:
+                d["normal"] = [float(v) for v in nrm]
+        out.append(d)
+    return out
+
+
 def particle_setup(scene: Scene):
     """Particles and solver parameters for the scene's [nearshore] section."""
     from nearshore.eisph import EISPHParams
@@ -175,7 +220,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         from .site_inundation import SiteInundation
         site = SiteInundation(near, comm=comm)
         hooks.append(site)
-    probes = [p.as_dict() for p in near.probes]
+    probes = probe_specs(near)
     load_hooks = None
     if scene.loads is not None and "loads" in scene.outputs:
         from .stage_loads import load_hooks as make_load_hooks

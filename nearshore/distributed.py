@@ -676,8 +676,9 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
 
         def sample(tt):
             if probe_set is not None:
+                rows = P.n          # with the ghosts: the fluid-side face force reads them
                 with owned_only(P):
-                    probe_set.sample(P, tt, comm=comm)
+                    probe_set.sample(P, tt, comm=comm, solver=solver, rows=rows)
 
         def write_checkpoint(tt):
             halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows

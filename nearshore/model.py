@@ -299,7 +299,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     if snap is None:
         write_snapshot(t)
         if probe_set is not None:
-            probe_set.sample(particles, t)
+            probe_set.sample(particles, t, solver=solver)
 
     every = snapshot_every
     if every is not None:
@@ -340,7 +340,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             steps_here += 1
             books.record(dt, n, _time.perf_counter() - tic, str(which) if dt == dt_stable else "clip")
             if probe_set is not None and books.steps % probe_every == 0:
-                probe_set.sample(particles, t)
+                probe_set.sample(particles, t, solver=solver)
             if lands and (every is not None or end_time - t <= tol):
                 write_snapshot(t)
                 if every is not None:

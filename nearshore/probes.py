@@ -5,23 +5,55 @@ particle volume, W(r, h) the smoothing kernel with support radius ``support * h`
 dx the particle spacing (diameter). Only fluid particles (kind 0) are sampled for the
 point probes; buffers are boundary conditions, walls are sampled by the force probes.
 
-**Pressure at a point x** (Shepard-normalised SPH interpolation with a linear correction)::
+**Pressure at a point x** (first-order moving-least-squares fit, clamped)::
 
     p_S(x) = sum_j p_j w_j / sum_j w_j,        w_j = V_j W(|x - r_j|, h)
 
-over fluid particles within the support. The plain SPH sum (without the denominator)
-assumes the kernel support is full of particles; a gauge sits on a wall or near the
-free surface, where part of the support holds no fluid, and the plain sum then reads low
-by the missing fraction (up to one half at a wall). Dividing by the kernel sum makes the
-interpolation exact for a constant field whatever the truncation. For a linear field
-(hydrostatic pressure) Shepard's value is still off by one gradient times the shift of
+over fluid particles within the support is Shepard's average. The plain SPH sum (without
+the denominator) assumes the kernel support is full of particles; a gauge sits on a wall or
+near the free surface, where part of the support holds no fluid, and the plain sum then
+reads low by the missing fraction (up to one half at a wall). Dividing by the kernel sum
+makes the interpolation exact for a constant field whatever the truncation. For a linear
+field (hydrostatic pressure) Shepard's value is still off by one gradient times the shift of
 the neighbours' weighted centroid from x -- O(h) where the support is truncated:
-measured 1.3 % of rho g (H - z) half a spacing above a bed. So the reading is the
-first-order (moving-least-squares) fit ``p(x) = c_0`` with ``c`` minimising
+measured 1.3 % of rho g (H - z) half a spacing above a bed. So the reading starts from the
+first-order fit ``p(x) = c_0`` with ``c`` minimising
 ``sum_j w_j (p_j - c_0 - c_1 . (r_j - x)/h)^2``, which reproduces linear fields
 exactly, truncated or not; its zeroth row is Shepard's sum. Where the neighbours are too
 few or nearly coplanar for the fit (a pivot of the moment matrix below 1e-3 of the
 kernel sum: a single layer near the surface) the reading falls back to Shepard's p_S.
+
+The reading is then **clamped to [min_j p_j, max_j p_j]** over the particles in the support
+(w_j > 0): a probe never reads outside the pressures it interpolates. Why clamp and not
+fall back to Shepard where x lies outside the neighbour cloud: a probe on a wall always
+lies at the edge of its cloud (all its fluid is on one side), so that fallback would read
+Shepard's O(h)-biased value at every wall probe, hydrostatic water included; the clamp
+leaves the fit alone wherever it interpolates (a linear field along the wall, the
+hydrostatic check) and acts only where it extrapolates past its data -- at an impact on
+Kleefsman's box face the unclamped fit, with 2-17 one-sided neighbours in the floor corner,
+exceeded every pressure of its support in 62 of 158 wet samples and read -7.3 kPa at P3
+where every particle pressure was >= 0 (issue 15). Clamped, such a reading is the largest
+(smallest) particle pressure next to the wall; the same neighbours' min and max are written
+beside it (``pressure_support_min``/``_max``) so a check can see the clamp act.
+
+**Fluid-side reading.** A pressure probe on a wall or obstacle face has ``normal`` (unit,
+out of the solid into the water; the nearshore stage takes it from the nearest face of the
+scene geometry within one spacing, :func:`wall_normal_at`, or the spec gives it). Beside the
+face value at x it reports the same clamped fit at x + n dx/2, half a spacing into the
+water (the centre of the first fluid layer on the initial lattice): the wall value is an
+extrapolation to the face, the fluid-side one an interpolation among the fluid
+(``pressure_fluid_side``; NaN for a probe without a normal).
+
+**Sensor bandwidth.** A probe with ``bandwidth_hz = f_c`` reads through a causal
+first-order low-pass (an RC sensor, time constant tau = 1 / (2 pi f_c), -3 dB at f_c,
+-20 dB per decade above), applied to the readings as they are sampled (every step; the
+steps need not be equal)::
+
+    y_k = y_(k-1) + (1 - exp(-(t_k - t_(k-1)) / tau)) (x_k - y_(k-1)),    y_0 = x_0,
+
+the exact response of that sensor to the reading held over each step (zero-order hold),
+so it does not depend on how the steps are cut. ``pressure`` and ``pressure_fluid_side``
+are the filtered readings where a bandwidth is given, ``pressure_unfiltered`` the raw ones.
 The kernel's constant cancels: only its shape (Wendland C2, ``(1 - q/2)^4 (2q + 1)``
 for q = r/h <= 2, the same in 2D and 3D) and its support matter. A point with no fluid
 within the support is dry and reads 0 (gauge pressure of the air).
@@ -56,13 +88,35 @@ particle stands for ``area_per_particle`` of the face (dx^2; dx per unit width i
 with p+ = max(p, 0): side-wall particles above the waterline hold the negative mirror
 pressure that keeps the free surface in place (nearshore.eisph), not a suction on the wall.
 
+**The same force from the fluid side** (``force_fluid``): the pair forces of the fluid on
+the face's wall particles, the momentum the fluid loses to that face, from the corrector's
+own pair terms (:mod:`nearshore.wallforce`, which defines the wall particles and the fluid
+of a face: the wet layer's plane, every layer behind it within the extent, the fluid in
+front), evaluated on the state after the step (positions, pressures, masses, the step's
+free-surface flags from its density, the solver's lattice moment M)::
+
+    F_fluid,n = - n . sum_(j in face) sum_(fluid i) (m_i / rho0) V_j c_ij grad_i W_ij / M
+
+positive when the water pushes on the face. No clipping: it is what the fluid feels,
+suction included. Without a solver (``sample(..., solver=None)``) the EISPH defaults
+stand in for its forms and M is computed from dim, dx and h.
+
 A spec's ``face`` is the side (``"west"``) or the full face name (``"B1.west.outer"``);
 a side selects the outer face(s) of that side when the building has outer and inner ones.
 
-``sample(particles, time)`` appends one row to preallocated arrays that double when
-full; ``write(path)`` writes ``probes.nc``: ``water_level(time, probe)``,
-``pressure(time, probe)`` (NaN for water-level probes), ``force(time, face)``,
-``force_vector(time, face, component)``, string coordinates ``probe`` and ``face``.
+``sample(particles, time, comm, solver)`` appends one row to preallocated arrays that double
+when full; ``write(path)`` writes ``probes.nc``: ``water_level(time, probe)``,
+``pressure(time, probe)`` (NaN for water-level probes), ``pressure_fluid_side``,
+``pressure_unfiltered``, ``pressure_support_min``/``_max`` (time, probe),
+``force(time, face)``, ``force_vector(time, face, component)``, ``force_fluid(time, face)``,
+``force_fluid_vector(time, face, component)``, ``probe_normal(probe, component)``,
+``bandwidth_hz(probe)``, string coordinates ``probe`` and ``face``.
+
+**Where a probe may stand** (:func:`check_probe_sites`, run by the scene check before
+anything runs): a pressure probe inside the domain and not inside a solid (an obstacle, a
+building's walls or roof -- its openings are open --, an inner wall, below the terrain);
+on a solid's face is allowed (that is where a wall sensor sits). A water-level probe's plan
+position inside the domain. A refusal names the probe.
 """
 from __future__ import annotations
 
@@ -113,13 +167,14 @@ def _solve_small(a, b, tol):
 
 @njit(cache=True)
 def _point_partials(position, pressure, mass, density, kind, n, points, h, support,
-                    level_points, level_radius, half_dx, mom, rhs, top):
+                    level_points, level_radius, half_dx, mom, rhs, top, pmin, pmax):
     """This rank's share of the point probes' sums. One pass over the particles; probes
     are few, so every particle checks each probe.
 
-    Per pressure probe the weighted moments M = sum_j w_j b_j b_j^T and
-    f = sum_j w_j p_j b_j, with b_j = [1, (r_j - x)/h] and w_j = V_j W_j; per level
-    probe the highest top z_j + dx/2 (-inf when none).
+    Per pressure point the weighted moments M = sum_j w_j b_j b_j^T and
+    f = sum_j w_j p_j b_j, with b_j = [1, (r_j - x)/h] and w_j = V_j W_j, and the range
+    [pmin, pmax] of the p_j with w_j > 0; per level probe the highest top z_j + dx/2
+    (-inf when none).
     """
     dim = position.shape[1]
     npts = points.shape[0]
@@ -128,6 +183,8 @@ def _point_partials(position, pressure, mass, density, kind, n, points, h, suppo
     mom[:] = 0.0
     rhs[:] = 0.0
     top[:] = -np.inf
+    pmin[:] = np.inf
+    pmax[:] = -np.inf
     b = np.zeros(m)
     rmax2 = (support * h) ** 2
     rl2 = level_radius * level_radius
@@ -142,11 +199,18 @@ def _point_partials(position, pressure, mass, density, kind, n, points, h, suppo
                 d2 += d * d
             if d2 < rmax2:
                 w = vol * _wendland_c2_shape(np.sqrt(d2) / h)
+                if w <= 0.0:
+                    continue
+                pj = pressure[j]
+                if pj < pmin[k]:
+                    pmin[k] = pj
+                if pj > pmax[k]:
+                    pmax[k] = pj
                 b[0] = 1.0
                 for c in range(dim):
                     b[c + 1] = (position[j, c] - points[k, c]) / h
                 for r in range(m):
-                    rhs[k, r] += w * pressure[j] * b[r]
+                    rhs[k, r] += w * pj * b[r]
                     for c in range(m):
                         mom[k, r, c] += w * b[r] * b[c]
         for k in range(nlev):
@@ -161,9 +225,9 @@ def _point_partials(position, pressure, mass, density, kind, n, points, h, suppo
 
 
 @njit(cache=True)
-def _point_finish(mom, rhs, top, out_pressure, out_level):
-    """M c = f gives the linear fit, p(x) = c_0; Shepard's value f_0 / M_00 where the fit
-    is ill-posed; 0 where dry. Level: the top, NaN where dry."""
+def _point_finish(mom, rhs, top, pmin, pmax, out_pressure, out_level):
+    """M c = f gives the linear fit, p(x) = c_0, clamped to [pmin, pmax]; Shepard's value
+    f_0 / M_00 where the fit is ill-posed; 0 where dry. Level: the top, NaN where dry."""
     npts, m = rhs.shape
     a = np.zeros((m, m))
     f = np.zeros(m)
@@ -179,11 +243,25 @@ def _point_finish(mom, rhs, top, out_pressure, out_level):
         # a pivot below 1e-3 M_00 means the neighbours nearly lie on a line/plane:
         # the fit would extrapolate wildly, Shepard is the safe reading
         if _solve_small(a, f, 1e-3 * m00):
-            out_pressure[k] = f[0]
+            v = f[0]
         else:
-            out_pressure[k] = rhs[k, 0] / m00
+            v = rhs[k, 0] / m00
+        # never outside the data: the fit extrapolates where the point lies at the edge
+        # of its cloud (a wall probe at an impact) -- module docstring
+        out_pressure[k] = min(max(v, pmin[k]), pmax[k])
     for k in range(top.shape[0]):
         out_level[k] = top[k] if top[k] > -np.inf else np.nan
+
+
+@njit(cache=True)
+def _low_pass(prev, raw, dt, tau, out):
+    """One step of the first-order sensor (module docstring): out = prev + (1 - e^(-dt/tau))
+    (raw - prev) where tau > 0 and both are finite; the raw value elsewhere."""
+    for k in range(raw.shape[0]):
+        if tau[k] > 0.0 and np.isfinite(prev[k]) and np.isfinite(raw[k]):
+            out[k] = prev[k] + (1.0 - np.exp(-dt / tau[k])) * (raw[k] - prev[k])
+        else:
+            out[k] = raw[k]
 
 
 @njit(cache=True, inline="always")
@@ -317,6 +395,7 @@ class Probes:
             raise ValueError(f"level_radius={level_radius}: must be > 0")
         faces = list(getattr(particles, "faces", []) or [])
         self.point_names, self.point_kinds, points, level_points = [], [], [], []
+        normals, bands = [], []
         self.face_names, self.face_members = [], []
         seen = set()
         for spec in specs:
@@ -341,18 +420,49 @@ class Probes:
                 need = list(axes) if kind == "pressure" else list(axes[:-1])
                 raise ValueError(f"probe '{name}': at={spec.get('at')!r}; a {kind} probe in "
                                  f"{self.dim}D needs {need}")
+            normal = np.full(self.dim, np.nan)
+            band = np.nan
+            if kind == "pressure":
+                if spec.get("normal") is not None:
+                    normal = np.asarray(spec["normal"], dtype=np.float64).ravel()
+                    norm = float(np.linalg.norm(normal)) if normal.size == self.dim else 0.0
+                    if normal.size != self.dim or not np.isfinite(norm) or norm == 0.0:
+                        raise ValueError(f"probe '{name}': normal={spec['normal']!r}; a non-zero "
+                                         f"vector of {self.dim} numbers (out of the wall into "
+                                         "the water)")
+                    normal = normal / norm
+                if spec.get("bandwidth_hz") is not None:
+                    band = float(spec["bandwidth_hz"])
+                    if not (np.isfinite(band) and band > 0):
+                        raise ValueError(f"probe '{name}': bandwidth_hz={spec['bandwidth_hz']!r}; "
+                                         "a sensor bandwidth > 0 (Hz)")
+            elif spec.get("normal") is not None or spec.get("bandwidth_hz") is not None:
+                raise ValueError(f"probe '{name}': 'normal' and 'bandwidth_hz' belong to "
+                                 "pressure probes")
             self.point_names.append(name)
             self.point_kinds.append(kind)
             points.append(at if kind == "pressure" else np.append(at, np.nan))
             level_points.append(at[: self.dim - 1])
+            normals.append(normal)
+            bands.append(band)
         npt = len(self.point_names)
         self._pressure_idx = np.array([i for i, k in enumerate(self.point_kinds) if k == "pressure"],
                                       dtype=np.int64)
         allpts = np.array(points, dtype=np.float64).reshape(npt, self.dim)
-        self._points = np.ascontiguousarray(allpts[self._pressure_idx])
+        self.normals = np.array(normals, dtype=np.float64).reshape(npt, self.dim)
+        self.bandwidth_hz = np.array(bands, dtype=np.float64).reshape(npt)
+        # the fit's points: every pressure probe's own, then the fluid-side ones (x + n dx/2)
+        self._side_idx = np.array([i for i in self._pressure_idx if np.all(np.isfinite(self.normals[i]))],
+                                  dtype=np.int64)
+        side = allpts[self._side_idx] + 0.5 * self.spacing * self.normals[self._side_idx]
+        self._points = np.ascontiguousarray(np.vstack([allpts[self._pressure_idx], side])
+                                            .reshape(-1, self.dim))
         self._level_points = np.ascontiguousarray(
             np.array(level_points, dtype=np.float64).reshape(npt, self.dim - 1))
         self.positions = allpts          # NaN vertical for water-level probes
+        with np.errstate(divide="ignore"):
+            self._tau = np.where(np.isfinite(self.bandwidth_hz),
+                                 1.0 / (2.0 * np.pi * self.bandwidth_hz), 0.0)
         nf = len(faces)
         self._nfaces_all = nf
         self._area = np.array([float(f.get("area_per_particle", 0.0)) for f in faces], dtype=np.float64)
@@ -381,13 +491,22 @@ class Probes:
         self._face_top = np.zeros(nt)
         self._face_lo = np.zeros((nt, self.dim))
         self._face_hi = np.zeros((nt, self.dim))
-        self._p_row = np.zeros(len(self._pressure_idx))
-        self._mom = np.zeros((len(self._pressure_idx), self.dim + 1, self.dim + 1))
-        self._rhs = np.zeros((len(self._pressure_idx), self.dim + 1))
+        self._face_fluid = np.zeros((nt, self.dim))
+        self._cells = None
+        npp = self._points.shape[0]
+        self._p_row = np.zeros(npp)
+        self._pmin = np.zeros(npp)
+        self._pmax = np.zeros(npp)
+        self._mom = np.zeros((npp, self.dim + 1, self.dim + 1))
+        self._rhs = np.zeros((npp, self.dim + 1))
         self._top = np.zeros(npt)
         self._lvl_row = np.zeros(npt)
         self.count = 0
         self._alloc(max(1, int(capacity)))
+
+    SERIES = ("time", "pressure", "pressure_fluid_side", "pressure_unfiltered",
+              "pressure_fluid_side_unfiltered", "pressure_support_min", "pressure_support_max",
+              "water_level", "force", "force_vector", "force_fluid", "force_fluid_vector")
 
     def _alloc(self, cap):
         npt, nfc = len(self.point_names), len(self.face_names)
@@ -395,9 +514,16 @@ class Probes:
         new = {
             "time": np.zeros(cap),
             "pressure": np.full((cap, npt), np.nan),
+            "pressure_fluid_side": np.full((cap, npt), np.nan),
+            "pressure_unfiltered": np.full((cap, npt), np.nan),
+            "pressure_fluid_side_unfiltered": np.full((cap, npt), np.nan),
+            "pressure_support_min": np.full((cap, npt), np.nan),
+            "pressure_support_max": np.full((cap, npt), np.nan),
             "water_level": np.full((cap, npt), np.nan),
             "force": np.zeros((cap, nfc)),
             "force_vector": np.zeros((cap, nfc, self.dim)),
+            "force_fluid": np.zeros((cap, nfc)),
+            "force_fluid_vector": np.zeros((cap, nfc, self.dim)),
         }
         if old is not None:
             for key, arr in new.items():
@@ -408,12 +534,16 @@ class Probes:
     def __len__(self):
         return len(self.point_names) + len(self.face_names)
 
-    def sample(self, particles, time, comm=None):
+    def sample(self, particles, time, comm=None, solver=None, rows=None):
         """Append the probes' values at ``time``.
 
         With MPI pass ``comm``: each rank gives its own particles (no ghosts) and the
         partial sums are reduced over the ranks (sums, maxima of the levels and face
         planes, the face extents), so every rank gets the values a single process would.
+        ``solver`` (an EISPH) gives the fluid-side face force its lattice moment M, kernel,
+        gradient and free-surface forms and threshold; ``rows`` (MPI) is the row count
+        with the ghosts after the owned ``particles.n``: the fluid-side force reads them as
+        neighbours (each pair is counted by its fluid particle's owner).
         """
         if self.count == self.time.shape[0]:
             self._alloc(2 * self.count)
@@ -426,12 +556,28 @@ class Probes:
                             _arr(particles, "mass"), _arr(particles, "density"),
                             _arr(particles, "kind"), n, self._points, self.h, self.support,
                             self._level_points, self.level_radius, 0.5 * self.spacing,
-                            self._mom, self._rhs, self._top)
+                            self._mom, self._rhs, self._top, self._pmin, self._pmax)
             red.sum(self._mom)
             red.sum(self._rhs)
             red.max(self._top)
-            _point_finish(self._mom, self._rhs, self._top, self._p_row, self._lvl_row)
-            self.pressure[k, self._pressure_idx] = self._p_row
+            red.min(self._pmin)
+            red.max(self._pmax)
+            _point_finish(self._mom, self._rhs, self._top, self._pmin, self._pmax,
+                          self._p_row, self._lvl_row)
+            npr = len(self._pressure_idx)
+            dry = ~np.isfinite(self._pmin)
+            self.pressure_unfiltered[k, self._pressure_idx] = self._p_row[:npr]
+            self.pressure_fluid_side_unfiltered[k, self._side_idx] = self._p_row[npr:]
+            self.pressure_support_min[k, self._pressure_idx] = np.where(dry[:npr], np.nan, self._pmin[:npr])
+            self.pressure_support_max[k, self._pressure_idx] = np.where(dry[:npr], np.nan, self._pmax[:npr])
+            for raw, out in (("pressure_unfiltered", "pressure"),
+                             ("pressure_fluid_side_unfiltered", "pressure_fluid_side")):
+                now = getattr(self, raw)[k]
+                if k == 0:
+                    getattr(self, out)[k] = now
+                else:
+                    _low_pass(getattr(self, out)[k - 1], now, float(time - self.time[k - 1]),
+                              self._tau, getattr(self, out)[k])
             self.water_level[k] = self._lvl_row
         if self.face_names:
             face, pos = _arr(particles, "face"), _arr(particles, "position")
@@ -448,47 +594,120 @@ class Probes:
             red.sum(self._face_p)
             pa = self._face_p * self._area[self._targets]       # sum_j p_j A_j per face
             nrm = self._normal[self._targets]
+            self._fluid_forces(particles, n, n if rows is None else int(rows), solver)
+            red.sum(self._face_fluid)
+            ff_n = -(self._face_fluid * nrm).sum(axis=1)        # pushes along -n: > 0
             for i, members in enumerate(self._target_members):
                 self.force[k, i] = pa[members].sum()
                 self.force_vector[k, i] = -(pa[members, None] * nrm[members]).sum(axis=0)
+                self.force_fluid[k, i] = ff_n[members].sum()
+                self.force_fluid_vector[k, i] = self._face_fluid[members].sum(axis=0)
         self.count += 1
+
+    def _fluid_forces(self, particles, n_owned, rows, solver):
+        """self._face_fluid[t] = this rank's share of the fluid's force on target t's walls
+        (nearshore.wallforce) on the particles' state after the step."""
+        from .kernels import kernel_id
+        from .neighbours import CellList
+        from .wallforce import (face_fluid_forces, free_flags, lattice_gradient_moment,
+                                solver_forms)
+        dim = self.dim
+        pos = particles.position[:rows]
+        kind = particles.kind[:rows]
+        dens = particles.density[:rows]
+        face = particles.face[:rows]
+        form, free_form, code, thr = solver_forms(solver)
+        rho0 = float(getattr(solver.prm, "rho0", 1000.0)) if solver is not None else \
+            float(getattr(particles, "rho0", 1000.0))
+        if solver is not None:
+            inv_m, kid, h = 1.0 / solver.lattice_m, solver.kid, solver.h
+        else:
+            if not hasattr(self, "_inv_m"):
+                self._inv_m = 1.0 / lattice_gradient_moment(dim, self.spacing, self.h)
+            inv_m, kid, h = self._inv_m, kernel_id("wendland"), self.h
+        free = np.zeros(rows, dtype=np.int8)
+        free_flags(kind, dens, rows, thr * rho0, code, free)
+        if self._cells is None:
+            self._cells = CellList(dim, h)      # cells of edge 2h / 2, two either side
+        cl = self._cells
+        cl.build(pos, rows)
+        nf = self._nfaces_all
+        group = np.where((face >= 0) & (face < nf),
+                         self._building_of[np.clip(face, 0, max(nf - 1, 0))] if nf else -1,
+                         -1).astype(np.int64)
+        tgroup = self._building_of[self._targets]
+        face_fluid_forces(pos, particles.pressure[:rows], particles.mass[:rows], dens, kind, free,
+                          n_owned, dim, cl.lo, cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx,
+                          h, kid, rho0, inv_m, form, free_form, group, tgroup,
+                          np.ascontiguousarray(self._normal[self._targets]), self._face_top,
+                          self._face_lo, self._face_hi, 0.5 * self.spacing, self.spacing,
+                          self._face_fluid)
 
     def state(self):
         c = self.count
-        return {"count": c, "time": self.time[:c].copy(), "pressure": self.pressure[:c].copy(),
-                "water_level": self.water_level[:c].copy(), "force": self.force[:c].copy(),
-                "force_vector": self.force_vector[:c].copy()}
+        return {"count": c, **{key: getattr(self, key)[:c].copy() for key in self.SERIES}}
 
     def load_state(self, state):
         c = int(state["count"])
         self.count = 0
         self._alloc(max(1, c, self.time.shape[0]))
-        for key in ("time", "pressure", "water_level", "force", "force_vector"):
-            getattr(self, key)[:c] = np.asarray(state[key])
+        for key in self.SERIES:
+            if key in state:        # a checkpoint of an older version lacks the new series
+                getattr(self, key)[:c] = np.asarray(state[key])
         self.count = c
 
     def to_dataset(self):
         import xarray as xr
         c = self.count
         comps = ["x", "y", "z"] if self.dim == 3 else ["x", "z"]
+        unit_f = "N" if self.dim == 3 else "N m-1"
+        tp = ("time", "probe")
         ds = xr.Dataset(
             {
-                "water_level": (("time", "probe"), self.water_level[:c],
+                "water_level": (tp, self.water_level[:c],
                                 {"units": "m", "long_name": "water level (top of the highest "
                                  "fluid particle within level_radius); NaN when dry"}),
-                "pressure": (("time", "probe"), self.pressure[:c],
-                             {"units": "Pa", "long_name": "Shepard-interpolated gauge pressure; "
-                              "NaN for water-level probes"}),
+                "pressure": (tp, self.pressure[:c],
+                             {"units": "Pa", "long_name": "gauge pressure at the probe: linear "
+                              "MLS fit over the fluid clamped to its particles' range, low-passed "
+                              "where bandwidth_hz is set; NaN for water-level probes"}),
+                "pressure_fluid_side": (tp, self.pressure_fluid_side[:c],
+                                        {"units": "Pa", "long_name": "the same half a spacing into "
+                                         "the water along probe_normal; NaN without a normal"}),
+                "pressure_unfiltered": (tp, self.pressure_unfiltered[:c],
+                                        {"units": "Pa", "long_name": "pressure before the sensor's "
+                                         "low-pass"}),
+                "pressure_fluid_side_unfiltered": (tp, self.pressure_fluid_side_unfiltered[:c],
+                                                   {"units": "Pa", "long_name": "pressure_fluid_side "
+                                                    "before the sensor's low-pass"}),
+                "pressure_support_min": (tp, self.pressure_support_min[:c],
+                                         {"units": "Pa", "long_name": "smallest fluid pressure in "
+                                          "the probe's kernel support (NaN when dry)"}),
+                "pressure_support_max": (tp, self.pressure_support_max[:c],
+                                         {"units": "Pa", "long_name": "largest fluid pressure in "
+                                          "the probe's kernel support (NaN when dry)"}),
                 "force": (("time", "face"), self.force[:c],
-                          {"units": "N" if self.dim == 3 else "N m-1",
+                          {"units": unit_f,
                            "long_name": "normal force of the water on the face, sum p A"}),
                 "force_vector": (("time", "face", "component"), self.force_vector[:c],
-                                 {"units": "N" if self.dim == 3 else "N m-1",
+                                 {"units": unit_f,
                                   "long_name": "force vector on the building, -sum p A n"}),
+                "force_fluid": (("time", "face"), self.force_fluid[:c],
+                                {"units": unit_f, "long_name": "normal force on the face from the "
+                                 "fluid side: the pair forces of the fluid on its wall particles"}),
+                "force_fluid_vector": (("time", "face", "component"), self.force_fluid_vector[:c],
+                                       {"units": unit_f, "long_name": "force vector of the fluid "
+                                        "on the face's wall particles"}),
                 "probe_kind": (("probe",), np.array(self.point_kinds, dtype=object)),
                 "probe_position": (("probe", "component"), self.positions,
                                    {"units": "m", "long_name": "probe point (vertical NaN for "
                                     "water-level probes)"}),
+                "probe_normal": (("probe", "component"), self.normals,
+                                 {"units": "1", "long_name": "wall normal into the water of a "
+                                  "probe on a face (NaN otherwise)"}),
+                "bandwidth_hz": (("probe",), self.bandwidth_hz,
+                                 {"units": "Hz", "long_name": "sensor bandwidth of the first-order "
+                                  "low-pass (NaN: unfiltered)"}),
             },
             coords={"time": ("time", self.time[:c], {"units": "s"}),
                     "probe": ("probe", np.array(self.point_names, dtype=object)),
@@ -507,3 +726,198 @@ class Probes:
         self.to_dataset().to_netcdf(part, engine="netcdf4")
         os.replace(part, path)
         return path
+
+
+# ------------------------------------------------------------------ probe sites and normals
+_SIDES = {2: (("west", 0, False), ("east", 0, True), ("roof", 1, True)),
+          3: (("west", 0, False), ("east", 0, True), ("south", 1, False), ("north", 1, True),
+              ("roof", 2, True))}
+
+
+def _boxes_of_building(b, dim):
+    """The solid of a building as nearshore.walls.Lattice.add_building makes it: the shell
+    [min, max] minus the hollow [min + wall, max - wall] (open below, through the ground),
+    minus its openings (each through the whole wall), plus its inner walls.
+    Returns (lo, hi, wall, openings [(side, axis, upper, olo, ohi)], inner walls [(lo, hi)])."""
+    lo, hi = np.asarray(b["min"], float), np.asarray(b["max"], float)
+    wall = float(b.get("wall", 0.0))
+    ops = []
+    for op in b.get("openings", ()) or ():
+        side = op.get("face")
+        axis, upper = {s: (a, u) for s, a, u in _SIDES[dim]}[side]
+        olo, ohi = np.asarray(op["min"], float).copy(), np.asarray(op["max"], float).copy()
+        if upper:
+            olo[axis], ohi[axis] = hi[axis] - wall, hi[axis]
+        else:
+            olo[axis], ohi[axis] = lo[axis], lo[axis] + wall
+        ops.append((side, axis, upper, olo, ohi))
+    inner = [(np.asarray(w["min"], float), np.asarray(w["max"], float))
+             for w in b.get("inner_walls", ()) or ()]
+    return lo, hi, wall, ops, inner
+
+
+def _strictly_inside(x, lo, hi, tol):
+    return bool(np.all(x > lo + tol) and np.all(x < hi - tol))
+
+
+def solid_at(point, dim, obstacles=(), buildings=(), terrain=None, tol=1e-9):
+    """What solid holds ``point`` strictly inside it (more than ``tol`` from its faces):
+    "obstacle k", "building NAME (wall)", "building NAME (inner wall k)", "terrain"; None
+    when the point is in the open or on a face."""
+    x = np.asarray(point, float)
+    for k, ob in enumerate(obstacles):
+        if _strictly_inside(x, np.asarray(ob["min"], float), np.asarray(ob["max"], float), tol):
+            return f"obstacle {k}"
+    for b in buildings:
+        lo, hi, wall, ops, inner = _boxes_of_building(b, dim)
+        name = b.get("name", "?")
+        for k, (wlo, whi) in enumerate(inner):
+            if _strictly_inside(x, wlo, whi, tol):
+                return f"building {name} (inner wall {k})"
+        if not _strictly_inside(x, lo, hi, tol):
+            continue
+        ilo, ihi = lo + wall, hi - wall
+        ilo[-1] = -np.inf                      # no floor: the room reaches down through the ground
+        if np.all(x >= ilo - tol) and np.all(x <= ihi + tol):
+            continue                           # in the room (or on its walls' faces)
+        if any(np.all(x >= olo - tol) and np.all(x <= ohi + tol) for _, _, _, olo, ohi in ops):
+            continue                           # in a door or window
+        return f"building {name} (wall)"
+    if terrain is not None:
+        z_t = float(terrain(x[None, :-1])[0])
+        if x[-1] < z_t - tol:
+            return "terrain"
+    return None
+
+
+def _rect_distance(x, axis, plane, lo, hi, holes=()):
+    """Distance from x to the rectangle {r[axis] = plane, lo <= r <= hi on the other axes}
+    minus ``holes`` (rectangles [olo, ohi] on it): the distance across the plane and, where
+    x's foot falls outside the rectangle or into a hole, along it to the nearest solid part
+    (a hole that reaches the rectangle's edge cannot be left that way)."""
+    other = [c for c in range(x.size) if c != axis]
+    along = 0.0
+    for c in other:
+        d = max(lo[c] - x[c], 0.0, x[c] - hi[c])
+        along += d * d
+    along = np.sqrt(along)
+    if along == 0.0:
+        for olo, ohi in holes:
+            if all(olo[c] <= x[c] <= ohi[c] for c in other):
+                exits = [x[c] - olo[c] for c in other if olo[c] > lo[c] + 1e-12] + \
+                        [ohi[c] - x[c] for c in other if ohi[c] < hi[c] - 1e-12]
+                along = max(along, min(exits) if exits else np.inf)
+    return float(np.hypot(x[axis] - plane, along))
+
+
+def wall_normal_at(point, dim, domain_min, domain_max, open_faces=("top",), obstacles=(),
+                   buildings=(), terrain=None, within=None):
+    """The unit normal out of the nearest solid face into the water at ``point``, or None
+    when no solid face lies within ``within`` (m).
+
+    Faces: the domain's closed faces (inner side), every obstacle face, a building's outer
+    faces and roof (outwards), its room-side faces and ceiling (into the room), its inner
+    walls' faces (outwards), openings cut out; terrain (-grad z_t, 1)/|.| with the vertical
+    distance times its cosine. Only faces whose water side holds the point count. The
+    nearest wins (P1 on Kleefsman's box face 0.021 m above the floor: the face, not the
+    floor)."""
+    x = np.asarray(point, float)
+    lo_d, hi_d = np.asarray(domain_min, float), np.asarray(domain_max, float)
+    names = [("west", "east"), ("south", "north"), ("bottom", "top")] if dim == 3 else \
+        [("west", "east"), ("bottom", "top")]
+    best = (np.inf, None)
+
+    def consider(d, nrm):
+        nonlocal best
+        if d < best[0]:
+            best = (d, np.asarray(nrm, float))
+
+    for a, (lo_name, hi_name) in enumerate(names):
+        e = np.eye(dim)[a]
+        if lo_name not in open_faces:
+            consider(_rect_distance(x, a, lo_d[a], lo_d, hi_d), e)
+        if hi_name not in open_faces:
+            consider(_rect_distance(x, a, hi_d[a], lo_d, hi_d), -e)
+
+    def box_faces(blo, bhi, holes_by=None, inward=False):
+        for a in range(dim):
+            e = np.eye(dim)[a]
+            for upper in (False, True):
+                plane = bhi[a] if upper else blo[a]
+                sign = 1.0 if upper else -1.0
+                if inward:
+                    sign = -sign
+                # the water side only
+                if sign * (x[a] - plane) < -1e-12:
+                    continue
+                holes = (holes_by or {}).get((a, upper), ())
+                consider(_rect_distance(x, a, plane, blo, bhi, holes), sign * e)
+
+    for ob in obstacles:
+        box_faces(np.asarray(ob["min"], float), np.asarray(ob["max"], float))
+    for b in buildings:
+        lo, hi, wall, ops, inner = _boxes_of_building(b, dim)
+        holes = {}
+        for _, axis, upper, olo, ohi in ops:
+            holes.setdefault((axis, upper), []).append((olo, ohi))
+        box_faces(lo, hi, holes)
+        ilo, ihi = lo + wall, hi - wall
+        ilo[-1] = lo[-1]
+        # the room's faces (normals into the room); its floor is the ground's, not a wall's
+        for a in range(dim):
+            e = np.eye(dim)[a]
+            for upper in (False, True):
+                if a == dim - 1 and not upper:
+                    continue
+                plane = ihi[a] if upper else ilo[a]
+                sign = -1.0 if upper else 1.0
+                if sign * (x[a] - plane) < -1e-12:
+                    continue
+                # an opening cuts the wall's room side where it cuts its outer side
+                consider(_rect_distance(x, a, plane, ilo, ihi, holes.get((a, upper), ())),
+                         sign * e)
+        for wlo, whi in inner:
+            box_faces(wlo, whi)
+    if terrain is not None:
+        h = 1e-4 * float(np.max(hi_d - lo_d))
+        xy = x[None, :-1]
+        z_t = float(terrain(xy)[0])
+        grad = []
+        for c in range(dim - 1):
+            e = np.zeros((1, dim - 1))
+            e[0, c] = h
+            grad.append((float(terrain(xy + e)[0]) - float(terrain(xy - e)[0])) / (2 * h))
+        nrm = np.append(-np.asarray(grad), 1.0)
+        nrm /= np.linalg.norm(nrm)
+        if x[-1] >= z_t - 1e-12:
+            consider((x[-1] - z_t) * nrm[-1], nrm)
+    if best[1] is None or (within is not None and best[0] > within):
+        return None
+    return best[1] + 0.0        # no -0.0 components
+
+
+def check_probe_sites(specs, dim, domain_min, domain_max, obstacles=(), buildings=(),
+                      terrain=None):
+    """Refuse (ValueError naming the probe) a pressure probe outside the domain or inside a
+    solid, and a water-level probe whose plan position lies outside the domain; faces are
+    allowed. ``terrain``: a function z_t(xy) (nearshore.walls.terrain_height) or None."""
+    lo, hi = np.asarray(domain_min, float), np.asarray(domain_max, float)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([lo, hi])))))
+    for spec in specs:
+        kind = spec.get("kind", "pressure")
+        if kind == "force":
+            continue
+        name = spec.get("name")
+        at = np.asarray(spec.get("at", ()), float).ravel()
+        m = dim if kind == "pressure" else dim - 1
+        if at.size != m:
+            raise ValueError(f"probe '{name}': at={at.tolist()} needs {m} coordinates")
+        if np.any(at < lo[:m] - tol) or np.any(at > hi[:m] + tol):
+            raise ValueError(f"probe '{name}': at={at.tolist()} lies outside the nearshore domain "
+                             f"{list(lo)} .. {list(hi)}")
+        if kind != "pressure":
+            continue
+        what = solid_at(at, dim, obstacles, buildings, terrain, tol)
+        if what is not None:
+            raise ValueError(f"probe '{name}': at={at.tolist()} lies inside {what}; a pressure "
+                             "probe must be in the water or on a solid's face")
