@@ -609,8 +609,8 @@ class Probes:
         (nearshore.wallforce) on the particles' state after the step."""
         from .kernels import kernel_id
         from .neighbours import CellList
-        from .wallforce import (face_fluid_forces, free_flags, lattice_gradient_moment,
-                                solver_forms)
+        from .wallforce import (GROUND, face_fluid_forces, free_flags,
+                                lattice_gradient_moment, solver_forms)
         dim = self.dim
         pos = particles.position[:rows]
         kind = particles.kind[:rows]
@@ -634,7 +634,7 @@ class Probes:
         nf = self._nfaces_all
         group = np.where((face >= 0) & (face < nf),
                          self._building_of[np.clip(face, 0, max(nf - 1, 0))] if nf else -1,
-                         -1).astype(np.int64)
+                         GROUND).astype(np.int64)
         tgroup = self._building_of[self._targets]
         face_fluid_forces(pos, particles.pressure[:rows], particles.mass[:rows], dens, kind, free,
                           n_owned, dim, cl.lo, cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx,

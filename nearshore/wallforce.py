@@ -41,11 +41,15 @@ surface's own (atmospheric) terms. tests/nearshore/test_wallforce.py checks both
 Which wall particles and which fluid belong to a face (``face_fluid_forces``): target t
 has a normal n_t (out of the wall into the water), the plane s_t = max r . n_t of its wet
 layer (``nearshore.probes``), an extent [lo_t, hi_t] and a group (the building). Its wall
-particles are those of that group with r_j . n_t <= s_t + dx/2 (the wet layer and every
-layer behind it) within ``reach`` of the extent along the directions across n_t; its
-fluid is the fluid in front of the wet layer, r_i . n_t > s_t. The second clause matters
-for walls thinner than the kernel support: water in a room reaches the second layer of a
-3 dx wall whose outer face is loaded from outside, and it pushes that layer the other way.
+particles are those of that group, and of the ground (walls of no building: floor,
+terrain, GROUND), with r_j . n_t <= s_t + dx/2 (the wet layer and every layer behind it)
+within ``reach`` of the extent along the directions across n_t; its fluid is the fluid in
+front of the wet layer, r_i . n_t > s_t. The ground under the face's foot is in because
+the water at the foot pushes it sideways too (that is part of the face's load; without it
+a face in still water read 2.8 % below 1/2 rho g H^2 at H = 20 dx, with it 0.4 %, as the
+tank's side wall). The fluid clause matters for walls thinner than the kernel support:
+water in a room reaches the second layer of a 3 dx wall whose outer face is loaded from
+outside, and it pushes that layer the other way.
 A target with n_t = 0 takes every wall particle of its group and all the fluid (the total
 force on the walls: used by the conservation test).
 """
@@ -63,6 +67,9 @@ from .particles import FLUID, WALL
 #: the gradient forms of ``EISPHParams.pressure_gradient`` (nearshore.eisph._GRAD_FORMS)
 #: whose force is a sum of pair terms
 PAIRWISE_FORMS = (1, 2, 3, 4)
+#: the group of wall particles that belong to no building (floor, terrain, domain walls):
+#: a building face takes those behind its plane within its extent (the ground under its foot)
+GROUND = -2
 
 
 @njit(cache=True)
@@ -77,7 +84,7 @@ def free_flags(kind, density, n, thr_rho, code, out):
 @njit(cache=True, inline="always")
 def _member(x, j, t, dim, group, tgroup, tnormal, ttop, tlo, thi, half_dx, reach, tflat):
     """Wall particle j belongs to target t (see the module docstring)."""
-    if group[j] != tgroup[t]:
+    if group[j] != tgroup[t] and not (group[j] == GROUND and tgroup[t] >= 0):
         return False
     if tflat[t]:
         return True
