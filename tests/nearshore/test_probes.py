@@ -417,7 +417,7 @@ def test_fluid_side_force_on_two_ranks_with_ghosts_is_what_one_process_reads():
     one = Probes(specs, parts, dx, 1.4 * dx)
     one.sample(parts, 0.0)
     assert np.all(np.abs(one.force_fluid[0]) > 0)
-    split = parts.view("position")[:, 0] < 1.3            # through the building's west wall
+    split = parts.view("position")[:, 0] < 1.25           # between the west wall's first two layers
     shared = ([None, None], threading.Barrier(2))
     probes = [Probes(specs, parts, dx, 1.4 * dx) for _ in range(2)]
     subsets = []
