@@ -27,7 +27,7 @@ BASE = {
         "buildings": [{"name": "B1", "min": [-3.0, 0.3, 0.0], "max": [-2.0, 0.7, 0.45],
                        "wall": 0.1, "openings": [{"face": "east", "min": [-2.0, 0.4, 0.0],
                                                   "max": [-2.0, 0.6, 0.2]}]}],
-        "probes": [{"name": "p1", "kind": "pressure", "at": [-2.99, 0.5, 0.17]}],
+        "probes": [{"name": "p1", "kind": "pressure", "at": [-3.0, 0.5, 0.17]}],
         "decomposition": {"nx": 2, "ny": 1, "balance_every": 50},
     },
     "loads": {"buildings": ["B1"], "material": {"E": 3.0e10, "nu": 0.2}},
