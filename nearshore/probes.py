@@ -107,7 +107,8 @@ a side selects the outer face(s) of that side when the building has outer and in
 ``sample(particles, time, comm, solver)`` appends one row to preallocated arrays that double
 when full; ``write(path)`` writes ``probes.nc``: ``water_level(time, probe)``,
 ``pressure(time, probe)`` (NaN for water-level probes), ``pressure_fluid_side``,
-``pressure_unfiltered``, ``pressure_support_min``/``_max`` (time, probe),
+``pressure_unfiltered``, ``pressure_shepard``, ``pressure_support_min``/``_max``
+(time, probe),
 ``force(time, face)``, ``force_vector(time, face, component)``, ``force_fluid(time, face)``,
 ``force_fluid_vector(time, face, component)``, ``probe_normal(probe, component)``,
 ``bandwidth_hz(probe)``, string coordinates ``probe`` and ``face``.
@@ -225,7 +226,7 @@ def _point_partials(position, pressure, mass, density, kind, n, points, h, suppo
 
 
 @njit(cache=True)
-def _point_finish(mom, rhs, top, pmin, pmax, out_pressure, out_level):
+def _point_finish(mom, rhs, top, pmin, pmax, out_pressure, out_level, out_shepard):
     """M c = f gives the linear fit, p(x) = c_0, clamped to [pmin, pmax]; Shepard's value
     f_0 / M_00 where the fit is ill-posed; 0 where dry. Level: the top, NaN where dry."""
     npts, m = rhs.shape
@@ -235,7 +236,9 @@ def _point_finish(mom, rhs, top, pmin, pmax, out_pressure, out_level):
         m00 = mom[k, 0, 0]
         if m00 <= 0.0:
             out_pressure[k] = 0.0
+            out_shepard[k] = 0.0
             continue
+        out_shepard[k] = rhs[k, 0] / m00
         for r in range(m):
             f[r] = rhs[k, r]
             for c in range(m):
@@ -495,6 +498,7 @@ class Probes:
         self._cells = None
         npp = self._points.shape[0]
         self._p_row = np.zeros(npp)
+        self._shep_row = np.zeros(npp)
         self._pmin = np.zeros(npp)
         self._pmax = np.zeros(npp)
         self._mom = np.zeros((npp, self.dim + 1, self.dim + 1))
@@ -505,7 +509,8 @@ class Probes:
         self._alloc(max(1, int(capacity)))
 
     SERIES = ("time", "pressure", "pressure_fluid_side", "pressure_unfiltered",
-              "pressure_fluid_side_unfiltered", "pressure_support_min", "pressure_support_max",
+              "pressure_fluid_side_unfiltered", "pressure_shepard", "pressure_support_min",
+              "pressure_support_max",
               "water_level", "force", "force_vector", "force_fluid", "force_fluid_vector")
 
     def _alloc(self, cap):
@@ -517,6 +522,7 @@ class Probes:
             "pressure_fluid_side": np.full((cap, npt), np.nan),
             "pressure_unfiltered": np.full((cap, npt), np.nan),
             "pressure_fluid_side_unfiltered": np.full((cap, npt), np.nan),
+            "pressure_shepard": np.full((cap, npt), np.nan),
             "pressure_support_min": np.full((cap, npt), np.nan),
             "pressure_support_max": np.full((cap, npt), np.nan),
             "water_level": np.full((cap, npt), np.nan),
@@ -563,11 +569,12 @@ class Probes:
             red.min(self._pmin)
             red.max(self._pmax)
             _point_finish(self._mom, self._rhs, self._top, self._pmin, self._pmax,
-                          self._p_row, self._lvl_row)
+                          self._p_row, self._lvl_row, self._shep_row)
             npr = len(self._pressure_idx)
             dry = ~np.isfinite(self._pmin)
             self.pressure_unfiltered[k, self._pressure_idx] = self._p_row[:npr]
             self.pressure_fluid_side_unfiltered[k, self._side_idx] = self._p_row[npr:]
+            self.pressure_shepard[k, self._pressure_idx] = self._shep_row[:npr]
             self.pressure_support_min[k, self._pressure_idx] = np.where(dry[:npr], np.nan, self._pmin[:npr])
             self.pressure_support_max[k, self._pressure_idx] = np.where(dry[:npr], np.nan, self._pmax[:npr])
             for raw, out in (("pressure_unfiltered", "pressure"),
@@ -680,6 +687,9 @@ class Probes:
                 "pressure_fluid_side_unfiltered": (tp, self.pressure_fluid_side_unfiltered[:c],
                                                    {"units": "Pa", "long_name": "pressure_fluid_side "
                                                     "before the sensor's low-pass"}),
+                "pressure_shepard": (tp, self.pressure_shepard[:c],
+                                     {"units": "Pa", "long_name": "Shepard's kernel average at the "
+                                      "probe (unfiltered; for comparison)"}),
                 "pressure_support_min": (tp, self.pressure_support_min[:c],
                                          {"units": "Pa", "long_name": "smallest fluid pressure in "
                                           "the probe's kernel support (NaN when dry)"}),
