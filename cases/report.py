@@ -735,12 +735,14 @@ def _fig_structure(scene, out, summary):
                             "by von Mises stress.", _embed_png(p)))
     loads = (summary.get("stages") or {}).get("loads") or {}
     rows = [[b, _fmt(d.get("t_star")), _fmt(d.get("displacement_max_m")),
-             _fmt(d.get("von_mises_max_pa")), _fmt(d.get("reaction_n"))]
+             _fmt(d.get("von_mises_max_pa")), _fmt(d.get("reaction_n")),
+             # a building reached but not loaded says so rather than show a zero response
+             d.get("reason") if d.get("loaded") is False else _fmt(d.get("applied_n"))]
             for b, d in (loads.get("buildings") or {}).items()]
     if rows:
         items.append(Table("Structural response",
                            ["building", "t* (s)", "max displacement (m)", "max von Mises (Pa)",
-                            "base reaction (N)"], rows))
+                            "base reaction (N)", "applied load (N)"], rows))
     return items
 
 

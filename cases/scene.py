@@ -208,6 +208,7 @@ class Loads:
     mesh_size: float | None = None
     spike_duration: float = 0.05
     Cd: float = 2.0
+    face_force: str = "wall"        # "wall" (probes.nc force) or "fluid" (force_fluid)
 
 
 @dataclass(frozen=True)
@@ -721,6 +722,8 @@ def _loads(t: Table, near: Nearshore | None) -> Loads:
     size = t.number("mesh_size", default=None, gt=0, unit="m")
     spike = t.number("spike_duration", default=0.05, gt=0, unit="s")
     cd = t.number("Cd", default=2.0, gt=0)
+    # which face force loads the structure (cases.stage_loads.FACE_FORCES)
+    face_force = t.choice("face_force", ("wall", "fluid"), default="wall")
     t.done()
     # the structural mesh is cheap to make and its limits (wall thickness against element
     # size, openings on their faces) are the user's to fix: check it before anything runs
@@ -733,7 +736,7 @@ def _loads(t: Table, near: Nearshore | None) -> Loads:
                 raise SceneError(f"[loads] building '{b.name}' cannot be meshed "
                                  f"(order = {order}, mesh_size = {size}): {err}") from None
     return Loads(buildings=tuple(buildings), E=E, nu=nu, order=order, mesh_size=size,
-                 spike_duration=spike, Cd=cd)
+                 spike_duration=spike, Cd=cd, face_force=face_force)
 
 
 def replace(obj, **kw):

@@ -7,9 +7,16 @@ Definitions used (and written into loads.nc's attributes):
 - quasi-static load of a face: the maximum of F(t) after the running-median filter of
   coupling.loads.quasi_static_load, which removes every spike shorter than
   `loads.spike_duration` (s); the raw peak is kept beside it;
-- the pressure field given to the FEM model: each wall particle's own pressure history,
-  median-filtered the same way, taken at t*, the time when the building's filtered total
-  load sum_faces |F| peaks. So the structure sees one consistent, quasi-static snapshot;
+- which force: `loads.face_force` = "wall" (default: probes.nc `force`, the wall particles'
+  sum p+ A) or "fluid" (`force_fluid`, the fluid's pair forces on the face's wall
+  particles); loads.nc's attribute `face_force` names it;
+- the load given to the FEM model, at t* (when the building's filtered total load
+  sum_faces |F| peaks): on each face its filtered force F(t*), spread over the face as its
+  wall particles' pressures averaged over the filter window around t* are (a particle
+  wetted now and then has a zero median but a mean that says where the load acts); so the
+  FEM's applied load is the sum of the quasi-static face forces at t*, and the structure
+  sees one consistent, quasi-static snapshot. A building whose faces carry no quasi-static
+  load gets no FEM response and the summary says why;
 - FEMA P-646 estimates from the SPH run's own depth and velocity in front of the building
   (the band one building-width long and 3 spacings deep on its seaward, +x side).
 """
@@ -183,46 +190,95 @@ def load_hooks(scene: Scene, particles) -> tuple[list, list[dict]]:
     return [rec, mon], probes
 
 
-def _median_at(t, p, t_star, window):
-    """Per particle: the median of p(t) over |t - t*| <= window (the filter at one instant)."""
-    m = np.abs(np.asarray(t) - t_star) <= window
+_SIDE_AXIS = {"west": (0, -1.0), "east": (0, 1.0), "south": (1, -1.0), "north": (1, 1.0),
+              "roof": (2, 1.0)}
+
+
+def mesh_face_of(sph_face: str) -> str | None:
+    """The FEM mesh boundary (coupling.structure.building_mesh) of an SPH face
+    "B1.east.outer" -> "east", "B1.east.inner" -> "east_inner", "B1.roof.inner" ->
+    "roof_inner"; None for a face the mesh has not (an inner wall's)."""
+    parts = sph_face.split(".")
+    if len(parts) < 3 or parts[-2] not in _SIDE_AXIS:
+        return None
+    side, half = parts[-2], parts[-1]
+    return side if half == "outer" else f"{side}_inner"
+
+
+def face_normal(sph_face: str) -> np.ndarray:
+    """Unit normal of an SPH face, out of the wall into the water that loads it."""
+    side, half = sph_face.split(".")[-2:]
+    axis, sign = _SIDE_AXIS[side]
+    n = np.zeros(3)
+    n[axis] = sign if half == "outer" else -sign
+    return n
+
+
+def _window_mean(t, p, t_star, half):
+    """Per wall particle: the mean of p+(t) over |t - t*| <= half (the filter window around
+    t*). The mean, not the median: a particle wetted in only some of the window's samples
+    has a zero median though it carries load in them (issue 15: the plant's main building
+    got [0, 0, 0] that way); the face's median is then carried by the face force, and the
+    particles' means give only where on the face it acts."""
+    t = np.asarray(t)
+    m = np.abs(t - t_star) <= half * (1.0 + 1e-9)
     if not m.any():
-        m[np.argmin(np.abs(np.asarray(t) - t_star))] = True
-    return np.median(np.asarray(p)[m], axis=0)
+        m[np.argmin(np.abs(t - t_star))] = True
+    return np.asarray(p)[m].mean(axis=0)
 
 
-def _pressure_by_face(building, rec: WallPressureRecorder, pressure, faces_table):
-    """pressure_fn(x, y, z) for the FEM model: each query point takes the interpolated
-    pressure of the SPH face whose plane it lies on (outer or inner side of each wall)."""
+def face_pressures(building, rec: WallPressureRecorder, shape, faces_table, targets: dict,
+                   mesh, order: int) -> tuple[dict, dict]:
+    """The FEM's pressure on each mesh face: the face's quasi-static force at t* spread by the
+    particles' filtered pressure distribution,
+
+        p_k(x) = F_k(t*) s_k(x) / int_k s_k dA,
+
+    s_k the inverse-distance interpolation of the window-mean p+ of face k's wall particles
+    (coupling.loads.particle_pressure), the integral on the FEM's own facet quadrature (so
+    int_k p_k dA = F_k(t*) to round-off); a uniform F_k / A_k where s_k vanishes on the mesh.
+    targets: {SPH face name: F_k(t*)}. Returns ({mesh face: p_k}, {mesh face: how})."""
     from coupling.loads import particle_pressure
+    from coupling.structure import face_loads
 
-    lo, hi, w = np.array(building.min), np.array(building.max), building.wall
-    planes = []   # (axis, coordinate, interpolator)
-    for side, axis, upper in (("west", 0, False), ("east", 0, True), ("south", 1, False),
-                              ("north", 1, True), ("roof", 2, True)):
-        for half in ("outer", "inner"):
-            name = f"{building.name}.{side}.{half}"
-            ids = [i for i, f in enumerate(faces_table) if f["name"] == name]
-            sel = np.isin(rec.face, ids)
-            if not sel.any():
+    spacing = rec_spacing(rec)
+    fns, how = {}, {}
+    for name, F in targets.items():
+        mf = mesh_face_of(name)
+        if mf is None or F == 0.0 or mf not in (mesh.boundaries or {}):
+            continue
+        ids = [i for i, f in enumerate(faces_table) if f["name"] == name]
+        sel = np.isin(rec.face, ids)
+        s_fn = None
+        if sel.any() and np.any(shape[sel] > 0):
+            s_fn = particle_pressure(rec.position[sel], shape[sel], k=4, max_distance=3 * spacing)
+            integral = face_loads(mesh, s_fn, [mf], intorder=2 * order + 1)[mf]["force"]
+            if not integral > 0:
+                s_fn = None
+        if s_fn is None:
+            area = face_loads(mesh, lambda x, y, z: np.ones(np.shape(x)), [mf],
+                              intorder=2 * order + 1)[mf]["area"]
+            if not area > 0:
                 continue
-            coord = (hi[axis] if upper else lo[axis]) + (0.0 if half == "outer" else
-                                                         (-w if upper else w))
-            planes.append((axis, coord, particle_pressure(rec.position[sel], pressure[sel], k=4,
-                                                          max_distance=3 * rec_spacing(rec))))
+            fns[mf] = (lambda x, y, z, q=F / area: np.full(np.shape(x), q))
+            how[mf] = "uniform (no particle pressure on the face over the window)"
+        else:
+            fns[mf] = (lambda x, y, z, f=s_fn, c=F / integral: c * f(x, y, z))
+            how[mf] = "particle distribution"
+    return fns, how
 
-    def p(x, y, z):
-        q = np.stack([np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)])
-        dist = np.stack([np.abs(q[a] - c) for a, c, _ in planes])
-        which = np.argmin(dist, axis=0)
-        out = np.zeros(q.shape[1:])
-        for k, (_, _, fn) in enumerate(planes):
-            m = which == k
-            if m.any():
-                out[m] = fn(q[0][m], q[1][m], q[2][m])
-        return out
 
-    return p
+def _no_load_reason(bname, faces, idx, peak, qs, mon, spike) -> str:
+    reached = [faces[k] for k in idx if peak[k] > 0]
+    if reached:
+        top = max(idx, key=lambda k: peak[k])
+        return (f"reached by the water (raw peak {peak[top]:.4g} N on {faces[top]}) but its "
+                f"quasi-static load is zero: every wet spell on its faces is shorter than "
+                f"spike_duration = {spike:g} s; no structural response computed")
+    if mon.h_max.get(bname, 0.0) > 0:
+        return (f"water in front of it (h_max = {mon.h_max[bname]:.3g} m) but no force on its "
+                "faces; no structural response computed")
+    return "not reached by the water; no structural response computed"
 
 
 def rec_spacing(rec: WallPressureRecorder) -> float:
@@ -234,14 +290,28 @@ def rec_spacing(rec: WallPressureRecorder) -> float:
     return float(np.median(d[:, 1]))
 
 
+#: loads.face_force -> the probes.nc series the loads are made of
+FACE_FORCES = {"wall": ("force", "the wall particles' pressures, sum p+ A over the face's wet "
+                        "layer (probes.nc force)"),
+               "fluid": ("force_fluid", "the fluid's pair forces on the face's wall particles "
+                         "(probes.nc force_fluid)")}
+
+
 def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
                     comm=None) -> dict:
     """The loads stage. With ``comm`` of N > 1 ranks every rank calls it: the wall pressures
     recorded per rank are gathered on rank 0 (:meth:`WallPressureRecorder.gather`), which
     alone runs the FEM and writes loads.nc and structure.vtu; the force probes and the
-    front-flow maxima are global already (reduced every step). The others return a stub."""
+    front-flow maxima are global already (reduced every step). The others return a stub.
+
+    Per building: t* = argmax_t sum_faces |M[F_face](t)| (M the running median); the FEM
+    is loaded on each face with M[F_face](t*) spread by the particles' window-mean pressure
+    (:func:`face_pressures`), so its applied load is -sum_faces M[F_face](t*) n_face (the
+    summary's ``applied_error`` says how well). A building whose faces carry no
+    quasi-static load gets no FEM solve: the summary says why (``loaded`` false,
+    ``reason``), loads.nc holds NaN for its response."""
     from coupling.loads import fema_p646_estimates, quasi_static_load, write_loads
-    from coupling.structure import building_response
+    from coupling.structure import building_mesh_from_scene, building_response
 
     t0 = time.perf_counter()
     loads = scene.loads
@@ -256,7 +326,11 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
     ds = probes.to_dataset()
     faces = [f for f in ds["face"].values.tolist()]
     times = ds["time"].values.astype(float)
-    force = ds["force"].values                     # (time, face)
+    which = getattr(loads, "face_force", "wall")
+    var, described = FACE_FORCES[which]
+    force = ds[var].values                         # (time, face)
+    force_wall = ds["force"].values
+    force_fluid = ds["force_fluid"].values if "force_fluid" in ds else np.full_like(force_wall, np.nan)
     qs, peak = [], []
     filtered = {}
     for k, f in enumerate(faces):
@@ -266,46 +340,80 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
         filtered[f] = r
     buildings = {b.name: b for b in scene.nearshore.buildings}
     disp_max, vm_max, reactions, per_building, areas = [], [], [], {}, {}
+    at_t_star = np.full(len(faces), np.nan)
     for bname in loads.buildings:
         b = buildings[bname]
         idx = [k for k, f in enumerate(faces) if f.startswith(bname + ".")]
         total = np.zeros_like(times)
         for k in idx:
-            r = filtered[faces[k]]
-            total += np.abs(np.interp(times, np.linspace(times[0], times[-1], len(r["filtered"])),
-                                      r["filtered"]))
-        t_star = float(times[int(np.argmax(total))]) if len(times) else 0.0
+            total += np.abs(filtered[faces[k]]["filtered"])
+        it = int(np.argmax(total)) if len(times) else 0
+        t_star = float(times[it]) if len(times) else 0.0
         window = filtered[faces[idx[0]]]["window_s"] if idx else loads.spike_duration
-        pressure = _median_at(rec.t, rec.p, t_star, window) if rec.p else np.zeros(len(rec.ids))
-        pfn = _pressure_by_face(b, rec, np.asarray(pressure, float), res.particles.faces)
-        result, face_loads = building_response(
-            b.as_dict(), {"E": loads.E, "nu": loads.nu}, pfn, size=loads.mesh_size,
+        targets = {faces[k]: float(filtered[faces[k]]["filtered"][it]) for k in idx}
+        for k in idx:
+            at_t_star[k] = targets[faces[k]]
+        expected = -sum((F * face_normal(f) for f, F in targets.items()
+                         if mesh_face_of(f) is not None), np.zeros(3))
+        entry = {"t_star": t_star, "face_force": var,
+                 "face_force_at_t_star_n": targets,
+                 "face_force_sum_n": expected.tolist(),
+                 "h_max_front_m": mon.h_max[bname], "hu2_max_front_m3s2": mon.hu2_max[bname],
+                 "quasi_static_force_n": {faces[k]: qs[k] for k in idx},
+                 "raw_peak_force_n": {faces[k]: peak[k] for k in idx}}
+        width = b.max[1] - b.min[1]
+        entry["fema_p646"] = fema_p646_estimates(mon.h_max[bname], mon.hu2_max[bname], width,
+                                                 Cd=loads.Cd)
+        loaded = any(F != 0.0 for f, F in targets.items() if mesh_face_of(f) is not None)
+        mesh = building_mesh_from_scene(b.as_dict(), size=loads.mesh_size, order=loads.order)
+        for k in idx:
+            mf = mesh_face_of(faces[k])
+            if mf in (mesh.boundaries or {}):
+                from coupling.structure import face_loads
+                areas[faces[k]] = face_loads(mesh, lambda x, y, z: np.ones(np.shape(x)), [mf],
+                                             intorder=2 * loads.order + 1)[mf]["area"]
+        if not loaded:
+            entry.update(loaded=False, reason=_no_load_reason(bname, faces, idx, peak, qs, mon,
+                                                              loads.spike_duration),
+                         displacement_max_m=None, von_mises_max_pa=None, reaction_n=None,
+                         applied_n=[0.0, 0.0, 0.0])
+            per_building[bname] = entry
+            disp_max.append(np.nan)
+            vm_max.append(np.nan)
+            reactions.append(np.full(3, np.nan))
+            continue
+        half = 0.5 * window
+        shape = _window_mean(rec.t, rec.p, t_star, half) if rec.p else np.zeros(len(rec.ids))
+        fns, how = face_pressures(b, rec, np.asarray(shape, float), res.particles.faces,
+                                  targets, mesh, loads.order)
+        result, face_fem = building_response(
+            b.as_dict(), {"E": loads.E, "nu": loads.nu}, fns, size=loads.mesh_size,
             order=loads.order, vtu=out / "structure.vtu" if bname == loads.buildings[0] else
             out / f"structure_{bname}.vtu", png=out / f"structure_{bname}.png")
-        for mesh_face, fl in face_loads.items():
-            side, _, inner = mesh_face.partition("_")
-            areas[f"{bname}.{side}.{'inner' if inner == 'inner' else 'outer'}"] = fl["area"]
+        applied = np.asarray(result.applied, float)
+        scale = max(float(np.linalg.norm(expected)), 1e-300)
         disp_max.append(result.displacement_max)
         vm_max.append(result.von_mises_max)
         reactions.append(np.asarray(result.reactions_total, float).reshape(-1)[:3])
-        width = b.max[1] - b.min[1]
-        fema = fema_p646_estimates(mon.h_max[bname], mon.hu2_max[bname], width, Cd=loads.Cd)
-        per_building[bname] = {
-            "t_star": t_star, "displacement_max_m": result.displacement_max,
-            "von_mises_max_pa": result.von_mises_max, "dofs": result.dofs,
-            "reaction_n": reactions[-1].tolist(), "applied_n": np.asarray(result.applied).tolist(),
-            "h_max_front_m": mon.h_max[bname], "hu2_max_front_m3s2": mon.hu2_max[bname],
-            "fema_p646": fema,
-            "quasi_static_force_n": {faces[k]: qs[k] for k in idx},
-            "raw_peak_force_n": {faces[k]: peak[k] for k in idx}}
+        entry.update(loaded=True, displacement_max_m=result.displacement_max,
+                     von_mises_max_pa=result.von_mises_max, dofs=result.dofs,
+                     reaction_n=reactions[-1].tolist(), applied_n=applied.tolist(),
+                     applied_error=float(np.linalg.norm(applied - expected) / scale),
+                     fem_face_force_n={mf: v["force"] for mf, v in face_fem.items()},
+                     load_spread=how,
+                     unloaded_mesh_faces=sorted(set(mesh.boundaries or {}) - set(fns) - {"base"}))
+        per_building[bname] = entry
     # face-mean pressure = F / A, A the face's area in the FEM mesh (openings excluded)
     area = np.array([areas.get(f, np.nan) for f in faces])
     write_loads(out / "loads.nc", faces, times, force, force / area, np.array(qs), np.array(peak),
         np.array(disp_max), np.array(vm_max), np.array(reactions),
         attrs={"scene": scene.name, "quasi_static_definition":
                f"max of the running-median-filtered force history, spikes shorter than "
-               f"{loads.spike_duration} s removed", "buildings": ",".join(loads.buildings)})
+               f"{loads.spike_duration} s removed", "buildings": ",".join(loads.buildings),
+               "face_force": var, "face_force_definition": described,
+               "fem_load": "each face's running-median force at the building's t*, spread by "
+                           "its wall particles' window-mean pressure"},
+        force_wall=force_wall, force_fluid=force_fluid, load_at_t_star=at_t_star)
     return {"ran": True, "wall_s": time.perf_counter() - t0, "steps": 1,
-            "buildings": per_building, "order": loads.order,
+            "buildings": per_building, "order": loads.order, "face_force": var,
             "spike_duration_s": loads.spike_duration}
-

@@ -87,14 +87,18 @@ def fema_p646_estimates(h_max, hu2_max, B, rho=1000.0, Cd=2.0, g=9.81):
 
 
 def write_loads(path, faces, times, force, pressure, quasi_static, raw_peak, displacement_max,
-                von_mises_max, reactions, attrs=None):
+                von_mises_max, reactions, attrs=None, force_wall=None, force_fluid=None,
+                load_at_t_star=None):
     """loads.nc (CF-style, xarray/netCDF4, written to ``path.part`` then renamed).
 
     faces: face names (string coordinate ``face``, e.g. "B1.west.outer"); times (s);
     force(time, face) N (normal force, positive into the wall); pressure(time, face) Pa
     (face-mean); quasi_static(face), raw_peak(face) N; displacement_max (m) and
     von_mises_max (Pa): scalars or per building; reactions: (3,) N base reaction
-    (x, y, z) of the structure, or (building, 3)."""
+    (x, y, z) of the structure, or (building, 3). Optional: force_wall and force_fluid
+    (time, face) N, the two face forces of probes.nc beside the one ``force`` holds (the
+    attribute ``face_force`` names which); load_at_t_star(face) N, the filtered force the
+    FEM was loaded with. NaN response values: a building that got no load."""
     import xarray as xr
     faces = [str(f) for f in faces]
     nt, nf = len(times), len(faces)
@@ -125,6 +129,17 @@ def write_loads(path, faces, times, force, pressure, quasi_static, raw_peak, dis
                 "component": ("component", np.array(["x", "y", "z"], dtype=object))},
         attrs={"Conventions": "CF-1.8", "title": "sojo building loads", **(attrs or {})},
     )
+    extra = {"force_wall": (force_wall, "normal force from the wall particles' pressures, sum p+ A"),
+             "force_fluid": (force_fluid, "normal force from the fluid side: its pair forces on "
+                             "the face's wall particles")}
+    for name, (arr, long_name) in extra.items():
+        if arr is not None:
+            ds[name] = (("time", "face"), np.asarray(arr, float).reshape(nt, nf),
+                        {"units": "N", "long_name": long_name})
+    if load_at_t_star is not None:
+        ds["load_at_t_star"] = (("face",), np.asarray(load_at_t_star, float).reshape(nf),
+                                {"units": "N", "long_name": "filtered face force at the building's "
+                                 "t*, the FEM's load on that face (NaN: not loaded)"})
     path = os.fspath(path)
     part = path + ".part"
     ds.to_netcdf(part, engine="netcdf4")

@@ -125,8 +125,9 @@ def building_mesh(min, max, wall, openings=(), inner_walls=(), slab=True, size=N
     mesh cannot resolve (in-plane size > MAX_ASPECT x through-thickness element size),
     openings off their face, inner walls outside the building.
 
-    Named boundaries: base, roof, west|east|south|north (outer faces) and
-    west_inner|... (the room-side faces of the outer walls)."""
+    Named boundaries: base, roof, west|east|south|north (outer faces),
+    west_inner|... (the room-side faces of the outer walls), roof_inner (the ceiling, with a
+    slab) and inner{i}_west|... (the inner walls' faces)."""
     lo, hi = _vec3(min, "min"), _vec3(max, "max")
     ext = hi - lo
     if np.any(ext <= 0):
@@ -196,6 +197,12 @@ def building_mesh(min, max, wall, openings=(), inner_walls=(), slab=True, size=N
         "south_inner": lambda p: np.abs(p[1] - lo[1] - wall) < tol,
         "north_inner": lambda p: np.abs(p[1] - hi[1] + wall) < tol,
     }
+    if slab:
+        # the ceiling: the slab's underside over the room (water that fills a room to the top
+        # pushes it up; nearshore tags it "roof.inner")
+        named["roof_inner"] = lambda p: ((np.abs(p[2] - hi[2] + wall) < tol)
+                                         & (p[0] > lo[0] + wall - tol) & (p[0] < hi[0] - wall + tol)
+                                         & (p[1] > lo[1] + wall - tol) & (p[1] < hi[1] - wall + tol))
     for i, (imin, imax) in enumerate(inner):
         for face, (axis, side) in _FACE_AXIS.items():
             coord = imax[axis] if side else imin[axis]
@@ -238,14 +245,13 @@ def building_mesh_from_scene(building, size=None, order=2):
 def face_loads(mesh, pressure_fn, faces=None, intorder=4):
     """Normal force F = int_face p dA (N, positive into the wall) and mean pressure F / A
     (Pa) on each named boundary of ``mesh`` (default: all but ``base``), integrated on the
-    same facets the FEM loads. Returns {face: {"force", "pressure", "area"}}."""
+    same facets the FEM loads (with ``intorder`` = solve_static's facet order, 2 order + 1,
+    on the same quadrature points). ``pressure_fn``: one p(x, y, z) for every face, or a
+    mapping {face: p(x, y, z)} (faces not in it carry p = 0).
+    Returns {face: {"force", "pressure", "area"}}."""
     from skfem import ElementHex0, ElementTetP0, Functional
     elem = ElementHex0() if isinstance(mesh, MeshHex) else ElementTetP0()
     names = [f for f in (mesh.boundaries or {}) if f != "base"] if faces is None else list(faces)
-
-    @Functional
-    def pressure(w):
-        return np.broadcast_to(pressure_fn(*w.x), w.x[0].shape)
 
     @Functional
     def area(w):
@@ -253,14 +259,33 @@ def face_loads(mesh, pressure_fn, faces=None, intorder=4):
 
     out = {}
     for name in names:
+        fn = _face_pressure(pressure_fn, name)
         fac = _facets(mesh, name, "faces")
         if len(fac) == 0:
             out[name] = {"force": 0.0, "pressure": 0.0, "area": 0.0}
             continue
+
+        @Functional
+        def pressure(w, fn=fn):
+            return np.broadcast_to(fn(*w.x), w.x[0].shape)
+
         fb = FacetBasis(mesh, elem, facets=fac, intorder=intorder)
         F, A = float(asm(pressure, fb)), float(asm(area, fb))
         out[name] = {"force": F, "pressure": F / A, "area": A}
     return out
+
+
+def _zero_pressure(x, y, z):
+    return np.zeros(np.shape(x))
+
+
+def _face_pressure(pressure_fn, name):
+    """The pressure function of one face: the mapping's entry (0 where it has none) or the
+    one function for all."""
+    from collections.abc import Mapping
+    if isinstance(pressure_fn, Mapping):
+        return pressure_fn.get(name, _zero_pressure)
+    return pressure_fn
 
 
 def _element(mesh, order):
@@ -333,7 +358,9 @@ def solve_static(mesh, E, nu, traction_facets, pressure_fn, order=2, fixed="base
 
     mesh: MeshHex or MeshTet (e.g. from ``building_mesh``/``box_mesh``).
     traction_facets: boundary name(s) of the mesh, facet indices, or a predicate f(x, y, z).
-    pressure_fn(x, y, z): vectorised pressure in Pa (positive pushes into the solid).
+    pressure_fn(x, y, z): vectorised pressure in Pa (positive pushes into the solid); or a
+    mapping {boundary name: pressure_fn} (then each named face carries its own pressure
+    and ``traction_facets`` is not read).
     fixed: "base" (all components zero on the facets at z = z_min) or a facet selection as
     above. roller: [(axis, coordinate), ...] planes where only the displacement component
     along ``axis`` is zero (symmetry / plane strain). intorder: volume and facet
@@ -356,15 +383,24 @@ def solve_static(mesh, E, nu, traction_facets, pressure_fn, order=2, fixed="base
     lam, mu = lame_parameters(E, nu)
     K = asm(linear_elasticity(lam, mu), basis)
 
-    loaded = _facets(mesh, traction_facets, "traction_facets")
-    fb = FacetBasis(mesh, evec, facets=loaded, intorder=fac_order)
+    from collections.abc import Mapping
+    if isinstance(pressure_fn, Mapping):
+        # one pressure per named face, each on its own facets (a facet belongs to one face)
+        parts = [(_facets(mesh, name, "traction_facets"), fn) for name, fn in pressure_fn.items()]
+    else:
+        parts = [(_facets(mesh, traction_facets, "traction_facets"), pressure_fn)]
+    f = np.zeros(basis.N)
+    for loaded, fn in parts:
+        if not len(loaded):
+            continue
+        fb = FacetBasis(mesh, evec, facets=loaded, intorder=fac_order)
 
-    @LinearForm
-    def traction(v, w):
-        p = np.broadcast_to(pressure_fn(*w.x), w.x[0].shape)
-        return -p * dot(w.n, v)
+        @LinearForm
+        def traction(v, w, fn=fn):
+            p = np.broadcast_to(fn(*w.x), w.x[0].shape)
+            return -p * dot(w.n, v)
 
-    f = asm(traction, fb) if len(loaded) else np.zeros(basis.N)
+        f = f + asm(traction, fb)
 
     if isinstance(fixed, str) and fixed == "base":
         zmin = mesh.p[2].min()
@@ -416,17 +452,23 @@ def building_response(building, material, pressure_fn, loaded=None, size=None, o
                       vtu=None, png=None):
     """Mesh a scene building, load it and solve: the one call of the ``loads`` stage.
 
-    building: a ``nearshore.buildings`` entry; material: {E, nu}; pressure_fn(x, y, z) Pa;
-    loaded: boundary names to load (default: every named face except the base, so both
-    sides of every wall, the inner walls and the roof). Writes ``vtu``/``png`` if given.
+    building: a ``nearshore.buildings`` entry; material: {E, nu}; pressure_fn(x, y, z) Pa,
+    or {boundary name: pressure_fn} (then those faces are loaded, each with its own);
+    loaded: boundary names to load (default: the mapping's faces, else every named face
+    except the base, so both sides of every wall, the inner walls and the roof). The face
+    forces are integrated on the FEM's own facet quadrature. Writes ``vtu``/``png`` if given.
     Returns (StaticResult, face_loads(...) of the loaded faces)."""
     for key in ("E", "nu"):
         if key not in material:
             raise ValueError(f"material: missing {key!r} (have {sorted(material)})")
+    from collections.abc import Mapping
     mesh = building_mesh_from_scene(building, size=size, order=order)
-    names = [f for f in mesh.boundaries if f != "base"] if loaded is None else list(loaded)
+    if loaded is None:
+        loaded = list(pressure_fn) if isinstance(pressure_fn, Mapping) else \
+            [f for f in mesh.boundaries if f != "base"]
+    names = list(loaded)
     res = solve_static(mesh, material["E"], material["nu"], names, pressure_fn, order=order)
-    faces = face_loads(mesh, pressure_fn, names)
+    faces = face_loads(mesh, pressure_fn, names, intorder=2 * order + 1)
     if vtu is not None:
         write_vtu(vtu, res)
     if png is not None:

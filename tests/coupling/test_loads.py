@@ -65,3 +65,101 @@ def test_loads_netcdf_has_face_coordinate_units_and_values(tmp_path):
     assert ds["von_mises_max"].attrs["units"] == "Pa"
     ds.close()
     assert not list(tmp_path.glob("*.part"))
+
+
+def _face_normal(name):
+    """Normal of an SPH face "B1.east.outer" out of the wall into the water that loads it."""
+    side, half = name.split(".")[-2:]
+    axis, sign = {"west": (0, -1.0), "east": (0, 1.0), "south": (1, -1.0), "north": (1, 1.0),
+                  "roof": (2, 1.0)}[side]
+    n = np.zeros(3)
+    n[axis] = sign if half == "outer" else -sign
+    return n
+
+
+@pytest.fixture(scope="module")
+def flood_building_run(tmp_path_factory):
+    from cases.bundled import bundled_scenes
+    from cases.pipeline import run_scene
+    from cases.scene import load_scene
+    scene = load_scene(bundled_scenes()["flood_building"]).with_values(
+        **{"nearshore.spacing": 0.05, "scene.duration": 0.3})
+    out = tmp_path_factory.mktemp("flood_building_loads")
+    summary = run_scene(scene, out, progress=False)
+    return out, summary, scene
+
+
+def test_fem_load_at_t_star_is_the_sum_of_the_quasi_static_face_forces_on_flood_building(
+        flood_building_run):
+    """flood_building at dx = 0.05 m, 0.3 s: the FEM's applied load (the sum of its traction
+    vector) equals -sum_faces M[F_face](t*) n_face, M the running median of loads.nc's face
+    forces and t* the building's own, within 2 % (issue 15: the structure was loaded with
+    each wall particle's own median, zero for the particles wetted now and then)."""
+    import xarray as xr
+    from coupling.loads import quasi_static_load
+    out, summary, scene = flood_building_run
+    b = summary["stages"]["loads"]["buildings"]["B1"]
+    with xr.open_dataset(out / "loads.nc") as ds:
+        t = ds["time"].values.astype(float)
+        faces = [str(f) for f in ds["face"].values]
+        force = ds["force"].values
+    k = int(np.argmin(np.abs(t - b["t_star"])))
+    expected = np.zeros(3)
+    for j, f in enumerate(faces):
+        if f.startswith("B1.") and f.split(".")[-2] in ("west", "east", "south", "north", "roof"):
+            expected -= quasi_static_load(t, force[:, j], scene.loads.spike_duration)["filtered"][k] \
+                * _face_normal(f)
+    applied = np.asarray(b["applied_n"], float)
+    assert np.linalg.norm(expected) > 100.0, expected         # the bore loads the building
+    assert np.linalg.norm(applied - expected) <= 0.02 * np.linalg.norm(expected), (applied, expected)
+    assert b["displacement_max_m"] > 0
+
+
+def test_each_fem_face_carries_its_filtered_face_force_and_loads_nc_names_the_force(
+        flood_building_run):
+    import xarray as xr
+    from cases.stage_loads import mesh_face_of
+    out, summary, scene = flood_building_run
+    b = summary["stages"]["loads"]["buildings"]["B1"]
+    assert b["loaded"] is True and b["face_force"] == "force"
+    for f, F in b["face_force_at_t_star_n"].items():
+        mf = mesh_face_of(f)
+        if F != 0.0 and mf is not None:
+            assert b["fem_face_force_n"][mf] == pytest.approx(F, rel=1e-9), f
+    with xr.open_dataset(out / "loads.nc") as ds:
+        assert ds.attrs["face_force"] == "force"
+        assert "force_fluid" in ds and "force_wall" in ds and "load_at_t_star" in ds
+        assert np.array_equal(ds["force"].values, ds["force_wall"].values)
+
+
+def test_a_building_reached_but_never_loaded_quasi_statically_says_so(tmp_path):
+    """Face forces that are only spikes shorter than spike_duration: no quasi-static load,
+    so no FEM response -- the summary says why instead of reporting a zero displacement."""
+    from types import SimpleNamespace
+
+    from cases.stage_loads import FrontFlowMonitor, run_loads_stage
+    from cases.bundled import bundled_scenes
+    from cases.scene import load_scene
+    from nearshore.probes import Probes
+    scene = load_scene(bundled_scenes()["flood_building"])
+    faces = [{"name": f"B1.{s}.{h}", "building": "B1", "side": s, "half": h,
+              "normal": _face_normal(f"B1.{s}.{h}").tolist(), "area_per_particle": 1e-4}
+             for s in ("west", "east", "south", "north", "roof") for h in ("outer", "inner")]
+    parts = SimpleNamespace(dim=3, faces=faces, n=0)
+    probes = Probes([{"name": f["name"], "kind": "force", "building": "B1", "face": f["name"]}
+                     for f in faces], parts, 0.025, 0.035)
+    t = np.linspace(0.0, 1.0, 201)
+    probes.count = t.size
+    probes._alloc(t.size)
+    probes.time[:] = t
+    probes.force[:] = 0.0
+    probes.force[100, 2] = 5e3                         # one 5 ms spike on B1.east.outer
+    rec = SimpleNamespace(t=list(t), p=[], ids=np.zeros(0), position=np.zeros((0, 3)),
+                          face=np.zeros(0, int))
+    mon = FrontFlowMonitor(scene, ["B1"])
+    res = SimpleNamespace(probes=probes, particles=SimpleNamespace(faces=faces))
+    context = {"nearshore": {"result": res, "load_hooks": (rec, mon)}}
+    st = run_loads_stage(scene, tmp_path, context, {})
+    b = st["buildings"]["B1"]
+    assert b["loaded"] is False and "shorter than spike_duration" in b["reason"]
+    assert b["displacement_max_m"] is None and not (tmp_path / "structure.vtu").exists()
