@@ -91,8 +91,8 @@ pressure that keeps the free surface in place (nearshore.eisph), not a suction o
 **The same force from the fluid side** (``force_fluid``): the pair forces of the fluid on
 the face's wall particles, the momentum the fluid loses to that face, from the corrector's
 own pair terms (:mod:`nearshore.wallforce`, which defines the wall particles and the fluid
-of a face: the wet layer's plane, every layer behind it within the extent, the fluid in
-front), evaluated on the state after the step (positions, pressures, masses, the step's
+of a face: the wet layer's plane, every layer behind it within the extent and the ground
+under the face's foot; the fluid in front), evaluated on the state after the step (positions, pressures, masses, the step's
 free-surface flags from its density, the solver's lattice moment M)::
 
     F_fluid,n = - n . sum_(j in face) sum_(fluid i) (m_i / rho0) V_j c_ij grad_i W_ij / M
