@@ -694,7 +694,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
                      sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
-    # a pressure probe inside a solid would read the wall's own particles' absence: refused
+    # a pressure probe inside a solid reads no water, or the far side of a wall: refused
     from .stage_nearshore import check_probe_sites
     check_probe_sites(near, t)
     return near

@@ -49,8 +49,8 @@ def check_probe_sites(near, table=None) -> None:
     from nearshore.probes import check_probe_sites as check
     from .validation import SceneError
     specs = [p.as_dict() for p in near.probes]
-    if not specs:
-        return
+    if not any(p["kind"] == "pressure" for p in specs):
+        return          # the domain check of the others is the scene parser's own
     try:
         check(specs, **_site_solids(near))
     except ValueError as err:
