@@ -132,16 +132,13 @@ def test_each_fem_face_carries_its_filtered_face_force_and_loads_nc_names_the_fo
         assert np.array_equal(ds["force"].values, ds["force_wall"].values)
 
 
-def test_a_building_reached_but_never_loaded_quasi_statically_says_so(tmp_path):
-    """Face forces that are only spikes shorter than spike_duration: no quasi-static load,
-    so no FEM response -- the summary says why instead of reporting a zero displacement."""
+def _synthetic_loads_stage(tmp_path, scene, set_forces):
+    """The loads stage on flood_building's B1 with face-force histories made by hand
+    (``set_forces(probes, t)``) and no recorded wall pressures."""
     from types import SimpleNamespace
 
     from cases.stage_loads import FrontFlowMonitor, run_loads_stage
-    from cases.bundled import bundled_scenes
-    from cases.scene import load_scene
     from nearshore.probes import Probes
-    scene = load_scene(bundled_scenes()["flood_building"])
     faces = [{"name": f"B1.{s}.{h}", "building": "B1", "side": s, "half": h,
               "normal": _face_normal(f"B1.{s}.{h}").tolist(), "area_per_particle": 1e-4}
              for s in ("west", "east", "south", "north", "roof") for h in ("outer", "inner")]
@@ -152,14 +149,55 @@ def test_a_building_reached_but_never_loaded_quasi_statically_says_so(tmp_path):
     probes.count = t.size
     probes._alloc(t.size)
     probes.time[:] = t
-    probes.force[:] = 0.0
-    probes.force[100, 2] = 5e3                         # one 5 ms spike on B1.east.outer
+    set_forces(probes, t)
     rec = SimpleNamespace(t=list(t), p=[], ids=np.zeros(0), position=np.zeros((0, 3)),
                           face=np.zeros(0, int))
     mon = FrontFlowMonitor(scene, ["B1"])
     res = SimpleNamespace(probes=probes, particles=SimpleNamespace(faces=faces))
     context = {"nearshore": {"result": res, "load_hooks": (rec, mon)}}
-    st = run_loads_stage(scene, tmp_path, context, {})
+    return run_loads_stage(scene, tmp_path, context, {})
+
+
+def test_a_building_reached_but_never_loaded_quasi_statically_says_so(tmp_path):
+    """Face forces that are only spikes shorter than spike_duration: no quasi-static load,
+    so no FEM response -- the summary says why instead of reporting a zero displacement."""
+    from cases.bundled import bundled_scenes
+    from cases.scene import load_scene
+    scene = load_scene(bundled_scenes()["flood_building"])
+
+    def spike(probes, t):
+        probes.force[:] = 0.0
+        probes.force[100, 2] = 5e3                     # one 5 ms spike on B1.east.outer
+
+    st = _synthetic_loads_stage(tmp_path, scene, spike)
     b = st["buildings"]["B1"]
     assert b["loaded"] is False and "shorter than spike_duration" in b["reason"]
     assert b["displacement_max_m"] is None and not (tmp_path / "structure.vtu").exists()
+
+
+def test_loads_from_the_fluid_side_force_when_the_scene_asks_for_it(tmp_path):
+    """loads.face_force = "fluid": t* and the FEM's load come from force_fluid (here a ramp
+    on the east face and a steady push on the roof; force, the wall particles', is zero);
+    with no particle pressures recorded each face's load is spread uniformly, and the
+    applied load is still -sum F n."""
+    import xarray as xr
+    from cases.bundled import bundled_scenes
+    from cases.scene import load_scene
+    scene = load_scene(bundled_scenes()["flood_building"]).with_values(**{"loads.face_force": "fluid"})
+
+    def fluid_only(probes, t):
+        probes.force[:] = 0.0
+        probes.force_fluid[:] = 0.0
+        probes.force_fluid[:, 2] = 400.0 * np.minimum(t / 0.5, 1.0) * (t < 0.8)   # east.outer
+        probes.force_fluid[:, 8] = 150.0                                          # roof.outer
+
+    st = _synthetic_loads_stage(tmp_path, scene, fluid_only)
+    b = st["buildings"]["B1"]
+    assert st["face_force"] == "force_fluid" and b["loaded"] is True
+    assert 0.5 <= b["t_star"] <= 0.8
+    assert b["face_force_at_t_star_n"]["B1.east.outer"] == pytest.approx(400.0)
+    assert b["applied_n"] == pytest.approx([-400.0, 0.0, -150.0], rel=1e-9, abs=1e-6)
+    assert set(b["load_spread"].values()) == {"uniform (no particle pressure on the face over the window)"}
+    with xr.open_dataset(tmp_path / "loads.nc") as ds:
+        assert ds.attrs["face_force"] == "force_fluid"
+        assert np.array_equal(ds["force"].values, ds["force_fluid"].values)
