@@ -159,6 +159,8 @@ class Probe:
     at: tuple[float, ...] = ()
     building: str | None = None
     face: str | None = None
+    normal: tuple[float, ...] | None = None     # pressure probe on a wall: out of it into the water
+    bandwidth_hz: float | None = None           # pressure probe: sensor low-pass (nearshore.probes)
 
     def as_dict(self) -> dict:
         d = {"name": self.name, "kind": self.kind}
@@ -166,6 +168,10 @@ class Probe:
             d.update(building=self.building, face=self.face)
         else:
             d["at"] = list(self.at)
+        if self.normal is not None:
+            d["normal"] = list(self.normal)
+        if self.bandwidth_hz is not None:
+            d["bandwidth_hz"] = self.bandwidth_hz
         return d
 
 
@@ -219,6 +225,7 @@ class Loads:
     mesh_size: float | None = None
     spike_duration: float = 0.05
     Cd: float = 2.0
+    face_force: str = "wall"        # "wall" (probes.nc force) or "fluid" (force_fluid)
 
 
 @dataclass(frozen=True)
@@ -766,7 +773,15 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                 if not axis[0] <= v <= axis[1]:
                     raise p.fail("at", list(at), f"lies outside the nearshore domain {list(lo)} .. "
                                  f"{list(hi)}; points are {coord}")
-            probes.append(Probe(pname, kind, at=at))
+            extra = {}
+            if kind == "pressure":
+                extra["bandwidth_hz"] = p.number("bandwidth_hz", default=None, gt=0, unit="Hz")
+                nrm = p.numbers("normal", dim, default=None)
+                if nrm is not None and not any(nrm):
+                    raise p.fail("normal", list(nrm), "must be a non-zero vector (out of the "
+                                 "wall into the water)")
+                extra["normal"] = tuple(nrm) if nrm is not None else None
+            probes.append(Probe(pname, kind, at=at, **extra))
         p.done()
         if sum(q.name == pname for q in probes) > 1:
             raise p.fail("name", pname, "probe names must be unique")
@@ -775,12 +790,16 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                                   "rank", "mass"), default=None) or Nearshore.fields
     ck = t.number("checkpoint_every", default=None, gt=0, unit="s")
     t.done()
-    return Nearshore(spacing=spacing, domain_min=lo, domain_max=hi, dimension=dim, fluid=fluid,
+    near = Nearshore(spacing=spacing, domain_min=lo, domain_max=hi, dimension=dim, fluid=fluid,
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
                      nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
                      sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
+    # a pressure probe inside a solid reads no water, or the far side of a wall: refused
+    from .stage_nearshore import check_probe_sites
+    check_probe_sites(near, t)
+    return near
 
 
 def _loads(t: Table, near: Nearshore | None) -> Loads:
@@ -805,6 +824,8 @@ def _loads(t: Table, near: Nearshore | None) -> Loads:
     size = t.number("mesh_size", default=None, gt=0, unit="m")
     spike = t.number("spike_duration", default=0.05, gt=0, unit="s")
     cd = t.number("Cd", default=2.0, gt=0)
+    # which face force loads the structure (cases.stage_loads.FACE_FORCES)
+    face_force = t.choice("face_force", ("wall", "fluid"), default="wall")
     t.done()
     # the structural mesh is cheap to make and its limits (wall thickness against element
     # size, openings on their faces) are the user's to fix: check it before anything runs
@@ -817,7 +838,7 @@ def _loads(t: Table, near: Nearshore | None) -> Loads:
                 raise SceneError(f"[loads] building '{b.name}' cannot be meshed "
                                  f"(order = {order}, mesh_size = {size}): {err}") from None
     return Loads(buildings=tuple(buildings), E=E, nu=nu, order=order, mesh_size=size,
-                 spike_duration=spike, Cd=cd)
+                 spike_duration=spike, Cd=cd, face_force=face_force)
 
 
 def replace(obj, **kw):
