@@ -242,6 +242,7 @@ def released_column_pressure(a=0.2, spacing=None, tolerance=0.5) -> dict:
     heel = int(np.argmin(x ** 2 + z ** 2))
     return {"name": "released_column_pressure", "error": err, "tolerance": tolerance,
             "passed": bool(err <= tolerance), "start_sweeps": s.start_sweeps,
+            "start_solve": s.start_solve,
             "heel_pressure": float(p[heel]), "heel_exact": float(exact[heel]),
             "heel_error": float(p[heel] / exact[heel] - 1), "wall_s": time.time() - t0}
 

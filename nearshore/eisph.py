@@ -415,6 +415,9 @@ _FREE = {"mirror": (1, 2, 4), "virtual": (1, 1, 3), "dirichlet": (2, 0, 1),
 START_PRESSURES = ("given", "converged")
 START_TOL = 1e-5
 START_SWEEPS_MAX = 20000
+#: a step whose dt differs from the last one's by more than this factor (either way), and
+#: the step after it, solve their pressure equation instead of sweeping once (EISPH._pressure)
+DT_JUMP = 1.5
 _WALLP = {"kinematic": 0, "adami": 1, "adami_div": 2, "projection": 3}
 _GRAD_FORMS = {"corrected": 0, "symmetric": 1, "difference": 2, "virtual": 3, "symmetric_rho0": 4}
 
@@ -476,6 +479,10 @@ class EISPH:
         # start_pressure = "converged": the first step sweeps until the pressure settles
         self.start_sweeps = 0
         self.start_change = None
+        self.start_solve = None       # nearshore.ppe's report of the first step's solve
+        self.last_solve = None
+        self.pressure_solves = 0      # steps whose pressure was solved, not swept once
+        self._after_jump = False
         self._cap = 0
         self._grow()
         if params.max_speed is None:
@@ -599,6 +606,7 @@ class EISPH:
         refused (ValueError naming the limit)."""
         if dt is None:
             dt, _ = self.stable_dt()
+            natural = dt
         else:
             dt = float(dt)
             if not (dt > 0 and math.isfinite(dt)):
@@ -607,6 +615,12 @@ class EISPH:
                               ("viscous limit 0.125 h^2/(nu + nu_t)", self.dt_viscous_limit())):
                 if dt > lim * (1.0 + 1e-12):
                     raise ValueError(f"dt={dt:.6g} s exceeds the {name} {lim:.6g} s")
+            natural = max(dt, self.stable_dt()[0])
+        # alpha (rho0 - rho)/dt^2 relaxes a share alpha of the density error per step with
+        # a velocity ~ alpha (rho0 - rho)/rho0 dx/dt: in a step far shorter than the natural
+        # one that velocity is a kick the water keeps.  So the relaxation runs at the
+        # natural step's rate, alpha (rho0 - rho)/(dt tau), tau the step stable_dt would take
+        self.alpha_step = self.prm.alpha * dt / natural
         P, prm = self.p, self.prm
         self._grow()
         n, dim = P.n, prm.dim
@@ -653,26 +667,7 @@ class EISPH:
                          self.gvec, _WALLP[prm.wall_pressure], P.normal,
                          1 if prm.side_wall_mirror else 0, self.free, P.pressure)
         self._sync(("p", "us"))
-        converging = self._converging()
-        for _ in range(START_SWEEPS_MAX if converging else 1):
-            self.p_old[:n] = P.pressure[:n]
-            pressure_sweep(self.xs, self.us, self.p_old, P.kind, P.mass, P.density, self.free,
-                           no, dim, *la, h, kid, rho0, prm.alpha, self.eta2, dt,
-                           1.0 / self.lattice_m, 1.0 / self.lattice_k,
-                           self.lattice_a * self.lattice_k, _FREE[prm.free_surface][1],
-                           prm.omega, P.pressure)
-            self._sync(("p_new",))
-            if prm.wall_after_sweep:
-                wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid,
-                                 rho0, dt, self.gvec, _WALLP[prm.wall_pressure], P.normal,
-                                 1 if prm.side_wall_mirror else 0, self.free, P.pressure)
-                self._sync(("p", "us"))
-            if not converging or self._start_converged():
-                break
-        else:
-            warnings.warn(f"start_pressure='converged': the first step's sweep still changed the "
-                          f"pressure by {self.start_change:.3g} Pa after {START_SWEEPS_MAX} sweeps "
-                          f"(asked {START_TOL} rho0 g dx); the run goes on from there")
+        self._pressure(dt, no, la)
         correct(self.xs, self.us, P.pressure, P.kind, P.mass, P.density, no, dim, *la, h, kid,
                 rho0, dt, _GRAD_FORMS[prm.pressure_gradient], 1.0 / self.lattice_m, self.cmat,
                 self.free, _FREE[prm.free_surface][2], P.position, P.velocity)
@@ -687,6 +682,52 @@ class EISPH:
         self.last_dt = dt
         self._check()
         return dt
+
+    def _pressure(self, dt: float, no: int, la: tuple) -> None:
+        """p^{n+1}: one sweep of eq. (6) from p^n, or -- on the first step of a converged
+        start, on a step whose dt jumps by more than DT_JUMP from the last one, and on the
+        step after such a jump -- the sweep's fixed point: solved at once (nearshore.ppe;
+        on one rank) and settled by sweeps until no fluid pressure changes by more than
+        START_TOL rho0 g dx.  Why the jumps: p^n carries an impulsive part ~ rho0 div/dt
+        of its own step that one sweep hands on unscaled; after a step 1e-6 s long in a
+        resting tank it is 18x the hydrostatic pressure."""
+        P, prm = self.p, self.prm
+        n, dim, h, kid, rho0 = P.n, prm.dim, self.h, self.kid, prm.rho0
+        wall_args = (self.gvec, _WALLP[prm.wall_pressure], P.normal,
+                     1 if prm.side_wall_mirror else 0, self.free, P.pressure)
+        ratio = dt / self.last_dt if self.last_dt else 1.0
+        jump = not (1.0 / DT_JUMP <= ratio <= DT_JUMP)
+        settle = self._converging() or jump or self._after_jump
+        self._after_jump = jump
+        if settle and self.halo is None:
+            # the fixed point the sweeps would creep to, solved at once; the sweeps below
+            # then only settle its clips (p >= 0, walls' max(f_w, .)) to round-off
+            from .ppe import solve_pressure
+            self.last_solve = solve_pressure(self, dt, walls_solved=prm.wall_after_sweep)
+            self.pressure_solves += 1
+            if self.step_count == 0:
+                self.start_solve = self.last_solve
+            if prm.wall_after_sweep:
+                wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid,
+                                 rho0, dt, *wall_args)
+        for _ in range(START_SWEEPS_MAX if settle else 1):
+            self.p_old[:n] = P.pressure[:n]
+            pressure_sweep(self.xs, self.us, self.p_old, P.kind, P.mass, P.density, self.free,
+                           no, dim, *la, h, kid, rho0, self.alpha_step, self.eta2, dt,
+                           1.0 / self.lattice_m, self.lattice_k,
+                           self.lattice_a, _FREE[prm.free_surface][1],
+                           prm.omega, P.pressure)
+            self._sync(("p_new",))
+            if prm.wall_after_sweep:
+                wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid,
+                                 rho0, dt, *wall_args)
+                self._sync(("p", "us"))
+            if not settle or self._start_converged():
+                break
+        else:
+            warnings.warn(f"the pressure of step {self.step_count} (t = {self.time:.6g} s) still "
+                          f"changed by {self.start_change:.3g} Pa after {START_SWEEPS_MAX} sweeps "
+                          f"(asked {START_TOL} rho0 g dx); the run goes on from there")
 
     def _converging(self) -> bool:
         return self.prm.start_pressure == "converged" and self.step_count == 0
@@ -774,7 +815,8 @@ class EISPH:
 
     def state(self) -> dict:
         return {"particles": self.p.state(), "time": self.time, "step": self.step_count,
-                "params": asdict(self.prm), "last_dt": self.last_dt}
+                "params": asdict(self.prm), "last_dt": self.last_dt,
+                "after_jump": self._after_jump}
 
     def load_state(self, d: dict) -> None:
         """Restore in place: the Particles object the caller holds is refilled."""
@@ -787,6 +829,7 @@ class EISPH:
         self.time = float(d["time"])
         self.step_count = int(d["step"])
         self.last_dt = d.get("last_dt")
+        self._after_jump = bool(d.get("after_jump", False))
         self._cap = 0
         self._grow()
         self._nut_step = None

@@ -347,16 +347,20 @@ def buffer_hydrostatic(x, kind, n, dim, inv_dx, dx, rho0g, bx0, nbx, by0, nby, t
 @njit(cache=True, parallel=True, fastmath=_FM)
 def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, nr, cs, srt,
                    nst, ncnt, nidx, use_list,
-                   h, kid, rho0, alpha, eta2, dt, inv_m, inv_k, a_full, free_virtual, omega,
+                   h, kid, rho0, alpha, eta2, dt, inv_m, lat_k, a_full, free_virtual, omega,
                    p_new):
     """One explicit sweep of the PPE (Ogasawara et al. 2017, eq. 6):
         p_i^{n+1} = (B_i + sum_j A_ij p_j^n) / sum_j A_ij,
         A_ij = m_j (2/rho0) (r_ij . grad W_ij) / (r_ij^2 + eta^2)   (< 0),
         B_i  = rho0/dt <div u*_i> + alpha (rho0 - <rho_i>)/dt^2,
         <div u*_i> = sum_j m_j/rho0 (u*_j - u*_i) . grad_i W_ij.
-    The divergence is divided by the lattice gradient moment M and A_ij by the lattice
-    Laplacian constant K (both exact on the initial lattice, see eisph.lattice_moments):
-    scaling A by K is the same as dividing B by K.
+    The divergence is divided by the lattice gradient moment M and the Laplacian
+    sum_j A_ij (p_i - p_j) by the lattice Laplacian constant K (both exact on the initial
+    lattice, see eisph.lattice_moments): the PPE sum_j A_ij (p_i - p_j) = K B_i, so
+        p_i = (K B_i + sum_j A_ij p_j) / sum_j A_ij
+    and p = q |x|^2/(2 dim) with B = q is a fixed point to round-off (tests:
+    test_pressure_sweep.py).  a_full = sum_j A_ij over a full lattice (eisph.lattice_moments'
+    A).
     Free surface: for a free-surface particle (free[i] = 1) the empty part of its kernel
     support counts as neighbours at p = 0, i.e. the diagonal sum_j A_ij is replaced by its
     full-lattice value a_full (< 0); so p = 0 holds on the virtual particles just outside the
@@ -384,6 +388,7 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         div = 0.0
         sws = 0.0
         sps = 0.0
+        alpha_i = alpha
         if free[i] == 1:
             w0 = w_q(0.0, kid, sg)
             sws = w0
@@ -444,6 +449,11 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
             if sws > 0.0 and aii > a_full:
                 s -= (a_full - aii) * (sps / sws)
                 aii = a_full
+                # the band's kernel sum is short by its cut support, not compressed: the
+                # density relaxation would read it as expansion and pull the surface down
+                # (a tank at rest: -0.1 rho0 g dx under the surface, the mean density
+                # +0.16 % in 0.3 s); the ghosts hold the surface instead
+                alpha_i = 0.0
         elif free_virtual and aii > a_full:
             if free_virtual == 2:
                 # mirror ghosts: the missing support holds p = -p_i^n, so p = 0 lies half a
@@ -453,6 +463,6 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         if aii == 0.0:
             p_new[i] = 0.0
             continue
-        b = rho0 / dt * div * inv_m + alpha * (rho0 - rho[i]) / (dt * dt)
-        p_new[i] = omega * max(0.0, (b * inv_k + s) / aii) + (1.0 - omega) * p_old[i]
+        b = rho0 / dt * div * inv_m + alpha_i * (rho0 - rho[i]) / (dt * dt)
+        p_new[i] = omega * max(0.0, (b * lat_k + s) / aii) + (1.0 - omega) * p_old[i]
 

@@ -1,6 +1,8 @@
 """start_pressure = "converged": the first step's sweep iterated to the incompressible
 pressure of t = 0+ (nearshore.eisph), checked against the exact pressure of a released column
 and the rest state of a tank."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -18,7 +20,9 @@ def test_a_released_column_starts_with_the_laplace_pressure():
     r = released_column_pressure(a=0.2, spacing=0.01)
     assert r["error"] <= 0.5, r
     assert abs(r["heel_error"]) <= 0.02, r
-    assert r["start_sweeps"] > 1
+    # solved at once (nearshore.ppe), the sweeps after it only confirm the fixed point
+    assert r["start_solve"]["method"] == "superlu" and r["start_solve"]["residual"] < 1e-12
+    assert r["start_sweeps"] <= 2
 
 
 def test_a_tank_at_rest_converges_to_the_hydrostatic_pressure():
@@ -42,9 +46,50 @@ def test_the_given_start_sweeps_once_and_converged_only_on_the_first_step():
         for _ in range(steps):
             s.step()
         return s
-    assert run("given", 3).start_sweeps == 0
+    given = run("given", 3)
+    assert given.start_sweeps == 0 and given.pressure_solves == 0
     s = run("converged", 3)
-    assert s.start_sweeps > 10 and s.start_change <= eisph.START_TOL * 1000 * 9.81 * 0.02
+    assert s.pressure_solves == 1 and s.start_solve is not None
+    assert s.start_sweeps <= 2 and s.start_change <= eisph.START_TOL * 1000 * 9.81 * 0.02
+
+
+class _OneRankHalo:
+    """A halo of one rank: the solver then takes the distributed path (Jacobi sweeps for a
+    converged start) with nothing to exchange."""
+
+    def sync(self, names):
+        pass
+
+    def reduce_min(self, x):
+        return x
+
+
+def _column(dx=0.02):
+    return build_particles(2, dx, [0, 0], [0.6, 0.4], fluid=[{"min": [0, 0], "max": [0.1, 0.2]}],
+                           hydrostatic=False)
+
+
+def test_the_solved_start_is_the_fixed_point_the_sweeps_converge_to(monkeypatch):
+    """Two routes to the t = 0+ pressure of a released column: the sparse solve
+    (nearshore.ppe, with its active set for the clips) and Jacobi sweeps to START_TOL (the
+    path a distributed run takes).  They agree to a few START_TOL: the solve assembles the
+    sweep's own coefficients, walls and surface ghosts included."""
+    solved = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
+    with monkeypatch.context() as m:
+        # one sweep after the solve, so that the comparison is of the solve itself
+        m.setattr(eisph, "START_SWEEPS_MAX", 1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            solved.step()
+    swept = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
+    swept.halo = _OneRankHalo()
+    swept.step()
+    assert swept.start_solve is None and swept.start_sweeps > 100
+    n = solved.p.n
+    dp = np.abs(solved.p.pressure[:n] - swept.p.pressure[:n]).max()
+    # Jacobi stops when a sweep changes p by < START_TOL rho0 g dx; its distance to the
+    # fixed point is that over (1 - spectral radius), a few hundred times more at most
+    assert dp <= 2e-3 * 1000 * 9.81 * 0.02, dp
 
 
 def test_an_unknown_start_pressure_is_refused_naming_the_choices():
@@ -53,9 +98,9 @@ def test_an_unknown_start_pressure_is_refused_naming_the_choices():
 
 
 def test_a_start_that_does_not_settle_warns(monkeypatch):
+    """Jacobi sweeps (the distributed path) cut short at 3 say so."""
     monkeypatch.setattr(eisph, "START_SWEEPS_MAX", 3)
-    P = build_particles(2, 0.02, [0, 0], [0.6, 0.4], fluid=[{"min": [0, 0], "max": [0.1, 0.2]}],
-                        hydrostatic=False)
-    s = EISPH(P, EISPHParams(2, 0.02, start_pressure="converged"))
+    s = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
+    s.halo = _OneRankHalo()
     with pytest.warns(UserWarning, match="after 3 sweeps"):
         s.step()
