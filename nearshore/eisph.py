@@ -664,8 +664,7 @@ class EISPH:
         self._sync(("rho", "free"))
         self._buffer_pressure(n)
         wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid, rho0, dt,
-                         self.gvec, _WALLP[prm.wall_pressure], P.normal,
-                         1 if prm.side_wall_mirror else 0, self.free, P.pressure)
+                         *self._wall_args())
         self._sync(("p", "us"))
         self._pressure(dt, no, la)
         correct(self.xs, self.us, P.pressure, P.kind, P.mass, P.density, no, dim, *la, h, kid,
@@ -693,8 +692,7 @@ class EISPH:
         resting tank it is 18x the hydrostatic pressure."""
         P, prm = self.p, self.prm
         n, dim, h, kid, rho0 = P.n, prm.dim, self.h, self.kid, prm.rho0
-        wall_args = (self.gvec, _WALLP[prm.wall_pressure], P.normal,
-                     1 if prm.side_wall_mirror else 0, self.free, P.pressure)
+        wall_args = self._wall_args()
         ratio = dt / self.last_dt if self.last_dt else 1.0
         jump = not (1.0 / DT_JUMP <= ratio <= DT_JUMP)
         settle = self._converging() or jump or self._after_jump
@@ -728,6 +726,13 @@ class EISPH:
             warnings.warn(f"the pressure of step {self.step_count} (t = {self.time:.6g} s) still "
                           f"changed by {self.start_change:.3g} Pa after {START_SWEEPS_MAX} sweeps "
                           f"(asked {START_TOL} rho0 g dx); the run goes on from there")
+
+    def _wall_args(self) -> tuple:
+        """wall_extrapolate's arguments after dt: gravity, wall model, normals, suction,
+        flags, the wall pressure p_w (in place) and the load pressure (P.load_pressure)."""
+        P, prm = self.p, self.prm
+        return (self.gvec, _WALLP[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0,
+                self.free, P.pressure, 0.5 * prm.spacing, P.load_pressure)
 
     def _converging(self) -> bool:
         return self.prm.start_pressure == "converged" and self.step_count == 0

@@ -33,12 +33,14 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
-DEFAULT_FIELDS = ("position", "velocity", "pressure", "density", "kind", "id", "rank")
+DEFAULT_FIELDS = ("position", "velocity", "pressure", "density", "kind", "id", "rank",
+                  "load_pressure")
 
 # dtype on disk of each non-float field; float fields take the writer's dtype
 _INT_FIELDS = {"kind": np.int8, "id": np.int64, "rank": np.int32, "face": np.int32}
 _VECTOR_FIELDS = ("position", "velocity")
-_KNOWN_FIELDS = ("position", "velocity", "pressure", "density", "mass", "kind", "id", "rank", "face")
+_KNOWN_FIELDS = ("position", "velocity", "pressure", "density", "mass", "kind", "id", "rank", "face",
+                 "load_pressure")
 _FLOAT_DTYPES = {"float32": np.float32, "float64": np.float64}
 
 

@@ -14,6 +14,9 @@ Fields (``Particles.FIELDS``):
     id       (cap,)     int64     unique, never reused (``next_id`` counts up)
     face     (cap,)     int32     index into ``faces`` for wall particles, -1 otherwise
     normal   (cap, dim) float64   unit wall normal pointing into the water (walls), 0 otherwise
+    load_pressure (cap,) float64  Pa, walls: the fluid's pressure at the wall surface in front
+                                  of the particle, what loads the structure (set by the EISPH
+                                  step; pressure.wall_extrapolate); 0 otherwise
 
 Ghosts (distributed runs): the particles a rank owns are [0, n_owned); copies of other
 ranks' particles (halo ghosts) are ordinary particles appended after them, [n_owned, n).
@@ -36,6 +39,7 @@ _SPEC = {
     "id": (np.int64, False),
     "face": (np.int32, False),
     "normal": (np.float64, True),
+    "load_pressure": (np.float64, False),
 }
 
 

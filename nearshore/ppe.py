@@ -43,7 +43,7 @@ from .particles import FLUID, WALL
 #: at or below this many unknowns the system is factorised directly (SuperLU)
 SMALL_SYSTEM = 20000
 #: relative residual the iterative solve is taken to (the sweeps' START_TOL finishes it)
-RTOL = 1e-10
+RTOL = 1e-9
 
 
 @njit(cache=True, parallel=True)
@@ -298,10 +298,11 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     sol = P.pressure[:n].copy()
     method = None
     rounds = 0
+    pre = {}         # the first round's AMG preconditioner, kept for the later rounds
     for rounds in range(1, ACTIVE_SET_ROUNDS + 1):
         A = sp.csr_matrix((np.where(active[row_of], val_c, val), col, rowptr), shape=(n, n))
         b = np.where(active, rhs_c, rhs)
-        sol, method = _linear_solve(A, b, sol)
+        sol, method = _linear_solve(A, b, sol, pre)
         # the clips: fluid max(0, lin), wall max(f_w, lin); lin, f_w from the rows
         lin = rhs - (A_n @ sol - sol)
         clip = rhs_c - (A_c @ sol - sol)
@@ -326,15 +327,18 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
 ACTIVE_SET_ROUNDS = 30
 
 
-def _linear_solve(A, b, x0):
+def _linear_solve(A, b, x0, pre: dict):
     """x with A x = b: SuperLU up to SMALL_SYSTEM unknowns, else GMRES preconditioned by
-    smoothed-aggregation AMG (pyamg) to RTOL.  Returns (x, method)."""
+    smoothed-aggregation AMG (pyamg) to RTOL; the preconditioner is built once per
+    ``pre`` (the active-set rounds change a few rows only).  Returns (x, method)."""
     n = A.shape[0]
     if n <= SMALL_SYSTEM:
         from scipy.sparse.linalg import spsolve
         return spsolve(A.tocsc(), b), "superlu"
-    import pyamg
     from scipy.sparse.linalg import gmres
-    ml = pyamg.smoothed_aggregation_solver(A, symmetry="nonsymmetric", max_coarse=500)
-    x, info = gmres(A, b, x0=x0, rtol=RTOL, restart=50, maxiter=40, M=ml.aspreconditioner())
+    if "M" not in pre:
+        import pyamg
+        ml = pyamg.smoothed_aggregation_solver(A, symmetry="nonsymmetric", max_coarse=500)
+        pre["M"] = ml.aspreconditioner()
+    x, info = gmres(A, b, x0=x0, rtol=RTOL, restart=50, maxiter=40, M=pre["M"])
     return x, "gmres+amg" if info == 0 else f"gmres+amg (stopped, info={info})"

@@ -155,7 +155,7 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx
 @njit(cache=True, parallel=True, fastmath=_FM)
 def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                      nst, ncnt, nidx, use_list, h, kid, rho0, dt,
-                     g, adami, nrm, wall_suction, free, p_out):
+                     g, adami, nrm, wall_suction, free, p_out, half_dx, p_load):
     """Wall pressure and velocity from the fluid around each wall particle w
     (Adami et al. 2012 with the required acceleration (u*_f - u_w^{n+1})/dt in place of
     g - a_w, u_w^{n+1} = 0 for fixed walls):
@@ -167,7 +167,15 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
     direction (Adami: wall particles above the water get less pressure, not the pressure
     of the water beside them), and the normal velocity the wall must remove in the normal
     direction only (tangential flow along a wall must not raise its pressure)
-        u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*)."""
+        u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*).
+    p_w is the value across the wall that makes the fluid stop there within the step (a
+    ghost value, an impulse ~ rho0 u_n d/dt at an impact), not what loads the wall: the load
+    is the fluid's own pressure carried to the wall's surface r_s = r_w + (dx/2) n_w,
+        p_load,w = max(0, sum_f W_wf [p_f + rho0 g.(r_s - r_f)] / sum_f W_wf),
+    which is the momentum the fluid gives the wall: summed over a face it equals the pair
+    forces of the fluid on the face's wall particles (the reaction of the corrector's
+    pressure gradient) within a few percent (tests: test_wall_load.py), where sum p_w A
+    overstates an impact 1.5-3x."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
     r2max = 4.0 * h * h
@@ -178,6 +186,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             continue
         sw = 0.0
         sp = 0.0
+        sl = 0.0
         sws = 0.0
         sps = 0.0
         u0 = 0.0
@@ -236,6 +245,8 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
+                    # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2
+                    sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1 + g2 * n2)))
                     if free[j] == 1:
                         sws += wv
                         sps += wv * p[j]
@@ -254,6 +265,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             side = ng * ng < 0.25 * gg
             fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
             p_out[i] = max(fl, sp / sw)
+            p_load[i] = max(0.0, sl / sw)
             if adami != 2:
                 us[i, 0] = u0 / sw
                 us[i, 1] = u1 / sw
@@ -271,6 +283,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     us[i, d] += (gn - un) * nrm[i, d]
         else:
             p_out[i] = 0.0
+            p_load[i] = 0.0
             for d in range(dim):
                 us[i, d] = 0.0
 

@@ -1,0 +1,82 @@
+"""What loads a wall: the fluid's pressure at the wall surface (Particles.load_pressure), checked
+against the momentum the fluid gives the wall and against hydrostatics.
+
+The second route is the fluid side: the corrector gives fluid i the pressure force
+-(m_i/(rho0 M)) sum_j V_j (p_i + p_j) grad_i W_ij (symmetric_rho0), so the wall particles of
+a face receive the reaction sum_i (m_i/(rho0 M)) V_j (p_i + p_j) grad_i W_ij -- computed
+here in numpy, independently of the solver's loops.
+"""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.kernels import dw_k
+from nearshore.particles import FLUID, WALL
+from nearshore.setup import build_particles
+
+DX = 0.02
+RHO0, G = 1000.0, 9.81
+
+
+def _pair_force_x(s, wall_rows):
+    """x-force of the fluid on the given wall particles (the fluid's momentum loss)."""
+    P = s.p
+    n = P.n
+    x, p, m, k = P.position[:n], P.pressure[:n], P.mass[:n], P.kind[:n]
+    fl = np.flatnonzero(k == FLUID)
+    tree = cKDTree(x[fl])
+    total = 0.0
+    for j in wall_rows:
+        nb = tree.query_ball_point(x[j], 2 * s.h)
+        if not nb:
+            continue
+        i = fl[nb]
+        e = x[i] - x[j]
+        r = np.linalg.norm(e, axis=1)
+        dw = np.array([dw_k(rr, s.h, s.kid, 2) for rr in r])
+        total += float(((m[i] / RHO0 / s.lattice_m) * (m[j] / RHO0) * dw / r * e[:, 0]
+                        * (p[j] + p[i])).sum())
+    return total
+
+
+def _run(fluid, building, t_end, **prm):
+    P = build_particles(2, DX, [0, 0], [1.0, 0.6], fluid=[fluid], buildings=[building],
+                        hydrostatic=not prm)
+    s = EISPH(P, EISPHParams(2, DX, **prm))
+    faces = [i for i, f in enumerate(P.faces) if f["name"].startswith("B1.west")]
+    rows = []
+    while s.time < t_end:
+        s.step()
+        n = P.n
+        wall = np.flatnonzero((P.kind[:n] == WALL) & np.isin(P.face[:n], faces))
+        xw = P.position[wall, 0]
+        wet = wall[xw < xw.min() + 0.5 * DX]            # the layer facing the water
+        rows.append((s.time, P.load_pressure[wet].sum() * DX,
+                     np.maximum(P.pressure[wet], 0.0).sum() * DX, _pair_force_x(s, wall)))
+    return np.array(rows).T
+
+
+def test_wall_load_of_a_tank_at_rest_is_hydrostatic_and_the_fluids_reaction():
+    """Water 0.2 m deep against a building's west face: 1/2 rho0 g H^2 = 196.2 N/m."""
+    t, load, _, fluid = _run({"min": [0, 0], "max": [0.3, 0.2]},
+                             {"name": "B1", "min": [0.3, 0.0], "max": [0.5, 0.3], "wall": 0.06},
+                             0.3)
+    exact = 0.5 * RHO0 * G * 0.2 ** 2
+    assert load[-1] == pytest.approx(exact, rel=0.015)       # measured +0.7 %
+    assert load[-1] == pytest.approx(fluid[-1], rel=0.05)    # measured +4.4 % (fluid -3.6 %)
+
+
+def test_wall_load_of_a_surge_impact_is_the_momentum_the_fluid_loses():
+    """A column a = 0.2 m collapses onto a 0.2 m high building 0.3 m away: the impulse of
+    the face load over 1 s equals the fluid's momentum loss to the face (measured 1.1 %
+    at dx = 0.02, 3.8 % at 0.01), where the wall particles' own pressure -- the value
+    across the wall that stops the first layer within a step -- is 1.9x it."""
+    t, load, p_wall, fluid = _run({"min": [0, 0], "max": [0.2, 0.4]},
+                                  {"name": "B1", "min": [0.5, 0.0], "max": [0.7, 0.2],
+                                   "wall": 0.06}, 1.0, start_pressure="converged")
+    dt = np.diff(t, prepend=0.0)
+    impulse_load, impulse_fluid = np.sum(load * dt), np.sum(fluid * dt)
+    assert impulse_fluid > 100.0                                 # the surge did hit the face
+    assert impulse_load == pytest.approx(impulse_fluid, rel=0.05)
+    assert np.sum(p_wall * dt) > 1.5 * impulse_fluid
