@@ -176,6 +176,7 @@ class Nearshore:
     kernel: str = "wendland"
     cfl: float | None = None
     dt: float | None = None
+    pressure_cfl: float | None = None
     shifting: bool = False
     sps: bool = False
     sps_cs: float = 0.12
@@ -185,7 +186,8 @@ class Nearshore:
     decomposition: Decomposition = Decomposition()
     probes: tuple[Probe, ...] = ()
     snapshot_every: float | None = None
-    fields: tuple[str, ...] = ("position", "velocity", "pressure", "density", "kind", "id", "rank")
+    fields: tuple[str, ...] = ("position", "velocity", "pressure", "density", "kind", "id", "rank",
+                               "load_pressure")
     checkpoint_every: float | None = None
 
     @property
@@ -623,6 +625,8 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
     kernel = t.choice("kernel", KERNELS, default="wendland")
     cfl = t.number("cfl", default=None, gt=0, le=1.0)
     dt = t.number("dt", default=None, gt=0, unit="s")
+    # dt = pressure_cfl h / sqrt(g H) (EISPHParams.pressure_cfl); 0.1 is the stability limit
+    pressure_cfl = t.number("pressure_cfl", default=None, gt=0, le=0.1)
     shifting = t.boolean("shifting", False)
     sps = t.boolean("sps", False)
     sps_cs = t.number("sps_cs", default=0.12, gt=0, le=0.5)
@@ -670,13 +674,15 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
             raise p.fail("name", pname, "probe names must be unique")
     snap = t.number("snapshot_every", default=None, gt=0, unit="s")
     fields = t.strings("fields", ("position", "velocity", "pressure", "density", "kind", "id",
-                                  "rank", "mass"), default=None) or Nearshore.fields
+                                  "rank", "mass", "load_pressure"),
+                       default=None) or Nearshore.fields
     ck = t.number("checkpoint_every", default=None, gt=0, unit="s")
     t.done()
     return Nearshore(spacing=spacing, domain_min=lo, domain_max=hi, dimension=dim, fluid=fluid,
                      obstacles=obstacles, buildings=tuple(buildings),
                      terrain=frozen(terrain) if terrain else None, open=open_faces, alpha=alpha,
-                     nu=nu, kernel=kernel, cfl=cfl, dt=dt, shifting=shifting, sps=sps,
+                     nu=nu, kernel=kernel, cfl=cfl, dt=dt, pressure_cfl=pressure_cfl,
+                     shifting=shifting, sps=sps,
                      sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
 

@@ -55,6 +55,8 @@ def particle_setup(scene: Scene):
         kw["cfl"] = near.cfl
     if near.dt:
         kw["dt_max"] = near.dt
+    if near.pressure_cfl:
+        kw["pressure_cfl"] = near.pressure_cfl
     return particles, EISPHParams(**kw)
 
 

@@ -97,6 +97,9 @@ def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=
 MARTIN_MOYCE_T_MAX = 3.35
 #: after T = 2 the front runs at a steady speed; the speed check spans the points from there
 SPEED_FROM_T = 1.9
+#: the time shifts front_against_martin_moyce tries: 0 .. 0.3 in T (15 ms at a = 2.25 in),
+#: a release no slower than a gate lifted in a few hundredths of a second
+MAX_SHIFT_T = 0.3
 
 
 def front_series(reference: str = "martin_moyce"):
@@ -125,7 +128,8 @@ def front_against_martin_moyce(t, x_front, a: float, g: float = 9.81,
 
     error        max |Z(T_k) - Z_k| / Z_k over the points T_k <= t_max (the criterion);
     lag_k        T_k - T(Z_k): how much earlier the model's front reached the data's Z_k;
-    shift        the one time shift dT that minimises max_k |Z(T_k - dT) - Z_k| / Z_k
+    shift        the one time shift dT in [0, MAX_SHIFT_T] that minimises
+                 max_k |Z(T_k - dT) - Z_k| / Z_k
                  (error_after_shift): a constant lag is a difference in the time origin
                  (the experiment's release), not in how the surge runs;
     speed        dZ/dT between the first point past T = 1.9 and the last, model and data
@@ -141,7 +145,7 @@ def front_against_martin_moyce(t, x_front, a: float, g: float = 9.81,
     # Z(T) is not monotone sample by sample (a front particle can step back): read T(Z) on
     # the running maximum
     lag = T_ref - np.interp(Z_ref, np.maximum.accumulate(Z), T)
-    shifts = np.arange(0.0, 0.6, 0.001)
+    shifts = np.arange(0.0, MAX_SHIFT_T + 1e-9, 0.001)
     worst = [float(np.max(np.abs(np.interp(T_ref - d, T, Z) / Z_ref - 1))) for d in shifts]
     k = int(np.argmin(worst))
     i0 = int(np.argmax(T_ref > SPEED_FROM_T))

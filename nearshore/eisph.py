@@ -357,6 +357,7 @@ class EISPHParams:
     max_speed: float | None = None
     dt_max: float | None = None
     start_pressure: str = "given"
+    pressure_cfl: float = 0.1
 
     def __post_init__(self):
         def need(name, ok, allowed):
@@ -385,6 +386,9 @@ class EISPHParams:
         need("start_pressure", self.start_pressure in START_PRESSURES,
              "'given' (the first sweep starts from the particles' pressure) or 'converged' "
              "(the first step's sweep iterated to the incompressible pressure at t = 0+)")
+        need("pressure_cfl", 0 < self.pressure_cfl <= C_PRESSURE,
+             f"0 < pressure_cfl <= {C_PRESSURE} (dt = pressure_cfl h / sqrt(g H); "
+             f"{C_PRESSURE} is the explicit-pressure stability limit)")
         need("sps_cs", 0 < self.sps_cs <= 0.5, "0 < sps_cs <= 0.5 (Smagorinsky constant, "
              "typically 0.12)")
 
@@ -530,13 +534,21 @@ class EISPH:
         return c.lo, c.inv_cs, c.nc, self.reach, c.cell_start, c.sorted_idx
 
     # time step limits -----------------------------------------------------------------
-    def dt_pressure_limit(self) -> float:
-        """C_p h / sqrt(g H), H the vertical extent of the fluid (module docstring)."""
+    def dt_pressure_limit(self, c: float = C_PRESSURE) -> float:
+        """c h / sqrt(g H), H the vertical extent of the fluid: with c = C_PRESSURE the
+        explicit-pressure stability limit (module docstring), with prm.pressure_cfl the
+        step the solver takes (dt_pressure_rule)."""
         P = self.p
         if self.prm.g == 0 or P.n == 0:
             return math.inf
         H = self.fluid_height() + self.prm.spacing
-        return C_PRESSURE * self.h / math.sqrt(self.prm.g * H)
+        return c * self.h / math.sqrt(self.prm.g * H)
+
+    def dt_pressure_rule(self) -> float:
+        """pressure_cfl h / sqrt(g H): the pressure's own step, at most the stability limit;
+        a smaller pressure_cfl raises the sweep's wave speed c_e ~ 2h/dt against sqrt(g H)
+        (less ringing, more steps: cases.checks.kleefsman)."""
+        return self.dt_pressure_limit(self.prm.pressure_cfl)
 
     def fluid_height(self) -> float:
         """H, the vertical extent of the fluid the step's limits depend on: over all ranks
@@ -592,7 +604,7 @@ class EISPH:
     def stable_dt(self):
         """(dt, name of the limit that sets it)."""
         lims = {"cfl": self.dt_cfl_limit(), "viscous": self.dt_viscous_limit(),
-                "pressure": self.dt_pressure_limit()}
+                "pressure": self.dt_pressure_rule()}
         if self.prm.dt_max is not None:
             lims["dt_max"] = float(self.prm.dt_max)
         which = min(lims, key=lims.get)

@@ -1,0 +1,1 @@
+"""Validation checks that drive the library (they import it; it never imports them)."""

@@ -1,0 +1,161 @@
+"""The 3D dam break on a box (Kleefsman et al. 2005, J. Comput. Phys. 206, 363-393; SPHERIC
+test 2): what its pressure sensors and water-height gauges read, and how that moves with the
+particle spacing and the time step.
+
+Geometry (nearshore/reference/kleefsman_2005_geometry.md): tank 3.22 x 1 x 1 m, water
+x in [1.992, 3.22], z < H = 0.55 m at rest, box (0.6635, 0.2955, 0)-(0.8245, 0.6985, 0.161).
+Sensors on the box face towards the water (x = 0.8245), y = 0.471: P1..P4 at z = 0.021,
+0.061, 0.101, 0.141.  The measured series are not in this repository, so the check is the
+model against itself and against bounds no one here chose:
+
+* arrival: the first water at the box face no earlier than a front at Ritter's 2 sqrt(g H)
+  and no later than one at sqrt(g H) (dam-break fronts run at 1.6-2 sqrt(g H); Martin &
+  Moyce 1952: dZ/dT = 1.37, i.e. 1.94 sqrt(g H) in these units);
+* the sensor reading: a sensor reads the wall's load pressure (Particles.load_pressure, the
+  fluid's pressure at the wall surface) averaged over the face particles within one spacing
+  of the sensor point (the sensor's face in the model), and the fluid-side probe
+  (nearshore.probes, the interpolated fluid pressure at the point) beside it;
+* P1's peak, its impulse over the first 50 ms after the onset, its plateau mean over
+  0.5-0.8 s, and the ringing in that plateau: the residual after a cubic trend, its amplitude
+  (sqrt(2) x RMS) against the plateau mean and its dominant frequency -- the lagged sweep
+  carries pressure as a wave at c_e ~ 2h/dt, and a too long dt rings;
+* the reservoir gauge (x = 2.638, y = 0.5) and gauges between the reservoir and the box:
+  the highest fluid particle top within one h in plan (probes' water level).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.particles import FLUID, WALL
+from nearshore.probes import Probes
+from nearshore.setup import build_particles
+
+H = 0.55
+TANK = ([0.0, 0.0, 0.0], [3.22, 1.0, 1.0])
+WATER = {"min": [1.992, 0.0, 0.0], "max": [3.22, 1.0, H]}
+BOX = {"min": [0.6635, 0.2955, 0.0], "max": [0.8245, 0.6985, 0.161]}
+SENSORS = {"P1": 0.021, "P2": 0.061, "P3": 0.101, "P4": 0.141}
+SENSOR_Y = 0.471
+GAUGES = {"H_2.638": 2.638, "H_2.228": 2.228, "H_1.732": 1.732, "H_1.000": 1.000}
+GAUGE_Y = 0.5
+#: the water level just in front of P1 (x = 0.8245 + 0.03, y = 0.471): the head the
+#: plateau's quasi-static pressure is checked against, rho0 g (eta - z_P1)
+FRONT_GAUGE = [0.8545, SENSOR_Y]
+PLATEAU = (0.5, 0.8)
+IMPULSE_WINDOW = 0.05
+
+
+def _sensor_rows(P, spacing):
+    """For each sensor, the box-face wall particles of the layer facing the water within one
+    spacing of the sensor point in the face plane."""
+    n = P.n
+    x = P.position[:n]
+    face = (P.kind[:n] == WALL) & (x[:, 0] < BOX["max"][0]) & \
+           (x[:, 0] > BOX["max"][0] - spacing) & (x[:, 1] > BOX["min"][1]) & \
+           (x[:, 1] < BOX["max"][1]) & (x[:, 2] < BOX["max"][2])
+    rows = {}
+    for name, z in SENSORS.items():
+        d = np.hypot(x[:, 1] - SENSOR_Y, x[:, 2] - z)
+        sel = np.flatnonzero(face & (d <= spacing + 1e-9))
+        if sel.size == 0:
+            sel = np.flatnonzero(face)[[int(np.argmin(d[face]))]]
+        rows[name] = sel
+    return rows
+
+
+def ringing(t, p, window=PLATEAU):
+    """(amplitude, frequency, mean) of p's oscillation about a cubic trend over window."""
+    t, p = np.asarray(t), np.asarray(p)
+    sel = (t >= window[0]) & (t <= window[1])
+    if sel.sum() < 16:
+        return math.nan, math.nan, math.nan
+    tt, pp = t[sel], p[sel]
+    trend = np.polyval(np.polyfit(tt, pp, 3), tt)
+    res = pp - trend
+    amp = math.sqrt(2.0) * float(np.sqrt(np.mean(res ** 2)))
+    # dominant frequency of the residual (uniform resampling: dt varies a little)
+    tu = np.linspace(tt[0], tt[-1], tt.size)
+    ru = np.interp(tu, tt, res)
+    spec = np.abs(np.fft.rfft(ru * np.hanning(ru.size)))
+    freq = np.fft.rfftfreq(ru.size, tu[1] - tu[0])
+    k = int(np.argmax(spec[1:])) + 1
+    return amp, float(freq[k]), float(np.mean(pp))
+
+
+def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
+    """Run the case and return its series and metrics (module docstring)."""
+    t0 = time.time()
+    P = build_particles(3, spacing, *TANK, fluid=[WATER], obstacles=[BOX], hydrostatic=False)
+    kw = {"start_pressure": "converged"}
+    if pressure_cfl is not None:
+        kw["pressure_cfl"] = pressure_cfl
+    prm = EISPHParams(3, spacing, **kw)
+    s = EISPH(P, prm)
+    specs = [{"name": k, "kind": "pressure", "at": [BOX["max"][0], SENSOR_Y, z]}
+             for k, z in SENSORS.items()]
+    specs += [{"name": k, "kind": "water_level", "at": [x, GAUGE_Y]} for k, x in GAUGES.items()]
+    specs += [{"name": "H_front", "kind": "water_level", "at": FRONT_GAUGE}]
+    probes = Probes(specs, P, spacing, s.h)
+    # the sensors' wall particles by id: the solver reorders the rows by cell
+    ids = {k: np.sort(P.id[r]) for k, r in _sensor_rows(P, spacing).items()}
+    names = list(SENSORS)
+    ts, load, fluid_side, inside = [], [], [], []
+    while s.time < t_end:
+        s.step()
+        ts.append(s.time)
+        live = P.id[:P.n]
+        load.append([float(P.load_pressure[:P.n][np.isin(live, ids[k])].mean()) for k in names])
+        probes.sample(P, s.time)
+        fluid_side.append(probes.pressure[probes.count - 1, :len(names)].copy())
+        if progress:
+            progress(s.time)
+    t = np.array(ts)
+    load = np.array(load)
+    fluid_side = np.array(fluid_side)
+    levels = probes.water_level[:probes.count, len(names):]
+    g = prm.g
+    dist = WATER["min"][0] - BOX["max"][0]
+    t_fast, t_slow = dist / (2 * math.sqrt(g * H)), dist / math.sqrt(g * H)
+    p1 = load[:, 0]
+    onset_k = np.flatnonzero(p1 > 0.05 * prm.rho0 * g * H)
+    t_on = float(t[onset_k[0]]) if onset_k.size else None
+    out = {"name": "dam_break_3d_kleefsman", "spacing": spacing,
+           "pressure_cfl": prm.pressure_cfl, "n": P.n, "steps": s.step_count,
+           "dt_mean": float(t[-1] / s.step_count), "t_fast_2sqrtgH": t_fast,
+           "t_slow_sqrtgH": t_slow, "t_onset_P1": t_on,
+           "t": t, "load": load, "fluid_side": fluid_side, "levels": levels,
+           "sensors": names, "gauges": list(GAUGES)}
+    if t_on is not None:
+        k = int(np.argmax(p1))
+        out["P1_peak"] = float(p1[k])
+        out["P1_t_peak"] = float(t[k])
+        w = (t >= t_on) & (t <= t_on + IMPULSE_WINDOW)
+        dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+        out["P1_impulse_50ms"] = float(np.sum(p1[w] * dt[w]))
+        amp, freq, mean = ringing(t, p1)
+        out["P1_plateau"] = mean
+        out["P1_ringing"] = amp
+        out["P1_ringing_hz"] = freq
+        out["P1_ringing_rel"] = amp / mean if mean and mean > 0 else math.nan
+        out["P1_fluid_side_peak"] = float(np.nanmax(fluid_side[:, 0]))
+        amp_f, freq_f, mean_f = ringing(t, fluid_side[:, 0])
+        out["P1_fluid_side_plateau"] = mean_f
+        out["P1_fluid_side_ringing_rel"] = amp_f / mean_f if mean_f and mean_f > 0 else math.nan
+    front = levels[:, len(GAUGES)]
+    sel = (t >= PLATEAU[0]) & (t <= PLATEAU[1]) & np.isfinite(front)
+    if sel.any() and "P1_plateau" in out:
+        head = prm.rho0 * g * (float(np.mean(front[sel])) - SENSORS["P1"])
+        out["P1_head_plateau"] = head
+        out["P1_plateau_over_head"] = out["P1_plateau"] / head if head > 0 else math.nan
+    for j, gname in enumerate(GAUGES):
+        lv = levels[:, j]
+        out[f"{gname}_start"] = float(lv[0]) if lv.size else math.nan
+        out[f"{gname}_min"] = float(np.nanmin(lv)) if np.isfinite(lv).any() else math.nan
+        out[f"{gname}_max"] = float(np.nanmax(lv)) if np.isfinite(lv).any() else math.nan
+    out["arrival_ok"] = bool(t_on is not None and t_fast <= t_on <= t_slow)
+    out["wall_s"] = time.time() - t0
+    return out
