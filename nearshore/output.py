@@ -33,8 +33,7 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
-DEFAULT_FIELDS = ("position", "velocity", "pressure", "density", "kind", "id", "rank",
-                  "load_pressure")
+DEFAULT_FIELDS = ("position", "velocity", "pressure", "density", "kind", "id", "rank")
 
 # dtype on disk of each non-float field; float fields take the writer's dtype
 _INT_FIELDS = {"kind": np.int8, "id": np.int64, "rank": np.int32, "face": np.int32}
