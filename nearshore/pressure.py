@@ -155,7 +155,7 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx
 @njit(cache=True, parallel=True, fastmath=_FM)
 def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                      nst, ncnt, nidx, use_list, h, kid, rho0, dt,
-                     g, adami, nrm, wall_suction, free, p_out):
+                     g, adami, nrm, wall_suction, free, p_out, half_dx, p_load):
     """Wall pressure and velocity from the fluid around each wall particle w
     (Adami et al. 2012 with the required acceleration (u*_f - u_w^{n+1})/dt in place of
     g - a_w, u_w^{n+1} = 0 for fixed walls):
@@ -167,7 +167,15 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
     direction (Adami: wall particles above the water get less pressure, not the pressure
     of the water beside them), and the normal velocity the wall must remove in the normal
     direction only (tangential flow along a wall must not raise its pressure)
-        u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*)."""
+        u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*).
+    p_w is the value across the wall that makes the fluid stop there within the step (a
+    ghost value, an impulse ~ rho0 u_n d/dt at an impact), not what loads the wall: the load
+    is the fluid's own pressure carried to the wall's surface r_s = r_w + (dx/2) n_w,
+        p_load,w = max(0, sum_f W_wf [p_f + rho0 g.(r_s - r_f)] / sum_f W_wf),
+    which is the momentum the fluid gives the wall: summed over a face it equals the pair
+    forces of the fluid on the face's wall particles (the reaction of the corrector's
+    pressure gradient) within a few percent (tests: test_wall_load.py), where sum p_w A
+    overstates an impact 1.5-3x."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
     r2max = 4.0 * h * h
@@ -178,6 +186,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             continue
         sw = 0.0
         sp = 0.0
+        sl = 0.0
         sws = 0.0
         sps = 0.0
         u0 = 0.0
@@ -236,6 +245,8 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
+                    # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2
+                    sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1 + g2 * n2)))
                     if free[j] == 1:
                         sws += wv
                         sps += wv * p[j]
@@ -254,6 +265,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             side = ng * ng < 0.25 * gg
             fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
             p_out[i] = max(fl, sp / sw)
+            p_load[i] = max(0.0, sl / sw)
             if adami != 2:
                 us[i, 0] = u0 / sw
                 us[i, 1] = u1 / sw
@@ -271,6 +283,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     us[i, d] += (gn - un) * nrm[i, d]
         else:
             p_out[i] = 0.0
+            p_load[i] = 0.0
             for d in range(dim):
                 us[i, d] = 0.0
 
@@ -347,16 +360,20 @@ def buffer_hydrostatic(x, kind, n, dim, inv_dx, dx, rho0g, bx0, nbx, by0, nby, t
 @njit(cache=True, parallel=True, fastmath=_FM)
 def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, nr, cs, srt,
                    nst, ncnt, nidx, use_list,
-                   h, kid, rho0, alpha, eta2, dt, inv_m, inv_k, a_full, free_virtual, omega,
+                   h, kid, rho0, alpha, eta2, dt, inv_m, lat_k, a_full, free_virtual, omega,
                    p_new):
     """One explicit sweep of the PPE (Ogasawara et al. 2017, eq. 6):
         p_i^{n+1} = (B_i + sum_j A_ij p_j^n) / sum_j A_ij,
         A_ij = m_j (2/rho0) (r_ij . grad W_ij) / (r_ij^2 + eta^2)   (< 0),
         B_i  = rho0/dt <div u*_i> + alpha (rho0 - <rho_i>)/dt^2,
         <div u*_i> = sum_j m_j/rho0 (u*_j - u*_i) . grad_i W_ij.
-    The divergence is divided by the lattice gradient moment M and A_ij by the lattice
-    Laplacian constant K (both exact on the initial lattice, see eisph.lattice_moments):
-    scaling A by K is the same as dividing B by K.
+    The divergence is divided by the lattice gradient moment M and the Laplacian
+    sum_j A_ij (p_i - p_j) by the lattice Laplacian constant K (both exact on the initial
+    lattice, see eisph.lattice_moments): the PPE sum_j A_ij (p_i - p_j) = K B_i, so
+        p_i = (K B_i + sum_j A_ij p_j) / sum_j A_ij
+    and p = q |x|^2/(2 dim) with B = q is a fixed point to round-off (tests:
+    test_pressure_sweep.py).  a_full = sum_j A_ij over a full lattice (eisph.lattice_moments'
+    A).
     Free surface: for a free-surface particle (free[i] = 1) the empty part of its kernel
     support counts as neighbours at p = 0, i.e. the diagonal sum_j A_ij is replaced by its
     full-lattice value a_full (< 0); so p = 0 holds on the virtual particles just outside the
@@ -384,6 +401,7 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         div = 0.0
         sws = 0.0
         sps = 0.0
+        alpha_i = alpha
         if free[i] == 1:
             w0 = w_q(0.0, kid, sg)
             sws = w0
@@ -444,6 +462,11 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
             if sws > 0.0 and aii > a_full:
                 s -= (a_full - aii) * (sps / sws)
                 aii = a_full
+                # the band's kernel sum is short by its cut support, not compressed: the
+                # density relaxation would read it as expansion and pull the surface down
+                # (a tank at rest: -0.1 rho0 g dx under the surface, the mean density
+                # +0.16 % in 0.3 s); the ghosts hold the surface instead
+                alpha_i = 0.0
         elif free_virtual and aii > a_full:
             if free_virtual == 2:
                 # mirror ghosts: the missing support holds p = -p_i^n, so p = 0 lies half a
@@ -453,6 +476,6 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         if aii == 0.0:
             p_new[i] = 0.0
             continue
-        b = rho0 / dt * div * inv_m + alpha * (rho0 - rho[i]) / (dt * dt)
-        p_new[i] = omega * max(0.0, (b * inv_k + s) / aii) + (1.0 - omega) * p_old[i]
+        b = rho0 / dt * div * inv_m + alpha_i * (rho0 - rho[i]) / (dt * dt)
+        p_new[i] = omega * max(0.0, (b * lat_k + s) / aii) + (1.0 - omega) * p_old[i]
 
