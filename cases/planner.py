@@ -234,7 +234,7 @@ def nearshore_estimate(scene: Scene) -> dict:
 
 
 _FIELD_BYTES = {"position": 4, "velocity": 4, "pressure": 4, "density": 4, "mass": 4,
-                "kind": 1, "id": 8, "rank": 4}       # nearshore.output: float32, kind int8, id int64
+                "kind": 1, "id": 8, "rank": 4, "load_pressure": 4}       # nearshore.output: float32, kind int8, id int64
 _VECTORS = ("position", "velocity")
 
 

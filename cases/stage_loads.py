@@ -71,9 +71,10 @@ class WallPressureRecorder:
         ids = particles.id[:n][sel]
         order = np.argsort(ids)
         self.t.append(t)
-        # max(p, 0): the negative mirror pressure of side-wall particles above the waterline
-        # holds the fluid's free surface (nearshore.eisph); it is not a load on the wall
-        p = np.maximum(particles.pressure[:n][sel][order], 0.0).astype(np.float32)
+        # the load pressure (Particles.load_pressure: the fluid's pressure carried to the wall
+        # surface), not the wall particle's own p_w: p_w is the value the fluid's gradient
+        # needs and carries up to 12x the fluid's pressure at an impact (issue 15)
+        p = particles.load_pressure[:n][sel][order].astype(np.float32)
         if halo is not None and halo.comm.size > 1:
             if self.rows is None:
                 self.rows = []

@@ -82,11 +82,15 @@ layer alone misses one row per shared edge (a 0.8 m x 0.7 m face at dx = 0.05 m 
 particle stands for ``area_per_particle`` of the face (dx^2; dx per unit width in
 2D), and::
 
-    F_n = sum_j p_j+ A_j             (scalar, positive when the water pushes on the face)
-    F   = - sum_j p_j+ A_j n         (vector on the building; n the face's outward normal)
+    F_n = sum_j p_load,j A_j             (scalar, positive when the water pushes on the face)
+    F   = - sum_j p_load,j A_j n         (vector on the building; n the face's outward normal)
 
-with p+ = max(p, 0): side-wall particles above the waterline hold the negative mirror
-pressure that keeps the free surface in place (nearshore.eisph), not a suction on the wall.
+with p_load the wall particle's load pressure (``Particles.load_pressure``: the fluid's
+pressure carried to the wall surface r_w + n dx/2, >= 0; pressure.wall_extrapolate), not
+the wall particle's own p_w: p_w is the value the fluid's pressure gradient needs, which
+at an impact is up to 12x the fluid's pressure beside it (issue 15; a 2D column onto a
+building: the impulse of sum p_w A is 1.54x the fluid's momentum loss, of sum p_load A
+1.04x).
 
 **The same force from the fluid side** (``force_fluid``): the pair forces of the fluid on
 the face's wall particles, the momentum the fluid loses to that face, from the corrector's
@@ -307,7 +311,7 @@ def _face_extents(face, position, n, normals, targets, half_dx, top, lo, hi):
 @njit(cache=True)
 def _face_pressure_sums(face, position, pressure, n, normals, building_of, targets, half_dx,
                         top, lo, hi, out):
-    """Pass 3: out[t] = sum of p_j over every wall particle of the same building in the
+    """Pass 3: out[t] = sum of p_j (the load pressure) over every wall particle of the same building in the
     plane and within one dx of the extent -- the edge rows that the tagging gave to the
     neighbouring face belong to this face too."""
     dim = position.shape[1]
@@ -328,9 +332,8 @@ def _face_pressure_sums(face, position, pressure, n, normals, building_of, targe
                 if position[j, c] < lo[t, c] - reach or position[j, c] > hi[t, c] + reach:
                     inside = False
             if inside:
-                # max(p, 0): side-wall particles above the waterline carry the negative
-                # mirror pressure that holds the free surface (eisph.side_wall_mirror); it is
-                # a numerical device, not a suction on the wall
+                # max(p, 0): a gauge pressure below the air's is no load (the load
+                # pressure is >= 0 already; kept for callers that pass p_w)
                 out[t] += max(pressure[j], 0.0)
 
 
@@ -599,7 +602,7 @@ class Probes:
                           self._face_lo, self._face_hi)
             red.min(self._face_lo)
             red.max(self._face_hi)
-            _face_pressure_sums(face, pos, _arr(particles, "pressure"), n, self._normal,
+            _face_pressure_sums(face, pos, _arr(particles, "load_pressure"), n, self._normal,
                                 self._building_of, self._targets, half, self._face_top,
                                 self._face_lo, self._face_hi, self._face_p)
             red.sum(self._face_p)
@@ -702,7 +705,8 @@ class Probes:
                                           "the probe's kernel support (NaN when dry)"}),
                 "force": (("time", "face"), self.force[:c],
                           {"units": unit_f,
-                           "long_name": "normal force of the water on the face, sum p A"}),
+                           "long_name": "normal force of the water on the face, sum p_load A "
+                           "(wall particles' load pressure)"}),
                 "force_vector": (("time", "face", "component"), self.force_vector[:c],
                                  {"units": unit_f,
                                   "long_name": "force vector on the building, -sum p A n"}),

@@ -64,8 +64,8 @@ def test_an_offshore_instability_exits_3_with_its_failed_block_and_the_last_good
     assert summary["stages"]["offshore"]["ran"] is False
     # the snapshots taken before the failure are kept, finite
     assert f["last_good"].startswith("offshore.nc")
-    with xr.open_dataset(out / "offshore.nc") as ds:
-        times = ds["time"].values.astype(float)
+    with xr.open_dataset(out / "offshore.nc", decode_times=False) as ds:
+        times = ds["time"].values.astype(float)         # seconds since the start
         assert times.size >= 2 and times[-1] < f["time"]
         assert np.allclose(times, 0.1 * np.arange(times.size))
         assert np.all(np.isfinite(ds["eta"].values))
@@ -116,7 +116,7 @@ def test_a_damaged_boundary_series_is_refused_before_anything_runs(tmp_path, bad
     elif bad == "empty":
         f.write_bytes(b"")
     else:
-        with xr.open_dataset(good) as ds:
+        with xr.open_dataset(good, decode_times=False) as ds:
             ds = ds.load()
         if bad == "nan":
             ds["u"][3, 1] = np.nan

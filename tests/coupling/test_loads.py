@@ -85,7 +85,7 @@ def flood_building_run(tmp_path_factory):
     from cases.pipeline import run_scene
     from cases.scene import load_scene
     scene = load_scene(bundled_scenes()["flood_building"]).with_values(
-        **{"nearshore.spacing": 0.05, "scene.duration": 0.3})
+        **{"nearshore.spacing": 0.05, "scene.duration": 0.45})
     out = tmp_path_factory.mktemp("flood_building_loads")
     summary = run_scene(scene, out, progress=False)
     return out, summary, scene
@@ -93,7 +93,7 @@ def flood_building_run(tmp_path_factory):
 
 def test_fem_load_at_t_star_is_the_sum_of_the_quasi_static_face_forces_on_flood_building(
         flood_building_run):
-    """flood_building at dx = 0.05 m, 0.3 s: the FEM's applied load (the sum of its traction
+    """flood_building at dx = 0.05 m, 0.45 s (the surge reaches B1's east face at ~0.25 s): the FEM's applied load (the sum of its traction
     vector) equals -sum_faces M[F_face](t*) n_face, M the running median of loads.nc's face
     forces and t* the building's own, within 2 % (issue 15: the structure was loaded with
     each wall particle's own median, zero for the particles wetted now and then)."""
@@ -101,18 +101,24 @@ def test_fem_load_at_t_star_is_the_sum_of_the_quasi_static_face_forces_on_flood_
     from coupling.loads import quasi_static_load
     out, summary, scene = flood_building_run
     b = summary["stages"]["loads"]["buildings"]["B1"]
-    with xr.open_dataset(out / "loads.nc") as ds:
-        t = ds["time"].values.astype(float)
+    with xr.open_dataset(out / "loads.nc", decode_times=False) as ds:
+        t = ds["time"].values.astype(float)            # seconds since the start
         faces = [str(f) for f in ds["face"].values]
         force = ds["force"].values
     k = int(np.argmin(np.abs(t - b["t_star"])))
-    expected = np.zeros(3)
+    assert abs(t[k] - b["t_star"]) < 1e-9
+    expected, pushed = np.zeros(3), 0.0
     for j, f in enumerate(faces):
         if f.startswith("B1.") and f.split(".")[-2] in ("west", "east", "south", "north", "roof"):
-            expected -= quasi_static_load(t, force[:, j], scene.loads.spike_duration)["filtered"][k] \
-                * _face_normal(f)
+            F = quasi_static_load(t, force[:, j], scene.loads.spike_duration)["filtered"][k]
+            expected -= F * _face_normal(f)
+            pushed += abs(F)
     applied = np.asarray(b["applied_n"], float)
-    assert np.linalg.norm(expected) > 100.0, expected         # the bore loads the building
+    # the bore loads the building: its faces' quasi-static forces at t* add up to more than
+    # 1/2 rho g h^2 w = 20 N of still water h = 0.1 m deep on the 0.4 m east face (measured
+    # ~70 N from the load pressure; the net vector is smaller, the faces push from all sides)
+    assert pushed > 20.0, pushed
+    assert np.linalg.norm(expected) > 0.0, expected
     assert np.linalg.norm(applied - expected) <= 0.02 * np.linalg.norm(expected), (applied, expected)
     assert b["displacement_max_m"] > 0
 

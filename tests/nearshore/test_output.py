@@ -13,7 +13,8 @@ from nearshore.output import SnapshotWriter, XdmfWriter, step_filename, write_st
 class FakeParticles:
     """Stand-in with the attribute names of nearshore.particles.Particles."""
 
-    def __init__(self, position, kind=None, pressure=None, velocity=None, mass=None, face=None):
+    def __init__(self, position, kind=None, pressure=None, velocity=None, mass=None, face=None,
+                 load_pressure=None):
         position = np.asarray(position, dtype=np.float64)
         self.n, self.dim = position.shape
         self.capacity = self.n + 5          # arrays longer than n, as in the real store
@@ -26,6 +27,8 @@ class FakeParticles:
         self.kind = pad(np.zeros(self.n) if kind is None else kind, np.int8)
         self.id = pad(np.arange(self.n), np.int64)
         self.face = pad(np.full(self.n, -1) if face is None else face, np.int32)
+        self.load_pressure = pad(np.zeros(self.n) if load_pressure is None else load_pressure,
+                                 np.float64)
         self.faces = []
 
     def view(self, name):

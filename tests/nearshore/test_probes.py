@@ -48,7 +48,8 @@ def test_pressure_at_a_dry_point_is_zero_and_water_level_of_dry_ground_is_nan():
 
 
 def _wall_face(dim, p, dx=0.01, size=(0.3, 0.2)):
-    """One layer of wall particles on the plane x = 1 (a building's west face), pressure p."""
+    """One layer of wall particles on the plane x = 1 (a building's west face), pressure p
+    and load pressure p (what the face force sums)."""
     if dim == 3:
         ys, zs = np.meshgrid(np.arange(dx / 2, size[0], dx), np.arange(dx / 2, size[1], dx), indexing="ij")
         pos = np.stack([np.ones(ys.size), ys.ravel(), zs.ravel()], axis=1)
@@ -62,7 +63,8 @@ def _wall_face(dim, p, dx=0.01, size=(0.3, 0.2)):
     # with the same (extrapolated) pressure, and must not count
     allpos = np.concatenate([pos, pos + np.eye(dim)[0] * dx, pos + np.eye(dim)[0] * 2 * dx])
     face = np.zeros(3 * n, int)
-    parts = FakeParticles(allpos, kind=np.ones(3 * n), pressure=np.full(3 * n, p), face=face)
+    parts = FakeParticles(allpos, kind=np.ones(3 * n), pressure=np.full(3 * n, p), face=face,
+                          load_pressure=np.full(3 * n, p))
     parts.faces = [{"name": "B1.west.outer", "building": "B1", "side": "west",
                     "normal": normal, "area_per_particle": area},
                    {"name": "B1.west.inner", "building": "B1", "side": "west",
@@ -137,7 +139,8 @@ def test_force_on_a_generated_building_face_is_p_times_its_area(dim):
         b = {"name": "B1", "min": [1.0, 0.0], "max": [1.8, 0.7], "wall": 4 * dx}
         fluid, area = [{"min": [0.0, 0.0], "max": [0.5, 0.5]}], 0.7
     parts = build_particles(dim, dx, dmin, dmax, fluid=fluid, buildings=[b])
-    parts.pressure[: parts.n] = p
+    parts.load_pressure[: parts.n] = p
+    parts.pressure[: parts.n] = 3 * p          # the wall particles' own p_w is not the load
     probes = Probes([{"name": "west", "kind": "force", "building": "B1", "face": "west"}],
                     parts, dx, 1.3 * dx)
     probes.sample(parts, 0.0)
@@ -166,7 +169,7 @@ class _ThreadComm:
 def _subset(parts, mask):
     sub = FakeParticles(parts.view("position")[mask], kind=parts.view("kind")[mask],
                         pressure=parts.view("pressure")[mask], mass=parts.view("mass")[mask],
-                        face=parts.view("face")[mask])
+                        face=parts.view("face")[mask], load_pressure=parts.view("load_pressure")[mask])
     sub.density[: sub.n] = parts.view("density")[mask]
     sub.faces = parts.faces
     return sub
@@ -182,6 +185,7 @@ def test_probes_on_two_ranks_read_what_one_process_reads():
                             buildings=[{"name": "B1", "min": [1.2, 0.0], "max": [1.8, 0.7], "wall": 4 * dx}])
     rng = np.random.default_rng(3)
     parts.pressure[: parts.n] = 1000.0 + 500.0 * rng.random(parts.n)
+    parts.load_pressure[: parts.n] = 1000.0 + 500.0 * rng.random(parts.n)
     specs = [{"name": "p", "kind": "pressure", "at": [0.5, 0.1]},
              {"name": "w", "kind": "water_level", "at": [0.5]},
              {"name": "F", "kind": "force", "building": "B1", "face": "roof"}]
