@@ -60,8 +60,8 @@ def cmd_plan(args) -> int:
             if t["cold"] else f"loading {t['kernels']} cached numba kernels {t['load_s']:.3g} s")
     print(f"estimated wall time: {t['total_s']:.3g} s on an idle machine = start-up "
           f"{t['startup_s']:.3g} s + {kern} + stages {t['stages_s']:.3g} s"
-          + (f" + converged start {t['converged_start_s']:.3g} s ({t['converged_start_sweeps']} "
-             "sweeps)" if t["converged_start_sweeps"] else "")
+          + (f" + converged start {t['converged_start_s']:.3g} s (a linear solve of "
+             f"{t['converged_start_unknowns']} unknowns)" if t["converged_start_unknowns"] else "")
           + (f" + figures {t['figures_s']:.3g} s" if t["figures_s"] else "")
           + " (cases/costs.py: measured throughput and start-up)")
     from .planner import disk_room, output_bytes

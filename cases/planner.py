@@ -719,26 +719,30 @@ def kernel_is_cached(kernel: str, root=None) -> bool:
     return False
 
 
-def converged_start_estimate(scene: Scene) -> dict:
+def converged_start_estimate(scene: Scene, ranks: int = 1) -> dict:
     """The converged start of a nearshore stage with fluid blocks (EISPHParams.start_pressure
-    = "converged": the first step's pressure iterated to the incompressible one at t = 0+):
-    its sweeps and seconds. One function, so that a new start (a sparse linear solve) changes
-    only this.
+    = "converged": the first step's pressure brought to the incompressible one at t = 0+):
+    its method, sweeps and seconds.
 
-    Now: Jacobi sweeps until no fluid pressure changes by more than START_TOL rho0 g dx
-    (nearshore.eisph), at most START_SWEEPS_MAX. Jacobi's slowest mode over a column of L
-    layers under a free surface decays as 1 - c / L^2, so the sweeps grow as L^2 (the
-    factor costs.START_SWEEPS_PER_LAYER2 measured on the bundled dam breaks); each sweep costs
-    about costs.START_SWEEP_S_PER_PARTICLE a fluid or wall particle."""
+    On one rank it is a linear solve of the sweep's own equations (nearshore.ppe), about
+    costs.START_SOLVE_S_PER_UNKNOWN a fluid or wall particle, and two sweeps that confirm
+    it. On several ranks (a halo) the solver sweeps instead: Jacobi's slowest mode over a
+    column of L layers under a free surface decays as 1 - c / L^2, so the sweeps grow as
+    L^2 (costs.START_SWEEPS_PER_LAYER2, measured on the bundled dam breaks), at most
+    costs.START_SWEEPS_MAX, each about costs.START_SWEEP_S_PER_PARTICLE a particle."""
     near = scene.nearshore
     if near is None or not near.fluid:
-        return {"sweeps": 0, "seconds": 0.0}
+        return {"method": None, "sweeps": 0, "unknowns": 0, "seconds": 0.0}
+    n = nearshore_estimate(scene)["particles"]
+    sweep_s = n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]
+    if ranks == 1:
+        return {"method": "linear solve", "sweeps": 2, "unknowns": n,
+                "seconds": n * costs.START_SOLVE_S_PER_UNKNOWN[near.dimension] + 2 * sweep_s}
     layers = max((hi[-1] - lo[-1]) / near.spacing for lo, hi in near.fluid)
     sweeps = min(costs.START_SWEEPS_MAX,
                  math.ceil(costs.START_SWEEPS_PER_LAYER2[near.dimension] * layers ** 2))
-    n = nearshore_estimate(scene)["particles"]
-    return {"sweeps": sweeps,
-            "seconds": sweeps * n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]}
+    return {"method": "sweeps", "sweeps": sweeps, "unknowns": n,
+            "seconds": sweeps * sweep_s / ranks}
 
 
 def time_estimate(scene: Scene, plan: Plan) -> dict:
@@ -758,14 +762,16 @@ def time_estimate(scene: Scene, plan: Plan) -> dict:
         startup -= costs.IMPORT_SHARED_S
     stages = {name: st.get("estimated_wall_s", 0.0) for name, st in plan.stages.items()
               if st["run"]}
-    start = converged_start_estimate(scene) if plan.runs("nearshore") else {"sweeps": 0,
-                                                                              "seconds": 0.0}
+    start = converged_start_estimate(scene) if plan.runs("nearshore") else {
+        "method": None, "sweeps": 0, "unknowns": 0, "seconds": 0.0}
     figures = figure_count(scene, plan) * costs.FIGURE_S
     total = startup + compile_s + load_s + sum(stages.values()) + start["seconds"] + figures
     return {"total_s": total, "startup_s": startup, "kernels_s": compile_s + load_s,
             "compile_s": compile_s, "load_s": load_s, "stages_s": sum(stages.values()),
             "stage_s": stages, "converged_start_s": start["seconds"],
-            "converged_start_sweeps": start["sweeps"], "figures_s": figures,
+            "converged_start_sweeps": start["sweeps"],
+            "converged_start_method": start["method"],
+            "converged_start_unknowns": start["unknowns"], "figures_s": figures,
             "cold": bool(cold), "kernels": len(kernels), "cold_kernels": cold, "parts": parts}
 
 

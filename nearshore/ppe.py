@@ -40,8 +40,11 @@ from .kernels import f_q, kernel_norm, w_q
 from .momentum import cells_of
 from .particles import FLUID, WALL
 
-#: at or below this many unknowns the system is factorised directly (SuperLU)
-SMALL_SYSTEM = 20000
+#: at or below this many unknowns (by dimension) the system is factorised directly
+#: (SuperLU); above, GMRES + AMG. 3D fill-in grows fast: a 3D tank of 13.6 k unknowns took
+#: 13.8 s by SuperLU (4 active-set rounds) and 2.2 s by GMRES + AMG; at 5.1 k 0.8 s and
+#: 1.3 s; 2D 7.6 k unknowns 0.9 s by SuperLU (scratch solve_cost.py, a busy 2-core machine)
+SMALL_SYSTEM = {2: 20000, 3: 5000}
 #: relative residual the iterative solve is taken to (the sweeps' START_TOL finishes it)
 RTOL = 1e-9
 
@@ -302,7 +305,7 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     for rounds in range(1, ACTIVE_SET_ROUNDS + 1):
         A = sp.csr_matrix((np.where(active[row_of], val_c, val), col, rowptr), shape=(n, n))
         b = np.where(active, rhs_c, rhs)
-        sol, method = _linear_solve(A, b, sol, pre)
+        sol, method = _linear_solve(A, b, sol, pre, SMALL_SYSTEM[dim])
         # the clips: fluid max(0, lin), wall max(f_w, lin); lin, f_w from the rows
         lin = rhs - (A_n @ sol - sol)
         clip = rhs_c - (A_c @ sol - sol)
@@ -327,12 +330,12 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
 ACTIVE_SET_ROUNDS = 30
 
 
-def _linear_solve(A, b, x0, pre: dict):
-    """x with A x = b: SuperLU up to SMALL_SYSTEM unknowns, else GMRES preconditioned by
+def _linear_solve(A, b, x0, pre: dict, small: int):
+    """x with A x = b: SuperLU up to ``small`` unknowns, else GMRES preconditioned by
     smoothed-aggregation AMG (pyamg) to RTOL; the preconditioner is built once per
     ``pre`` (the active-set rounds change a few rows only).  Returns (x, method)."""
     n = A.shape[0]
-    if n <= SMALL_SYSTEM:
+    if n <= small:
         from scipy.sparse.linalg import spsolve
         return spsolve(A.tocsc(), b), "superlu"
     from scipy.sparse.linalg import gmres

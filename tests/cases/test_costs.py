@@ -44,7 +44,12 @@ def test_the_planner_uses_the_solvers_own_constants():
 
 @pytest.mark.parametrize("name", OFFSHORE)
 def test_offshore_cells_are_the_grids_nodes(name):
-    assert offshore_estimate(_scene(name))["cells"] == _solver(name).grid.number_of_nodes
+    """Every level's grid: the base and, in a nested scene, each nest (their sum the total)."""
+    est, sw = offshore_estimate(_scene(name)), _solver(name)
+    grids = [lev.sw.grid for lev in sw.levels] if hasattr(sw, "levels") else [sw.grid]
+    assert est["cells"] == sum(g.number_of_nodes for g in grids)
+    if "levels" in est:
+        assert [lv["cells"] for lv in est["levels"]] == [g.number_of_nodes for g in grids]
 
 
 @pytest.mark.parametrize("name", [n for n in OFFSHORE if n != "dam_break_1d"])

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from cases.bundled import bundled_scenes
-from cases.planner import compile_notice, kernel_is_cached, make_plan, time_estimate
+from cases.planner import compile_notice, kernel_is_cached, make_plan, nearshore_estimate, time_estimate
 from cases.scene import load_scene
 
 KERNEL = '''
@@ -83,4 +83,6 @@ def test_the_estimate_adds_up_its_parts():
     parts = (t["startup_s"] + t["kernels_s"] + t["stages_s"] + t["converged_start_s"]
              + t["figures_s"])
     assert t["total_s"] == pytest.approx(parts, rel=1e-12)
-    assert t["converged_start_sweeps"] > 0                       # a released column
+    # a released column: on one rank its start is a linear solve over every particle
+    assert t["converged_start_method"] == "linear solve"
+    assert t["converged_start_unknowns"] == nearshore_estimate(scene)["particles"] > 0
