@@ -172,15 +172,19 @@ def _released_column(a: float, dx: float) -> EISPH:
     return EISPH(P, EISPHParams(2, dx, start_pressure="converged"))
 
 
-def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX, tolerance=0.10,
-                 return_series=False):
+def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX, tolerance=0.03,
+                 speed_tolerance=0.05, return_series=False):
     """Column a wide, 2a high, at rest, at the west wall of a 5a tank, released with the
     incompressible pressure of t = 0+ (start_pressure = "converged"; the hydrostatic profile
     would put 2.7x the exact heel pressure against the free face; see
     ``released_column_pressure``) (Martin & Moyce 1952,
-    a = 2.25 in series): front Z = x_front/a against T = t sqrt(2 g/a) for T <= t_end_T
-    within ``tolerance``, and never ahead of Ritter's 2 sqrt(g H) t (H = 2a).  The result
-    also carries ``front_against_martin_moyce``'s lag, best time shift and front speed."""
+    a = 2.25 in series): front Z = x_front/a against T = t sqrt(2 g/a) for T <= t_end_T,
+    what the data can decide (tests/nearshore/test_dam_break.py): the surge's speed dZ/dT
+    from T = 2 on within ``speed_tolerance`` and, after one time shift of 0 .. MAX_SHIFT_T
+    (the experiment's release; the gate's lifting is not in the model), every point within
+    ``tolerance`` (``error``); never ahead of Ritter's 2 sqrt(g H) t (H = 2a), no leak.  The
+    unshifted largest error is reported as ``error_unshifted`` (16.5 % at T = 1.22, a/20);
+    the result also carries ``front_against_martin_moyce``'s lag, time shift and speed."""
     t0 = time.time()
     dx = spacing or a / 40
     s = _released_column(a, dx)
@@ -202,11 +206,16 @@ def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX, tolerance=0.10
         ritter_violation = max(ritter_violation, (x_front - ritter) / a)
     leaked = _inside_walls(P, [0, 0], [5 * a, 3 * a])
     m = front_against_martin_moyce(ts, xs, a, g, t_max=t_end_T)
-    err = m["error"]
-    out = {"name": "dam_break_2d_martin_moyce", "error": err, "tolerance": tolerance,
-           "ritter_excess_over_a": ritter_violation, "leaked": leaked,
-           "passed": bool(err <= tolerance and ritter_violation <= 0 and leaked == 0),
-           "steps": k, "n": P.n, "n_fluid": int(f0.sum()), "wall_s": time.time() - t0, **m}
+    m = dict(m, error_unshifted=m["error"])
+    err = m.pop("error_after_shift")
+    out = {"name": "dam_break_2d_martin_moyce", "ritter_excess_over_a": ritter_violation,
+           "leaked": leaked, "steps": k, "n": P.n, "n_fluid": int(f0.sum()),
+           "wall_s": time.time() - t0, **m}
+    out.update(error=err, error_after_shift=err, tolerance=tolerance,
+               speed_tolerance=speed_tolerance,
+               passed=bool(err <= tolerance and abs(m["speed_error"]) <= speed_tolerance
+                           and 0.0 <= m["shift_T"] <= MAX_SHIFT_T
+                           and ritter_violation <= 0 and leaked == 0))
     if return_series:
         out["series"] = (np.array(ts), np.array(xs) / a)
     return out

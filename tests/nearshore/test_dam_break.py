@@ -33,6 +33,7 @@ def test_dam_break_front_matches_martin_moyce_up_to_one_time_shift(front_a20):
     assert abs(r["speed_error"]) <= 0.05, r["speed_error"]
     assert 0.0 <= r["shift_T"] <= 0.3
     assert r["error_after_shift"] <= 0.03, r["error_after_shift"]
+    assert r["passed"] and r["error"] == r["error_after_shift"]      # sojo validate's row
 
 
 @pytest.mark.slow
