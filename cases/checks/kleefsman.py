@@ -157,5 +157,15 @@ def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
         out[f"{gname}_min"] = float(np.nanmin(lv)) if np.isfinite(lv).any() else math.nan
         out[f"{gname}_max"] = float(np.nanmax(lv)) if np.isfinite(lv).any() else math.nan
     out["arrival_ok"] = bool(t_on is not None and t_fast <= t_on <= t_slow)
+    # every sensor probe's reading within the range of the particle pressures it
+    # interpolates (nearshore.probes clamps its fit; issue 15: the fit read -7.3 kPa at P3)
+    c, k = probes.count, len(names)
+    pp = probes.pressure[:c, :k]
+    lo, hi = probes.pressure_support_min[:c, :k], probes.pressure_support_max[:c, :k]
+    wet = np.isfinite(pp) & np.isfinite(lo)
+    slack = 1e-9 * prm.rho0 * g * H
+    out["probes_within_range"] = bool(np.all((pp[wet] >= lo[wet] - slack) &
+                                             (pp[wet] <= hi[wet] + slack)))
+    out["probe_samples_wet"] = int(wet.sum())
     out["wall_s"] = time.time() - t0
     return out
