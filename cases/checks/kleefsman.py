@@ -169,3 +169,23 @@ def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
     out["probe_samples_wet"] = int(wet.sum())
     out["wall_s"] = time.time() - t0
     return out
+
+
+def validate(spacing=0.03, t_end=0.85, pressure_cfl=None) -> dict:
+    """`sojo validate dam_break_3d`: one run at ``spacing`` as a table row. Passed when the
+    P1 onset lies between the 2 sqrt(g H) and sqrt(g H) fronts' arrivals, every sensor probe
+    reads within its particles' range, and P1's peak load pressure is within 0.5-2.5 rho0 g H
+    (2 rho0 g H is the stagnation pressure of a front at 2 sqrt(g H); SPHERIC test 2 ~1.9).
+    ``error`` is that peak in units of rho0 g H; the note carries onset, impulse, plateau,
+    ringing and the gauges (benchmarks/kleefsman_study.py runs the spacing and dt study)."""
+    r = run(spacing=spacing, t_end=t_end, pressure_cfl=pressure_cfl)
+    rgh = 1000.0 * 9.81 * H
+    peak = r.get("P1_peak", math.nan) / rgh
+    keys = ("t_onset_P1", "P1_peak", "P1_impulse_50ms", "P1_plateau", "P1_ringing_rel",
+            "P1_ringing_hz", "P1_plateau_over_head", "H_2.638_start", "H_2.638_min")
+    note = ", ".join(f"{k} {r[k]:.4g}" for k in keys if isinstance(r.get(k), float))
+    row = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}
+    row.update(error=peak, tolerance=2.5, note=f"spacing {spacing}: {note}",
+               passed=bool(r["arrival_ok"] and r["probes_within_range"]
+                           and 0.5 <= peak <= 2.5))
+    return row
