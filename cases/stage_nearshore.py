@@ -52,7 +52,7 @@ def check_probe_sites(near, table=None) -> None:
     if not any(p["kind"] == "pressure" for p in specs):
         return          # the domain check of the others is the scene parser's own
     try:
-        check(specs, **_site_solids(near))
+        check(specs, **_site_solids(near), within=near.spacing)
     except ValueError as err:
         where = f"[{table.path}.probes]" if table is not None else "[nearshore.probes]"
         raise SceneError(f"{where} {err}") from None
@@ -60,17 +60,25 @@ def check_probe_sites(near, table=None) -> None:
 
 def probe_specs(near) -> list[dict]:
     """The probes' specs for nearshore.probes.Probes: a pressure probe on a wall, obstacle or
-    terrain face (within half a spacing of it: a sensor on the face, as Kleefsman's P1-P8)
+    terrain face (within one spacing of it, the scene check's tolerance: a sensor on the face,
+    as Kleefsman's P1-P8)
     gets that face's normal into the water, unless the scene gives one, so it also reads
     half a spacing into the fluid."""
-    from nearshore.probes import wall_normal_at
+    from nearshore.probes import face_point_near, wall_normal_at
     solids = None
     out = []
     for p in near.probes:
         d = p.as_dict()
-        if p.kind == "pressure" and p.normal is None:
+        if p.kind == "pressure":
             solids = solids or _site_solids(near)
-            nrm = wall_normal_at(d["at"], open_faces=near.open, within=0.5 * near.spacing,
+            # a sensor set in a wall (within one spacing of its face, the scene check's
+            # tolerance) reads on that face
+            geo = {k: solids[k] for k in ("dim", "obstacles", "buildings", "terrain")}
+            on = face_point_near(d["at"], near.spacing, **geo)
+            if on is not None:
+                d["at"] = [float(v) for v in on]
+        if p.kind == "pressure" and p.normal is None:
+            nrm = wall_normal_at(d["at"], open_faces=near.open, within=near.spacing,
                                  **solids)
             if nrm is not None:
                 d["normal"] = [float(v) for v in nrm]

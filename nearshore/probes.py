@@ -920,11 +920,40 @@ def wall_normal_at(point, dim, domain_min, domain_max, open_faces=("top",), obst
     return best[1] + 0.0        # no -0.0 components
 
 
+def face_point_near(point, within, dim, obstacles=(), buildings=(), terrain=None, tol=1e-9):
+    """For a point inside a solid: the nearest point of a face along an axis, when one lies
+    within ``within`` (m) of it (found by bisection on the axis rays); else None. A point in
+    the open is its own answer."""
+    x = np.asarray(point, float)
+    if solid_at(x, dim, obstacles, buildings, terrain, tol) is None:
+        return x
+    best = (np.inf, None)
+    for c in range(dim):
+        for sgn in (-1.0, 1.0):
+            e = sgn * np.eye(dim)[c]
+            if solid_at(x + within * e, dim, obstacles, buildings, terrain, tol) is not None:
+                continue
+            a, b = 0.0, within                  # inside at a, outside at b
+            for _ in range(60):
+                m = 0.5 * (a + b)
+                if solid_at(x + m * e, dim, obstacles, buildings, terrain, tol) is None:
+                    b = m
+                else:
+                    a = m
+            if b < best[0]:
+                # just on the water side (solid_at counts tol inside a face as on it)
+                best = (b, x + (b + 2 * tol) * e)
+    return best[1]
+
+
 def check_probe_sites(specs, dim, domain_min, domain_max, obstacles=(), buildings=(),
-                      terrain=None):
+                      terrain=None, within=0.0):
     """Refuse (ValueError naming the probe) a pressure probe outside the domain or inside a
     solid, and a water-level probe whose plan position lies outside the domain; faces are
-    allowed. ``terrain``: a function z_t(xy) (nearshore.walls.terrain_height) or None."""
+    allowed, and so is a point inside a solid within ``within`` (m; the scene passes one
+    particle spacing, the resolution a face is known to) of its face along an axis: a sensor
+    set in the wall reads that face (DESIGN.md's example puts p1 one spacing inside B1's
+    0.02 m wall). ``terrain``: a function z_t(xy) (nearshore.walls.terrain_height) or None."""
     lo, hi = np.asarray(domain_min, float), np.asarray(domain_max, float)
     tol = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([lo, hi])))))
     for spec in specs:
@@ -942,6 +971,9 @@ def check_probe_sites(specs, dim, domain_min, domain_max, obstacles=(), building
         if kind != "pressure":
             continue
         what = solid_at(at, dim, obstacles, buildings, terrain, tol)
+        if what is not None and within > 0.0 and \
+                face_point_near(at, within, dim, obstacles, buildings, terrain, tol) is not None:
+            what = None                         # within one spacing of a face: on it
         if what is not None:
             raise ValueError(f"probe '{name}': at={at.tolist()} lies inside {what}; a pressure "
                              "probe must be in the water or on a solid's face")
