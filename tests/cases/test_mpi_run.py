@@ -252,18 +252,26 @@ def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
     with xr.open_dataset(d1 / "loads.nc") as a, xr.open_dataset(d2 / "loads.nc") as b:
         assert list(a["face"].values) == list(b["face"].values)
         f1, f2 = a["force"].values, b["force"].values
-        assert f1.shape == f2.shape and np.abs(f1).max() > 100.0      # the bore did load it
-        # sums of p A over the faces' particles, in another order: round-off
-        assert np.max(np.abs(f1 - f2)) <= 1e-12 * np.abs(f1).max()
+        # the bore did load it: 85 N on the east face by 0.3 s from the load pressure (more
+        # than 1/2 rho g h^2 w = 20 N of still water 0.1 m deep on its 0.4 m)
+        assert f1.shape == f2.shape and np.abs(f1).max() > 20.0
+        # not round-off: the converged start (flood_building's column) is a linear solve on
+        # one rank (nearshore.ppe) and Jacobi sweeps to START_TOL = 1e-5 rho0 g dx on two
+        # (a halo); the two starts, and so the runs, agree to about that (measured 1e-5 of
+        # the peak force after 0.3 s)
+        tol = 1e-4
+        assert np.max(np.abs(f1 - f2)) <= tol * np.abs(f1).max()
         for v in ("quasi_static", "raw_peak"):
-            assert np.allclose(a[v].values, b[v].values, rtol=1e-12, atol=1e-9), v
+            assert np.allclose(a[v].values, b[v].values, rtol=tol, atol=tol * np.abs(f1).max()), v
         # the FEM saw the same pressures: the gathered per-particle table is the serial one
         for v in ("displacement_max", "von_mises_max", "reaction"):
-            assert np.allclose(a[v].values, b[v].values, rtol=1e-9, atol=0.0), v
+            assert np.allclose(a[v].values, b[v].values, rtol=tol,
+                               atol=tol * np.abs(a[v].values).max()), v
     b1, b2 = s1["stages"]["loads"]["buildings"]["B1"], s2["stages"]["loads"]["buildings"]["B1"]
-    assert b2["t_star"] == b1["t_star"]
+    # the steps' dt follow the velocities: the same step, its time to the start's tolerance
+    assert b2["t_star"] == pytest.approx(b1["t_star"], rel=1e-6)
     for key in ("h_max_front_m", "hu2_max_front_m3s2"):                # FrontFlowMonitor
-        assert b2[key] == pytest.approx(b1[key], rel=1e-12), key
+        assert b2[key] == pytest.approx(b1[key], rel=1e-4), key
     assert (d2 / "structure.vtu").exists()
 
 
