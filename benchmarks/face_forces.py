@@ -77,7 +77,7 @@ def ratio(path, window=None):
     import xarray as xr
 
     from coupling.loads import quasi_static_load
-    with xr.open_dataset(path) as ds:
+    with xr.open_dataset(path, decode_times=False) as ds:
         t = ds["time"].values.astype(float)
         faces = [str(f) for f in ds["face"].values]
         F, Ff = ds["force"].values, ds["force_fluid"].values
@@ -107,7 +107,7 @@ def ratio(path, window=None):
 
 def probes(path, window=None):
     import xarray as xr
-    with xr.open_dataset(path) as ds:
+    with xr.open_dataset(path, decode_times=False) as ds:
         t = ds["time"].values.astype(float)
         for k, name in enumerate(str(n) for n in ds["probe"].values):
             if str(ds["probe_kind"].values[k]) != "pressure":
