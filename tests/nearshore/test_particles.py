@@ -46,7 +46,8 @@ def test_capacity_doubles_and_keeps_the_contents():
     np.testing.assert_array_equal(P.view("position")[:, 0], np.arange(9))
     P.reserve(50)                                   # never shrinks
     assert P.capacity == 100
-    assert P.nbytes_per_particle() == pytest.approx(8 * 3 * 3 + 8 * 3 + 1 + 8 + 4)
+    # position, velocity, normal (3 x f8); pressure, density, mass, load_pressure; kind, id, face
+    assert P.nbytes_per_particle() == pytest.approx(8 * 3 * 3 + 8 * 4 + 1 + 8 + 4)
 
 
 def test_remove_keeps_the_order_of_the_rest_and_never_reuses_an_id():
