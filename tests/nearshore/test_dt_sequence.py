@@ -58,6 +58,24 @@ def test_steps_of_the_natural_length_are_swept_once(settled_tank_state):
     assert s.pressure_solves == 0 and s.start_sweeps == 0
 
 
+def test_the_run_loops_half_steps_are_swept_once_and_leave_the_tank_at_rest(settled_tank_state):
+    """The run loop lands on an output time with two steps of half its dt (nearshore.model
+    _next_dt), then steps dt again: ratios of 2, below DT_JUMP, so swept once -- and the
+    tank stays at rest through ten such landings."""
+    s = _resume(settled_tank_state)
+    limit = 1e-3 * math.sqrt(9.81 * H)
+    dt = s.stable_dt()[0]
+    worst = 0.0
+    for _ in range(10):
+        s.step(0.5 * dt)
+        s.step(0.5 * dt)
+        for _ in range(3):
+            s.step()
+        worst = max(worst, s.diagnostics()["max_speed"])
+    assert s.pressure_solves == 0
+    assert worst <= limit, worst / math.sqrt(9.81 * H)
+
+
 def test_without_the_solve_one_short_step_sets_the_water_moving(settled_tank_state,
                                                                  monkeypatch):
     """The control: with the jump detection off (DT_JUMP = inf) the same 1e-6 s step, swept
