@@ -21,8 +21,11 @@ from tests import cf_check
 COARSER = {
     "dam_break_3d": {"nearshore.spacing": 0.08, "scene.duration": 0.3},
     "coupled_beach": {"nearshore.spacing": 0.02},
-    "plant": {"coupling.threshold": 1.5, "scene.outputs": ["gauges", "boundary", "particles",
-                                                        "probes", "inundation", "loads"]},
+    # the SPH window 575-620 s: the crest reaches the main building at ~600 s and loads it
+    # (4.8 min on 2 cores; to 660 s it is 9 min)
+    "plant": {"coupling.threshold": 1.5, "scene.duration": 620.0,
+              "scene.outputs": ["gauges", "boundary", "particles", "probes", "inundation",
+                                "loads"]},
     "flood_building": {"nearshore.spacing": 0.05, "scene.duration": 0.4},
     "okada_nested": {"scene.duration": 600.0},
 }
