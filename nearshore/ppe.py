@@ -43,7 +43,7 @@ from .particles import FLUID, WALL
 #: at or below this many unknowns (by dimension) the system is factorised directly
 #: (SuperLU); above, GMRES + AMG. 3D fill-in grows fast: a 3D tank of 13.6 k unknowns took
 #: 13.8 s by SuperLU (4 active-set rounds) and 2.2 s by GMRES + AMG; at 5.1 k 0.8 s and
-#: 1.3 s; 2D 7.6 k unknowns 0.9 s by SuperLU (scratch solve_cost.py, a busy 2-core machine)
+#: 1.3 s; 2D 7.6 k unknowns 0.9 s by SuperLU (benchmarks/start_solve.py tank, busy 2-core machine)
 SMALL_SYSTEM = {2: 20000, 3: 5000}
 #: relative residual the iterative solve is taken to (the sweeps' START_TOL finishes it)
 RTOL = 1e-9
