@@ -424,7 +424,7 @@ START_SWEEPS_MAX = 20000
 #: 4: the run loop's own cut steps (dt/2 twice to land on an output time, then dt again)
 #: sweep once -- a settled tank cycled through cuts of 1/2 .. 1/4 stays at 7.6e-4 sqrt(g H)
 #: without a solve (cuts of 1/2: tests/nearshore/test_dt_sequence.py) -- while a step of 0.1 dt or 1e-6 s is solved.
-#: At 1.5 every output time of an inflow-fed 3D run cost four 3D solves (the plant: 9 min)
+#: At 1.5 the run loop's landings on output times each set off 3D solves (seen in the plant)
 DT_JUMP = 4.0
 _WALLP = {"kinematic": 0, "adami": 1, "adami_div": 2, "projection": 3}
 _GRAD_FORMS = {"corrected": 0, "symmetric": 1, "difference": 2, "virtual": 3, "symmetric_rho0": 4}
