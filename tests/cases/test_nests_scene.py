@@ -4,8 +4,6 @@ levels in summary.json and the report, gauges on the finest level), and the hand
 check reading the finest grid."""
 import copy
 import json
-import pathlib
-import sys
 
 import pytest
 
@@ -14,8 +12,6 @@ from cases.pipeline import run_scene
 from cases.planner import make_plan
 from cases.scene import _thaw, load_scene, parse_scene
 from cases.validation import SceneError
-
-CONTRACT = pathlib.Path(__file__).resolve().parents[3] / "shared" / "contract_check.py"
 
 SCENE = {
     "scene": {"name": "nested_bay", "duration": 40.0,
@@ -93,12 +89,8 @@ def test_a_nested_run_writes_each_level_in_the_form_of_offshore_nc(tmp_path):
     scene = parse_scene(SCENE, tmp_path / "nested_bay.toml")
     out = tmp_path / "out"
     summary = run_scene(scene, out, progress=False)
-    sys.path.insert(0, str(CONTRACT.parent))
-    try:
-        import contract_check
-    finally:
-        sys.path.pop(0)
-    assert contract_check.problems(out) == []
+    from cases.contract import problems
+    assert problems(out) == []              # the project's own check of DESIGN section 3
     st = summary["stages"]["offshore"]
     assert abs(st["mass_error"]) < 1e-12
     assert [lv["name"] for lv in st["levels"]] == ["base", "bay"]
