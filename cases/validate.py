@@ -107,8 +107,8 @@ def okada_table() -> dict:
 
 
 def _reference(name: str):
-    """A file of ../shared/reference (nearshore.checks.reference_path: $SOJO_REFERENCE, the
-    checkout's neighbour, or the working directory's)."""
+    """A file of the reference data carried in the packages (nearshore.checks.reference_path:
+    nearshore/reference, then offshore/reference; SOURCES.md beside each names its source)."""
     import pathlib
 
     from nearshore.checks import reference_path
