@@ -58,7 +58,10 @@ def prepare_out(out: pathlib.Path, force: bool) -> None:
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
-    part = path.with_name(path.name + ".part")
+    # the temporary name is the process's own: under MPI two ranks may write summary.json at
+    # once (the failing rank, and another one ended by its MPI_Abort), and a shared ".part"
+    # let one rank's rename take the other's half-written file (test_mpi_faults)
+    part = path.with_name(f"{path.name}.{os.getpid()}.part")
     part.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
     os.replace(part, path)
 
