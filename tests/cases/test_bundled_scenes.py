@@ -38,7 +38,11 @@ COARSER = {
 KNOWN_FAILING: dict[str, str] = {}
 
 
-@pytest.mark.parametrize("name", sorted(bundled_scenes()))
+# the plant end to end is ~5 min of CI's 30 (its SPH window to 620 s): slow, run by
+# `pytest -m slow` and `sojo run plant`; its offshore-only and Coriolis runs stay in
+# tests/cases/test_effects.py
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "plant" else n
+                                  for n in sorted(bundled_scenes())])
 def test_bundled_scene_runs_and_meets_the_contract(name, tmp_path):
     scene = load_scene(bundled_scenes()[name])
     if name in COARSER:

@@ -183,6 +183,7 @@ def test_coriolis_switch_turns_the_flow_on_the_plant_run(tmp_path):
     assert np.abs(a["eta"] - b["eta"]).max() < 0.01 * np.abs(b["eta"]).max()
 
 
+@pytest.mark.slow      # ~70 s on 2 cores (CI's 30 minutes)
 def test_nonlinear_depth_changes_the_faces_computed_nonlinear(tmp_path):
     """okada_coast on the nonlinear leapfrog: "auto" runs the nonlinear terms only shallower than
     h_nl = (100 a0 h0^(1/4))^(4/5) = 599 m (the shelf and the coast), "everywhere" on every face;

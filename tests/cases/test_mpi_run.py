@@ -239,6 +239,7 @@ def loads_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow      # two flood_building runs, ~200 s on 2 cores (CI's 30 minutes)
 @needs_mpiexec
 def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
     import xarray as xr

@@ -98,6 +98,7 @@ def test_coupled_beach_volume_entered_matches_the_volume_through_the_line(beach)
     assert beach["particles_lost"] == 0
 
 
+@pytest.mark.slow      # ~200 s on 2 cores; `sojo validate coupled_beach_balance` runs it
 def test_coupled_beach_books_balance_at_a_coarse_spacing():
     """The same hand-over at dx = 0.01 m (20 s on 2 threads): the volume entered within 2 %
     of the volume through the line (measured -1.0 %; +8.0 % with the depth read at the
