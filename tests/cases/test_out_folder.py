@@ -43,7 +43,15 @@ def _unprivileged():
     setpriv = shutil.which("setpriv")
     if setpriv is None:
         pytest.skip("running as root without setpriv: a read-only folder is writable to root")
-    return (setpriv, "--reuid=65534", "--regid=65534", "--clear-groups")
+    prefix = (setpriv, "--reuid=65534", "--regid=65534", "--clear-groups")
+    # nobody must be able to read this environment and checkout (a venv under a private
+    # mktemp folder is not: .ci/run opens its parent)
+    probe = subprocess.run([*prefix, sys.executable, "-c", "import numpy, cases.cli"],
+                           capture_output=True, text=True, timeout=120)
+    if probe.returncode != 0:
+        pytest.skip("the unprivileged user (nobody) cannot read this Python environment or "
+                    f"checkout: {probe.stderr.strip().splitlines()[-1:]}")
+    return prefix
 
 
 def test_a_read_only_output_folder_is_refused_before_running():
