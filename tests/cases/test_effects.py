@@ -207,6 +207,7 @@ def test_nonlinear_depth_changes_the_faces_computed_nonlinear(tmp_path):
     assert np.abs(a["eta"] - b["eta"]).max() < 0.01 * np.abs(b["eta"]).max()
 
 
+@pytest.mark.slow      # ~60 s on 2 cores (CI's 30 minutes); tests/offshore/test_dispersion.py in CI
 def test_dispersion_switch_runs_the_boussinesq_term_on_the_leapfrog(tmp_path):
     """okada_coast on the nonlinear leapfrog: the source's kH = 0.42 puts the long-wave phase
     speed 2.8 % above Airy's (>= 2 %), so dispersion = "auto" runs the linear Boussinesq term

@@ -183,6 +183,7 @@ def test_a_building_reached_but_never_loaded_quasi_statically_says_so(tmp_path):
     assert b["displacement_max_m"] is None and not (tmp_path / "structure.vtu").exists()
 
 
+@pytest.mark.slow      # ~40 s on 2 cores (CI's 30 minutes)
 def test_loads_from_the_fluid_side_force_when_the_scene_asks_for_it(tmp_path):
     """loads.face_force = "fluid": t* and the FEM's load come from force_fluid (here a ramp
     on the east face and a steady push on the roof; force, the wall particles', is zero);
