@@ -326,15 +326,14 @@ def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path,
             plot_front(out / "front.png", t, x, a, scene.name)
         # what the data decide (nearshore.checks.dam_break_2d): the surge's speed, and every
         # point after one time shift (the experiment's release); the unshifted error reported
-        from nearshore.checks import MAX_SHIFT_T
-        ok = (m["error_after_shift"] <= 0.03 and abs(m["speed_error"]) <= 0.05
-              and 0.0 <= m["shift_T"] <= MAX_SHIFT_T
-              and m["ahead_of_ritter_m"] <= 0.5 * near.spacing)
+        from nearshore.checks import MAX_SHIFT_T, MM_SHIFTED_TOLERANCE, meets_martin_moyce
+        ok = meets_martin_moyce(m) and m["ahead_of_ritter_m"] <= 0.5 * near.spacing
         return {"name": "martin_moyce_front",
                 "quantity": "max relative error of Z(T), T <= 3.345, after one time shift "
                             f"of 0 .. {MAX_SHIFT_T} in T; the speed dZ/dT from T = 2 within 5 %",
                 "reference": "Martin & Moyce (1952), a = 2.25 in; Ritter's 2 sqrt(gH) bound",
-                "error": m["error_after_shift"], "tolerance": 0.03, "passed": bool(ok),
+                "error": m["error_after_shift"], "tolerance": MM_SHIFTED_TOLERANCE,
+                "passed": bool(ok),
                 "error_unshifted": m["error"],
                 "ahead_of_ritter_m": m["ahead_of_ritter_m"], "T": m["T"], "Z": m["Z_model"],
                 "Z_exp": m["Z_ref"], "lag_T": m["lag_T"], "shift_T": m["shift_T"],

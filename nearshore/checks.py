@@ -172,8 +172,23 @@ def _released_column(a: float, dx: float) -> EISPH:
     return EISPH(P, EISPHParams(2, dx, start_pressure="converged"))
 
 
-def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX, tolerance=0.03,
-                 speed_tolerance=0.05, return_series=False):
+#: what Martin & Moyce's series can decide (dam_break_2d, the run's front check): the
+#: surge's speed dZ/dT from T = 2 on, and every point after one time shift
+MM_SHIFTED_TOLERANCE = 0.03
+MM_SPEED_TOLERANCE = 0.05
+
+
+def meets_martin_moyce(m: dict, tolerance=MM_SHIFTED_TOLERANCE,
+                       speed_tolerance=MM_SPEED_TOLERANCE) -> bool:
+    """``front_against_martin_moyce``'s result ``m`` passes: every point within ``tolerance``
+    after one time shift of 0 .. MAX_SHIFT_T in T, the speed within ``speed_tolerance``."""
+    return bool(m["error_after_shift"] <= tolerance and abs(m["speed_error"]) <= speed_tolerance
+                and 0.0 <= m["shift_T"] <= MAX_SHIFT_T)
+
+
+def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX,
+                 tolerance=MM_SHIFTED_TOLERANCE, speed_tolerance=MM_SPEED_TOLERANCE,
+                 return_series=False):
     """Column a wide, 2a high, at rest, at the west wall of a 5a tank, released with the
     incompressible pressure of t = 0+ (start_pressure = "converged"; the hydrostatic profile
     would put 2.7x the exact heel pressure against the free face; see
@@ -207,14 +222,13 @@ def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX, tolerance=0.03
     leaked = _inside_walls(P, [0, 0], [5 * a, 3 * a])
     m = front_against_martin_moyce(ts, xs, a, g, t_max=t_end_T)
     m = dict(m, error_unshifted=m["error"])
-    err = m.pop("error_after_shift")
+    err = m["error_after_shift"]
     out = {"name": "dam_break_2d_martin_moyce", "ritter_excess_over_a": ritter_violation,
            "leaked": leaked, "steps": k, "n": P.n, "n_fluid": int(f0.sum()),
            "wall_s": time.time() - t0, **m}
-    out.update(error=err, error_after_shift=err, tolerance=tolerance,
+    out.update(error=err, tolerance=tolerance,
                speed_tolerance=speed_tolerance,
-               passed=bool(err <= tolerance and abs(m["speed_error"]) <= speed_tolerance
-                           and 0.0 <= m["shift_T"] <= MAX_SHIFT_T
+               passed=bool(meets_martin_moyce(m, tolerance, speed_tolerance)
                            and ritter_violation <= 0 and leaked == 0))
     if return_series:
         out["series"] = (np.array(ts), np.array(xs) / a)
