@@ -305,6 +305,14 @@ def energy_bounded(dim=2, spacing=0.01, t_end=0.6):
             "wall_s": time.time() - t0}
 
 
+#: Kleefsman et al. (2005) geometry (reference/kleefsman_2005_geometry.md): tank, water at
+#: rest (depth KLEEFSMAN_H), the box; shared with cases/checks/kleefsman.py
+KLEEFSMAN_H = 0.55
+KLEEFSMAN_TANK = ([0.0, 0.0, 0.0], [3.22, 1.0, 1.0])
+KLEEFSMAN_WATER = {"min": [1.992, 0.0, 0.0], "max": [3.22, 1.0, KLEEFSMAN_H]}
+KLEEFSMAN_BOX = {"min": [0.6635, 0.2955, 0.0], "max": [0.8245, 0.6985, 0.161]}
+
+
 def dam_break_3d_kleefsman(spacing=0.04, t_end=0.6):
     """Kleefsman et al. (2005) geometry (reference/kleefsman_2005_geometry.md).
 
@@ -321,14 +329,13 @@ def dam_break_3d_kleefsman(spacing=0.04, t_end=0.6):
     the first fluid layer within one step, not a pressure the water feels; (3) the reservoir level at the
     gauge x = 2.638, y = 0.5 never rises by more than one spacing."""
     t0 = time.time()
-    box_lo, box_hi = [0.6635, 0.2955, 0.0], [0.8245, 0.6985, 0.161]
-    P = build_particles(3, spacing, [0, 0, 0], [3.22, 1.0, 1.0],
-                        fluid=[{"min": [1.992, 0, 0], "max": [3.22, 1.0, 0.55]}],
+    box_lo, box_hi = KLEEFSMAN_BOX["min"], KLEEFSMAN_BOX["max"]
+    P = build_particles(3, spacing, *KLEEFSMAN_TANK, fluid=[KLEEFSMAN_WATER],
                         obstacles=[{"min": box_lo, "max": box_hi}], hydrostatic=False)
     prm = EISPHParams(3, spacing, start_pressure="converged")
     s = EISPH(P, prm)
-    g, H = prm.g, 0.55
-    dist = 1.992 - box_hi[0]
+    g, H = prm.g, KLEEFSMAN_H
+    dist = KLEEFSMAN_WATER["min"][0] - box_hi[0]
     t_fast = dist / (2 * math.sqrt(g * H))
     t_slow = dist / math.sqrt(g * H)
     from .probes import Probes

@@ -29,15 +29,15 @@ import time
 
 import numpy as np
 
+from nearshore.checks import KLEEFSMAN_BOX as BOX
+from nearshore.checks import KLEEFSMAN_H as H
+from nearshore.checks import KLEEFSMAN_TANK as TANK
+from nearshore.checks import KLEEFSMAN_WATER as WATER
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID, WALL
 from nearshore.probes import Probes
 from nearshore.setup import build_particles
 
-H = 0.55
-TANK = ([0.0, 0.0, 0.0], [3.22, 1.0, 1.0])
-WATER = {"min": [1.992, 0.0, 0.0], "max": [3.22, 1.0, H]}
-BOX = {"min": [0.6635, 0.2955, 0.0], "max": [0.8245, 0.6985, 0.161]}
 SENSORS = {"P1": 0.021, "P2": 0.061, "P3": 0.101, "P4": 0.141}
 SENSOR_Y = 0.471
 GAUGES = {"H_2.638": 2.638, "H_2.228": 2.228, "H_1.732": 1.732, "H_1.000": 1.000}
