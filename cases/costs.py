@@ -23,8 +23,6 @@ OFFSHORE_FRICTION_OVERHEAD = {"linear": 4.1, "nonlinear": 0.57, "fv2": 0.30}
 # (okada_coast 476, plant 506 bytes a cell, 2026-12-19; tests/cases/test_costs.py); the
 # earlier 8 * 24 counted the solver's float64 arrays only, not landlab's grid
 OFFSHORE_BYTES_PER_CELL = 520
-# the solver's default Courant numbers (offshore.shallow_water.DEFAULT_CFL; a test keeps them equal)
-DEFAULT_CFL = {"linear": 0.8, "nonlinear": 0.5, "fv2": 0.45}
 
 # bench_nearshore.py --quick, one thread, idle machine (2026-12-14)
 NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 3.4e5}

@@ -200,7 +200,9 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
         "duration": scene.duration, "outputs": list(scene.outputs), "stages": {},
         "effects": plan.effects, "checks": {},
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                    "numba_threads": _numba_threads(), "mpi_ranks": 1 if comm is None else comm.size},
+                    "numba_threads": _numba_threads(),
+                    "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+                    "mpi_ranks": 1 if comm is None else comm.size},
     }
     warnings = [f"{name}: {st['warning']}" for name, st in plan.stages.items() if "warning" in st]
     room = _room_warning(scene, plan, out) if root else None

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from offshore.cfl import stable_dt, uses_y
+
 from . import costs
 from .scene import Scene
 
@@ -106,8 +108,11 @@ def _updates(scene: Scene) -> tuple[int, int, float]:
     a = _amplitude(scene)
     speed = math.sqrt(G * (depth + (a if math.isfinite(a) else 0))) + (
         math.sqrt(G * depth) if off.source.kind == "dam_break" else 0.0)
-    cfl = off.cfl or costs.DEFAULT_CFL[off.scheme]
-    dt = cfl * off.dx / max(speed, 1e-9)
+    # the scheme's own rule (offshore.cfl: fv2 sums the x and y rates, leapfrog adds them in
+    # quadrature), not cfl dx / c: that gave the fv2 hump half its steps
+    ny = off.shape[0]
+    dt = stable_dt(off.scheme, max(speed, 1e-9), off.dx, off.dx,
+                   uses_y(ny, dict(off.boundaries)), off.cfl or None)
     # the run loop cuts dt to land on every snapshot (offshore.driver)
     steps = max(math.ceil(scene.duration / dt), _snapshots(scene.duration, off.snapshot_every) - 1)
     return off.cells, steps, dt

@@ -14,6 +14,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from offshore.cfl import MAX_CFL as OFFSHORE_MAX_CFL  # a light module: no kernels
+
 from .validation import SceneError, Table, check_box, frozen
 
 OUTPUTS = ("snapshots", "maxima", "gauges", "boundary", "particles", "probes", "inundation",
@@ -32,7 +34,6 @@ KERNELS = ("wendland", "cubic")
 SECTIONS = ("scene", "offshore", "coupling", "nearshore", "loads")
 # the solvers' own stability bounds, here so that a scene is refused when read, not when its
 # stage starts (tests/cases/test_scene_sections.py holds them equal to the solvers')
-OFFSHORE_MAX_CFL = {"linear": 1.0, "nonlinear": 1.0, "fv2": 0.5}   # offshore.shallow_water.MAX_CFL
 NEARSHORE_MAX_CFL = 0.5                   # nearshore.eisph.EISPHParams: 0 < cfl <= 0.5
 NEARSHORE_ALPHA_MAX = 1.0e-3              # nearshore.eisph.ALPHA_MAX (the lagged sweep's bound)
 REFERENCES = ("none", "ritter", "stoker", "thacker", "synolakis", "martin_moyce", "kleefsman",

@@ -9,33 +9,10 @@ import numpy as np
 from .planner import make_plan, offshore_terms
 from .scene import Scene
 
-RUNUP_WET = 1e-3        # run-up counts cells deeper than this fraction of the offshore depth
-
-
-class MaxTracker:
-    """on_step callback: maximum depth and speed per cell over the run (for inundation.nc),
-    and, when `runup_depth` is given, the run-up: the highest water level eta = h + z reached
-    by a cell deeper than runup_depth (thinner films are below what a run-up gauge registers,
-    and how far they reach depends on the grid)."""
-
-    def __init__(self, sw, runup_depth: float | None = None):
-        n = sw.grid.number_of_nodes
-        self.max_depth = np.zeros(n)
-        self.max_speed = np.zeros(n)
-        self._speed = np.empty(n)
-        self.runup_depth = runup_depth
-        self.runup = -np.inf
-
-    def __call__(self, t, sw):
-        f = sw.grid.at_node
-        h = f["surface_water__depth"]
-        np.maximum(self.max_depth, h, out=self.max_depth)
-        np.hypot(f["surface_water__x_velocity"], f["surface_water__y_velocity"], out=self._speed)
-        np.maximum(self.max_speed, self._speed, out=self.max_speed)
-        if self.runup_depth is not None:
-            wet = h > self.runup_depth
-            if wet.any():
-                self.runup = max(self.runup, float(f["water_surface__elevation"][wet].max()))
+# the run-up is the highest eta = h + z reached by a cell deeper than this fraction of the
+# offshore depth: thinner films are below what a run-up gauge registers, and how far they
+# reach depends on the grid
+RUNUP_WET = 1e-3
 
 
 # sources given by a formula of position, evaluated on each nest's own nodes; the others
@@ -153,15 +130,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
                          [g.y for g in off.gauges], x, y) if off.gauges else None)
     depth = off.bathymetry.get("depth")
     runup_depth = RUNUP_WET * depth if scene.reference == "synolakis" else None
-    tracker = MaxTracker(sw, runup_depth)
-    hooks = [tracker]
-    level_trackers = []
-    if nested and runup_depth is not None:
-        # the run-up is read on every level at its own steps; the finest holds the tip
-        for k, lev in enumerate(sw.levels[1:], start=1):
-            tr = MaxTracker(lev.sw, runup_depth)
-            sw.add_hook(k, lambda t, lv, tr=tr: tr(t, lv.sw))
-            level_trackers.append(tr)
+    hooks = []
     # the line is sampled only for someone who reads it: boundary.nc asked for, or SPH fed by it
     sample_line = scene.coupling is not None and ("boundary" in scene.outputs
                                                   or make_plan(scene).runs("nearshore"))
@@ -173,7 +142,8 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     setup_s = time.perf_counter() - t0
     result = run_offshore(sw, scene.duration, snapshot_every=off.snapshot_every, gauges=gauges,
                           on_step=hooks, progress=progress,
-                          arrival_threshold=off.arrival_threshold)
+                          arrival_threshold=off.arrival_threshold, maxima=True,
+                          runup_depth=runup_depth)
     z = result.z
     attrs = {"scene": scene.name, "scheme": off.scheme, "dx": off.dx}
     if {"snapshots", "maxima"} & set(scene.outputs) or "report" in scene.outputs:
@@ -197,11 +167,9 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     if sample_line:
         context["boundary_path"] = context["boundary_sampler"].write(out / "boundary.nc")
     context["offshore"] = {"x": x, "y": y, "z": z.reshape(ny, nx),
-                           "max_depth": tracker.max_depth.reshape(ny, nx),
-                           "max_speed": tracker.max_speed.reshape(ny, nx), "sw": sw,
+                           "max_depth": result.max_depth, "max_speed": result.max_speed,
+                           "sw": sw,
                            "result": result}
-    if level_trackers:
-        tracker.runup = max([tracker.runup] + [tr.runup for tr in level_trackers])
     st = result.summary()
     st.update({"ran": True, "setup_s": setup_s, "wall_s": time.perf_counter() - t0,
                "scheme": off.scheme, "cells": int(nx * ny), "shape": [ny, nx],
@@ -219,7 +187,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     st["dispersion"] = sw.dispersive
     if "dispersion" in effects:
         effects["dispersion"]["ran"] = sw.dispersive
-    check = offshore_check(scene, sw, result, tracker, x, y)
+    check = offshore_check(scene, sw, result, x, y)
     if check:
         summary["checks"][check["name"]] = check
     return st
@@ -251,7 +219,7 @@ def _level_books(sw, result, gauges) -> dict:
     return out
 
 
-def offshore_check(scene: Scene, sw, result, tracker, x, y) -> dict | None:
+def offshore_check(scene: Scene, sw, result, x, y) -> dict | None:
     """The scene's reference check (its `scene.reference`), measured on this run."""
     from offshore import analytic
 
@@ -276,7 +244,7 @@ def offshore_check(scene: Scene, sw, result, tracker, x, y) -> dict | None:
         d, beta_slope = b["depth"], b["slope"]
         H = scene.offshore.source["height"]
         law = d * analytic.synolakis_runup(H / d, 1.0 / beta_slope)
-        runup = tracker.runup
+        runup = result.runup  # on every level (run_offshore's runup_depth), the finest holds the tip
         err = abs(runup - law) / law
         return {"name": "synolakis_runup", "quantity": "relative error of maximum run-up",
                 "reference": "Synolakis (1987) R/d = 2.831 sqrt(cot beta) (H/d)^(5/4)",

@@ -453,6 +453,7 @@ def benchmark(n, steps=20, solver="auto", depth=4000.0, dx=2000.0, noise=0.1, g=
     import numba
 
     from . import leapfrog
+    from .watch import OFF
 
     rng = np.random.default_rng(0)
     ny = nx = int(n)
@@ -486,7 +487,7 @@ def benchmark(n, steps=20, solver="auto", depth=4000.0, dx=2000.0, noise=0.1, g=
         M += M0
         N += N0
         t3 = time.perf_counter()
-        leapfrog.linear_continuity(M, N, eta, d, z, dt, dx, dx, 1e-6, h, *flat)
+        leapfrog.linear_continuity(M, N, eta, d, z, dt, dx, dx, 1e-6, h, *flat, *OFF)
         t4 = time.perf_counter()
         hyd.append((t2 - t1) + (t4 - t3))
         cor.append((t1 - t0) + (t3 - t2))

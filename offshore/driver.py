@@ -34,7 +34,8 @@ import time as _time
 from collections.abc import Callable, Iterable
 
 import numpy as np
-from numba import njit
+
+from .watch import Watch
 
 __all__ = ["run_offshore", "OffshoreResult", "LevelResult", "InstabilityError", "H_DRY"]
 
@@ -98,6 +99,9 @@ class OffshoreResult:
     mass_error: float
     completed: bool
     nests: tuple = ()
+    max_depth: np.ndarray | None = None
+    max_speed: np.ndarray | None = None
+    runup: float = -math.inf
 
     @property
     def cells(self) -> int:
@@ -109,27 +113,6 @@ class OffshoreResult:
                 "cells": self.cells, "steps": self.steps, "t_end": self.t_end,
                 "dt_min": self.dt_min, "dt_max": self.dt_max, "mass_error": self.mass_error,
                 "cell_updates_per_s": self.cells * self.steps / self.wall_s if self.wall_s > 0 else None}
-
-
-@njit(cache=True)
-def _scan(h, u, v, eta, eta_max, arrival, t, threshold, h_dry):
-    """Fused finiteness check and eta_max / arrival update; returns 4*node + quantity or -1."""
-    for i in range(h.size):
-        hi, ei = h[i], eta[i]
-        if not np.isfinite(hi):
-            return 4 * i
-        if not np.isfinite(u[i]):
-            return 4 * i + 1
-        if not np.isfinite(v[i]):
-            return 4 * i + 2
-        if not np.isfinite(ei):
-            return 4 * i + 3
-        if hi > h_dry:
-            if not (ei <= eta_max[i]):  # also true while eta_max is NaN
-                eta_max[i] = ei
-            if np.isnan(arrival[i]) and abs(ei) > threshold:
-                arrival[i] = t
-    return -1
 
 
 def _snapshot_times(duration, every):
@@ -146,8 +129,14 @@ def _snapshot_times(duration, every):
 
 def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauges=None,
                  on_step: Callable | Iterable[Callable] = (), progress: bool = True,
-                 arrival_threshold: float = 1e-3) -> OffshoreResult:
-    """Advance ``sw`` to t = duration; see the module docstring.  Raises InstabilityError."""
+                 arrival_threshold: float = 1e-3, maxima: bool = False,
+                 runup_depth: float | None = None) -> OffshoreResult:
+    """Advance ``sw`` to t = duration; see the module docstring.  Raises InstabilityError.
+
+    ``maxima``: also keep max_depth and max_speed per node of the base grid (the result's
+    ``max_depth``, ``max_speed``, (ny, nx)); ``runup_depth``: the result's ``runup`` is the
+    highest eta reached where h > runup_depth, on every level.  Both are updated in the scan
+    that checks the fields after each step, not by a callback."""
     if not (isinstance(duration, numbers.Real) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration = {duration!r}; must be a finite number of seconds > 0")
     if snapshot_every is not None and not (math.isfinite(snapshot_every) and snapshot_every > 0):
@@ -169,12 +158,13 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
 
     snap_t = _snapshot_times(float(duration), snapshot_every)
     snaps = np.empty((snap_t.size, ny, nx), dtype=np.float32)
-    eta_max = np.full(ny * nx, np.nan)
-    arrival = np.full(ny * nx, np.nan)
+    scan = Watch(ny, nx, maxima, runup_depth, H_DRY, z=z)
+    # a scheme whose last sweep writes the fields may watch them there (offshore.watch)
+    fused = bool(getattr(sw, "watch", None) and sw.watch(scan.mon))
     v_start = float(sw.volume())
     out_start = float(sw.boundary_outflow)
 
-    nests = _level_books(sw, snap_t.size)
+    nests = _level_books(sw, snap_t.size, runup_depth)
     t, steps, n_snap = 0.0, 0, 0
     dt_min, dt_max = math.inf, 0.0
     wall0 = _time.perf_counter()
@@ -186,11 +176,14 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
         err = (v_end + outflow - v_start) / v_start if v_start > 0 else float("nan")
         return OffshoreResult(
             x=x, y=y, z=z, times=snap_t[:n_snap].copy(), eta_snapshots=snaps[:n_snap],
-            eta_max=eta_max.reshape(ny, nx), arrival_time=arrival.reshape(ny, nx),
+            eta_max=scan.eta_max.reshape(ny, nx), arrival_time=scan.arrival.reshape(ny, nx),
             gauges=gauges, steps=steps, t_end=t, dt_min=dt_min if steps else float("nan"),
             dt_max=dt_max if steps else float("nan"), wall_s=wall, v_start=v_start,
             v_end=v_end, outflow=outflow, mass_error=err, completed=completed,
-            nests=tuple(b.result(n_snap) for b in nests))
+            nests=tuple(b.result(n_snap) for b in nests),
+            max_depth=scan.max_depth.reshape(ny, nx) if maxima else None,
+            max_speed=scan.max_speed.reshape(ny, nx) if maxima else None,
+            runup=max([scan.runup] + [b.scan_.runup for b in nests]))
 
     def on_level(tl, lev):
         book = nests[lev.index - 1]
@@ -203,12 +196,11 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
     for k in range(1, len(nests) + 1):
         sw.add_hook(k, on_level)
 
-    def check(step_no):
-        h, u, v, eta = fields()
-        bad = _scan(h, u, v, eta, eta_max, arrival, t, arrival_threshold, H_DRY)
-        if bad >= 0:
-            node, qi = divmod(int(bad), 4)
-            val = (h, u, v, eta)[qi][node]
+    def check(step_no, watched=False):
+        h, u, v, eta = fs = fields()
+        bad = scan.booked(fs) if watched else scan.scan(fs, t, arrival_threshold)
+        if bad is not None:
+            node, qi, val = bad
             raise InstabilityError(step_no, t, float(grid.x_of_node[node]),
                                    float(grid.y_of_node[node]), _QUANTITIES[qi], val,
                                    result(False))
@@ -245,10 +237,12 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
                 dt, reach = 0.5 * remaining, False
             else:
                 dt, reach = dt_stable, False
+            t_new = target if reach else t + dt
+            scan.at(t_new, arrival_threshold)
             sw.run_one_step(dt)
             steps += 1
-            t = target if reach else t + dt
-            eta = check(steps)
+            t = t_new
+            eta = check(steps, fused)
             for cb in callbacks:
                 cb(t, sw)
             if reach:
@@ -269,32 +263,31 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
             bar.close()
         for k in range(1, len(nests) + 1):
             sw.levels[k].hooks.remove(on_level)
+        if fused:
+            sw.watch(None)
     return result(True)
 
 
 class _LevelBook:
     """eta_max, arrival and snapshots of one nest of a nested run (``run_offshore``)."""
 
-    def __init__(self, lev, n_snaps):
+    def __init__(self, lev, n_snaps, runup_depth=None):
         self.lev = lev
         g = lev.geometry
         self.shape = (g.ny, g.nx)
-        self.eta_max = np.full(g.cells, np.nan)
-        self.arrival = np.full(g.cells, np.nan)
+        self.scan_ = Watch(g.ny, g.nx, False, runup_depth, H_DRY)
         self.snaps = np.empty((n_snaps, g.ny, g.nx), dtype=np.float32)
         at = lev.sw.grid.at_node
         self.fields = tuple(np.asarray(at[q]) for q in _QUANTITIES)
         self.z = np.asarray(at["topographic__elevation"], float).reshape(self.shape).copy()
 
     def scan(self, t, threshold):
-        h, u, v, eta = self.fields
-        bad = _scan(h, u, v, eta, self.eta_max, self.arrival, t, threshold, H_DRY)
-        if bad < 0:
+        bad = self.scan_.scan(self.fields, t, threshold)
+        if bad is None:
             return None
-        node, qi = divmod(int(bad), 4)
+        node, qi, val = bad
         grid = self.lev.sw.grid
-        return float(grid.x_of_node[node]), float(grid.y_of_node[node]), qi, \
-            (h, u, v, eta)[qi][node]
+        return float(grid.x_of_node[node]), float(grid.y_of_node[node]), qi, val
 
     def snap(self, k):
         self.snaps[k] = self.fields[3].reshape(self.shape)
@@ -303,12 +296,12 @@ class _LevelBook:
         g = self.lev.geometry
         return LevelResult(name=g.name, dx=g.dx, x=g.x, y=g.y, z=self.z,
                            eta_snapshots=self.snaps[:n_snap],
-                           eta_max=self.eta_max.reshape(self.shape),
-                           arrival_time=self.arrival.reshape(self.shape))
+                           eta_max=self.scan_.eta_max.reshape(self.shape),
+                           arrival_time=self.scan_.arrival.copy().reshape(self.shape))
 
 
-def _level_books(sw, n_snaps):
+def _level_books(sw, n_snaps, runup_depth=None):
     levels = getattr(sw, "levels", None)
     if not levels or len(levels) < 2:
         return []
-    return [_LevelBook(lev, n_snaps) for lev in levels[1:]]
+    return [_LevelBook(lev, n_snaps, runup_depth) for lev in levels[1:]]

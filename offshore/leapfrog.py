@@ -56,6 +56,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .watch import first_bad, watch_cell
+
 WALL, OPEN, SERIES = 0, 1, 2
 
 
@@ -147,11 +149,17 @@ def linear_momentum(M, N, eta, d, dt, dx, dy, g, n2, fcor):
 
 
 @njit(parallel=True, cache=True)
-def linear_continuity(M, N, eta, d, z, dt, dx, dy, h_dry, h, h_f, eta_f, u_f, v_f):
+def linear_continuity(M, N, eta, d, z, dt, dx, dy, h_dry, h, h_f, eta_f, u_f, v_f, eta_max,
+                      arrival, max_speed2, bad_rows, runup_rows, par):
     """eta -= dt div(M, N) on wet cells, then h = eta + d and the grid fields (flat) h, eta,
-    u, v in the same sweep; returns the boundary outflow rate (m^3/s)."""
+    u, v in the same sweep, watched there (``offshore.watch.watch_cell`` on the arrays from
+    eta_max to par, a ``Watch.mon``; nothing with ``watch.OFF``); returns the boundary outflow
+    rate (m^3/s)."""
     ny, nx = eta.shape
+    watching = bad_rows.size > 0
     for j in prange(ny):
+        acc = 0.0
+        ru = -np.inf
         for i in range(nx):
             k = j * nx + i
             if d[j, i] > 0.0:
@@ -159,20 +167,30 @@ def linear_continuity(M, N, eta, d, z, dt, dx, dy, h_dry, h, h_f, eta_f, u_f, v_
                 eta[j, i] = e
                 hh = e + d[j, i]
                 h[j, i] = hh
-                h_f[k] = hh
-                eta_f[k] = hh + z[j, i]
+                ee = hh + z[j, i]
                 if hh > h_dry:
-                    u_f[k] = 0.5 * (M[j, i] + M[j, i + 1]) / hh
-                    v_f[k] = 0.5 * (N[j, i] + N[j + 1, i]) / hh
+                    uu = 0.5 * (M[j, i] + M[j, i + 1]) / hh
+                    vv = 0.5 * (N[j, i] + N[j + 1, i]) / hh
                 else:
-                    u_f[k] = 0.0
-                    v_f[k] = 0.0
+                    uu = 0.0
+                    vv = 0.0
             else:
+                hh = 0.0
                 h[j, i] = 0.0
-                h_f[k] = 0.0
-                eta_f[k] = z[j, i]
-                u_f[k] = 0.0
-                v_f[k] = 0.0
+                ee = z[j, i]
+                uu = 0.0
+                vv = 0.0
+            h_f[k] = hh
+            eta_f[k] = ee
+            u_f[k] = uu
+            v_f[k] = vv
+            if watching:
+                acc, ru = watch_cell(eta_max, arrival, max_speed2, par, k, hh, ee, uu, vv,
+                                     acc, ru)
+        if watching:
+            bad_rows[j] = -1 if math.isfinite(acc) else \
+                first_bad(h_f, u_f, v_f, eta_f, j * nx, (j + 1) * nx)
+            runup_rows[j] = ru
     out = 0.0
     for j in range(ny):
         out += (M[j, nx] - M[j, 0]) * dy

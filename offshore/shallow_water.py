@@ -51,6 +51,8 @@ import numpy as np
 from landlab import Component
 
 from . import fv, leapfrog
+from . import watch as _watch
+from .cfl import DEFAULT_CFL, MAX_CFL, uses_y
 
 __all__ = ["ShallowWater", "SCHEMES", "BOUNDARY_KINDS", "SIDES"]
 
@@ -58,9 +60,7 @@ SCHEMES = ("linear", "nonlinear", "fv2")
 BOUNDARY_KINDS = ("wall", "open", "series")
 SIDES = ("west", "east", "south", "north")
 LIMITERS = {"minmod": 1.0, "mc": 2.0}
-DEFAULT_CFL = {"linear": 0.8, "nonlinear": 0.5, "fv2": 0.45}
 OMEGA = 7.2921e-5  # Earth's rotation rate (rad/s, one turn per sidereal day)
-MAX_CFL = {"linear": 1.0, "nonlinear": 1.0, "fv2": 0.5}
 
 
 def _positive(name, value, allow_zero=False):
@@ -215,8 +215,7 @@ class ShallowWater(Component):
         self._dx, self._dy = float(grid.dx), float(grid.dy)
         ny, nx = self._ny, self._nx
         # a two-row channel walled north and south carries no y-flux of mass: 1D time step
-        self._use_y = not (ny <= 2 and self._boundaries["south"] == "wall"
-                           and self._boundaries["north"] == "wall")
+        self._use_y = uses_y(ny, self._boundaries)
         self._z2 = np.ascontiguousarray(z, dtype=np.float64).reshape(ny, nx).copy()
         nmax = max(nx, ny)
         self._bh = np.zeros((4, nmax))
@@ -227,6 +226,7 @@ class ShallowWater(Component):
         self.boundary_outflow = 0.0
         self._loaded = False
         self._rate = None
+        self._mon = _watch.OFF
         self._allocate()
 
     # ------------------------------------------------------------------ set-up
@@ -329,6 +329,16 @@ class ShallowWater(Component):
                 arr[k, :n] = val
 
     # ------------------------------------------------------------------ public
+    def watch(self, mon) -> bool:
+        """Have each step watch the fields it writes (``offshore.watch``: the run loop's
+        finiteness, eta_max, arrival and maxima) in the sweep that writes them; ``mon`` None
+        stops it.  True where the scheme does (linear: its step is memory-bound, and a pass of
+        its own cost ~60 % of it); False where the run loop scans after the step instead."""
+        if self._scheme != "linear":
+            return False
+        self._mon = _watch.OFF if mon is None else mon
+        return True
+
     @property
     def scheme(self) -> str:
         return self._scheme
@@ -497,7 +507,7 @@ class ShallowWater(Component):
         hf, uf, vf, ef = self._fields()
         self.boundary_outflow += dt * leapfrog.linear_continuity(
             self._M, self._N, self._eta, self._d, self._z2, dt, self._dx, self._dy, self._h_dry,
-            self._h, hf, ef, uf, vf)
+            self._h, hf, ef, uf, vf, *self._mon)
 
     def _step_nonlinear(self, dt):
         self._fill_series(self._time)

@@ -18,6 +18,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from offshore import leapfrog
+from offshore.watch import OFF
 from offshore.dispersion import (DispersionOperator, airy_frequency, dispersion_matters,
                                  peregrine_frequency, scheme_frequency)
 
@@ -50,7 +51,7 @@ def _run(d, dx, dy, eta0, dt, steps, op=None, each=None):
             M += M0
             N += N0
         eta_old = eta.copy()
-        leapfrog.linear_continuity(M, N, eta, d, z, dt, dx, dy, 1e-9, h, *flat)
+        leapfrog.linear_continuity(M, N, eta, d, z, dt, dx, dy, 1e-9, h, *flat, *OFF)
         if each is not None:
             each(n, eta, eta_old, M, N)
     return eta, M, N

@@ -195,6 +195,93 @@ def test_arrival_time_and_eta_max_follow_the_moving_crest():
     assert np.all(res.eta_max <= A + 1e-15)
 
 
+def test_maxima_and_runup_kept_in_the_scan_equal_a_per_step_callback_over_the_fields():
+    """max_depth, max_speed and the run-up are updated inside the fused per-step scan
+    (offshore.driver._scan); an on_step callback reading the same fields with numpy after each
+    step (and the initial state) is the independent route."""
+    sw = TranslatingHump(dt=0.03)
+    at = sw.grid.at_node
+    ref = {"h": at["surface_water__depth"].copy(),
+           "s": np.hypot(at["surface_water__x_velocity"], at["surface_water__y_velocity"])}
+    runup_depth = D + 0.5 * A          # only the crest's cells count
+    ref["ru"] = at["water_surface__elevation"][at["surface_water__depth"] > runup_depth].max()
+
+    def follow(t, s):
+        h, eta = s.grid.at_node["surface_water__depth"], s.grid.at_node["water_surface__elevation"]
+        np.maximum(ref["h"], h, out=ref["h"])
+        np.maximum(ref["s"], np.hypot(s.grid.at_node["surface_water__x_velocity"],
+                                      s.grid.at_node["surface_water__y_velocity"]), out=ref["s"])
+        if (h > runup_depth).any():
+            ref["ru"] = max(ref["ru"], eta[h > runup_depth].max())
+
+    res = run_offshore(sw, duration=2.0, on_step=follow, progress=False, maxima=True,
+                       runup_depth=runup_depth)
+    assert res.max_depth.shape == (5, 81)
+    # float32, the type inundation.nc holds; max_depth is read off eta_max - z (a float64
+    # difference, then rounded) and the speed kept squared: equal to float32's resolution
+    assert res.max_depth.dtype == res.max_speed.dtype == np.float32
+    np.testing.assert_allclose(res.max_depth.ravel(), ref["h"], rtol=2 ** -23, atol=0)
+    # (a float32 square flushes speeds below ~1e-19 m/s to 0)
+    np.testing.assert_allclose(res.max_speed.ravel(), ref["s"], rtol=2 ** -22, atol=1e-18)
+    assert res.runup == ref["ru"] and A * 0.99 < res.runup <= A
+    # the crest passed x in [X0, X0 + 4]: its speed C A / (D + A) reached there
+    x = sw.grid.x_of_node[:81]
+    passed = (x >= X0) & (x <= X0 + C * 2.0)
+    assert np.all(res.max_speed[2, passed] >= 0.99 * C * A / (D + A))
+    off = run_offshore(TranslatingHump(dt=0.03), duration=0.3, progress=False)
+    assert off.max_depth is None and off.runup == -math.inf
+
+
+def test_scan_runup_skips_films_thinner_than_runup_depth_and_names_the_first_bad_node():
+    from offshore.watch import Watch
+    ny, nx = 6, 7
+    h = np.full(ny * nx, 2.0)
+    eta = np.linspace(0.0, 1.0, ny * nx)
+    h[-3:] = 0.01                     # the highest water is a film: not a run-up
+    u = np.zeros_like(h)
+    v = np.zeros_like(h)
+    scan = Watch(ny, nx, maxima=True, runup_depth=0.05, z=eta - h)
+    assert scan.scan((h, u, v, eta), 0.0, 1e-3) is None
+    assert scan.runup == eta[-4]
+    u[30], v[9] = np.inf, np.nan      # rows 4 and 1: the first node in row-major order is named
+    node, qi, val = scan.scan((h, u, v, eta), 1.0, 1e-3)
+    assert (node, qi) == (9, 2) and np.isnan(val)
+
+
+def _hump(scheme):
+    from offshore.bathymetry import make_grid
+    from offshore.shallow_water import ShallowWater
+    grid = make_grid((0.0, 60.0, 0.0, 40.0), 1.0, {"profile": "plane_beach", "depth": 2.0,
+                                                   "slope": 0.05, "shore_x": 10.0})
+    z = grid.at_node["topographic__elevation"]
+    eta = 0.2 * np.exp(-((grid.x_of_node - 35.0) ** 2 + (grid.y_of_node - 20.0) ** 2) / 25.0)
+    grid.add_field("surface_water__depth", np.maximum(eta - z, 0.0), at="node")
+    return ShallowWater(grid, scheme=scheme)
+
+
+def test_linear_sweep_watches_what_the_scan_after_the_step_watches():
+    """The linear scheme watches its fields in the sweep that writes them (offshore.watch,
+    fused); the same run with that turned off is scanned by the run loop after each step."""
+    fused, apart = _hump("linear"), _hump("linear")
+    assert fused.watch(None)
+    apart.watch = lambda mon: False
+    a = run_offshore(fused, 6.0, progress=False, maxima=True, runup_depth=0.01)
+    b = run_offshore(apart, 6.0, progress=False, maxima=True, runup_depth=0.01)
+    assert np.isfinite(a.arrival_time).sum() > 1000 and a.max_speed.max() > 0.05
+    for q in ("eta_max", "arrival_time", "max_depth", "max_speed"):
+        np.testing.assert_array_equal(getattr(a, q), getattr(b, q), err_msg=q)
+    assert a.runup == b.runup > 0.0
+    # a non-finite value made inside the sweep is caught there, naming the node
+    def spoil(t, sw):
+        sw._eta[7, 11] = np.nan       # the solver's own state, after step 1: step 2 spreads it
+
+    with pytest.raises(InstabilityError) as info:
+        run_offshore(_hump("linear"), 1.0, on_step=spoil, progress=False)
+    e = info.value
+    # through the faces it reached its four neighbours; the first in row-major order is south
+    assert e.step == 2 and e.quantity == "surface_water__depth" and (e.x, e.y) == (11.0, 6.0)
+
+
 def test_gauges_record_every_step_and_match_the_exact_series():
     sw = TranslatingHump(dt=0.05)
     x = sw.grid.x_of_node[:81]
