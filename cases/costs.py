@@ -85,7 +85,7 @@ KERNEL_COMPILE_DEFAULT_S = 2.0          # a kernel not in the table below
 KERNEL_COMPILE_S = {
     # offshore: fv2 (okada_coast, coupled_beach), the leapfrogs (dam_break_1d, scheme set)
     "offshore/fv.py:stage": 50.0, "offshore/fv.py:store": 1.25, "offshore/fv.py:load": 0.5,
-    "offshore/fv.py:rotate": 0.26, "offshore/driver.py:_scan": 0.12,
+    "offshore/fv.py:rotate": 0.26, "offshore/watch.py:scan": 1.5,
     "offshore/okada.py:_sum_faults": 0.92,
     "offshore/leapfrog.py:faces_from_cells": 0.93, "offshore/leapfrog.py:store": 0.47,
     "offshore/leapfrog.py:depth_from_eta": 0.48, "offshore/leapfrog.py:max_speed_rate": 1.68,
@@ -112,9 +112,9 @@ KERNEL_COMPILE_S = {
 # (the cache files a short cold run of it writes); kernels of rarer paths (a neighbour-list
 # overflow) are left out, so a warm cache is never taken for a cold one
 _FV2 = ("offshore/fv.py:load", "offshore/fv.py:store", "offshore/fv.py:stage",
-        "offshore/driver.py:_scan")
+        "offshore/watch.py:scan")
 _LEAP = ("offshore/leapfrog.py:faces_from_cells", "offshore/leapfrog.py:store",
-         "offshore/leapfrog.py:boundary_fluxes", "offshore/driver.py:_scan")
+         "offshore/leapfrog.py:boundary_fluxes", "offshore/watch.py:scan")
 STAGE_KERNELS = {
     "offshore:fv2": _FV2,
     "offshore:linear": _LEAP + ("offshore/leapfrog.py:depth_from_eta",

@@ -38,11 +38,11 @@ def _classes(particles, spacing: float) -> np.ndarray:
 
 
 def predict_ranks(scene, ranks: int) -> list[str]:
-    from nearshore.balance_sim import CostModel, Scene, choose_layout, piece_times, run_balancer
+    from nearshore.balance_sim import CostModel, Scene, piece_times, run_balancer
     from nearshore.slicegrid import SliceGrid
 
     from .planner import nearshore_estimate
-    from .stage_nearshore import particle_setup
+    from .stage_nearshore import default_layout, particle_setup
     from .validation import SceneError
 
     if scene.nearshore is None:
@@ -64,11 +64,7 @@ def predict_ranks(scene, ranks: int) -> list[str]:
     plan = pos[:, :-1] if near.dimension == 3 else pos[:, :1]
     sim = Scene.from_particles(plan, k)
     sim.counts *= scale
-    lo, hi = np.array(near.domain_min[:-1]), np.array(near.domain_max[:-1])
-    ext = hi - lo
-    nx, ny = choose_layout(ranks, ext[0], ext[1] if near.dimension == 3 else 1.0)
-    if near.dimension == 2:
-        nx, ny = ranks, 1
+    nx, ny = default_layout(near, ranks)    # what the run takes (cases.stage_nearshore)
     halo = 4.0 * near.spacing
     points = np.column_stack([plan[:, 0], plan[:, 1] if plan.shape[1] > 1 else np.zeros(len(plan)),
                               np.zeros(len(plan))])

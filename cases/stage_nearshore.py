@@ -173,14 +173,27 @@ class FrontTracker:
         self.x.append(x + self.half)
 
 
+def default_layout(near, ranks: int) -> tuple[int, int]:
+    """The slice grid a scene that names none gets, the one ``sojo plan --ranks`` predicts:
+    in 3D the (nx, ny) with nx * ny = ranks whose pieces of the domain's plan are closest to
+    square (nearshore.balance_sim.choose_layout), so that a piece's halo is the smallest for
+    its volume; in 2D (x-z) slices along x, (ranks, 1)."""
+    if near.dimension == 2:
+        return ranks, 1
+    from nearshore.balance_sim import choose_layout
+    lx = near.domain_max[0] - near.domain_min[0]
+    ly = near.domain_max[1] - near.domain_min[1]
+    return choose_layout(ranks, lx, ly)
+
+
 def mpi_layout(scene: Scene, ranks: int) -> tuple[int, int]:
     """The slice grid (nx, ny) for ``ranks``: the scene's decomposition where it names one
-    with nx * ny == ranks, (ranks, 1) where it names none (nx = ny = 1)."""
+    with nx * ny == ranks, ``default_layout`` where it names none (nx = ny = 1)."""
     d = scene.nearshore.decomposition
     if d.nx * d.ny == ranks:
         return d.nx, d.ny
     if d.nx * d.ny == 1:
-        return ranks, 1
+        return default_layout(scene.nearshore, ranks)
     from .validation import SceneError
     raise SceneError(f"nearshore.decomposition: nx * ny = {d.nx} * {d.ny} = {d.nx * d.ny} pieces, "
                      f"but mpiexec started {ranks} ranks; one piece per rank is needed")
