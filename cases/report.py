@@ -36,6 +36,7 @@ import numpy as np
 DPI = 90                    # small figures keep the HTML a few MB at most
 MAX_POINTS = 50_000         # particles drawn per panel
 SNAPSHOTS = 4               # time slices of the particle snapshots
+READ_CAP = 200_000          # particles read per time slice: a 100 M snapshot is never read whole
 MAX_EMBED_WIDTH = 1000      # px: larger stage PNGs are scaled down before embedding
 FIGURE_DIR = "report_figures"
 
@@ -509,17 +510,58 @@ def _particle_files(out: pathlib.Path) -> list[list[pathlib.Path]]:
     return [groups[k] for k in sorted(groups)]
 
 
-def _read_particles(paths):
+@dataclass
+class _Frame:
+    """The particles read of one saved time: every ``stride``-th of ``total`` in each piece."""
+    time: float
+    position: np.ndarray
+    kind: np.ndarray
+    velocity: np.ndarray
+    total: int
+    stride: int
+
+
+def _read_stride(sizes, cap: int) -> int:
+    """The smallest k for which every k-th particle of each piece adds up to at most cap."""
+    k = max(1, -(-sum(sizes) // cap))
+    # each piece rounds its share up, so a frame of many pieces may need a little more
+    while sum(-(-n // k) for n in sizes) > cap:
+        k += 1
+    return k
+
+
+def _read_particles(paths, cap: int | None = None) -> _Frame:
+    """One saved time, read with h5py stride slicing so that a snapshot of any size costs at
+    most ``cap`` (default READ_CAP) particles: the position, the kind (which picks the
+    fluid) and the velocity (which colours it), nothing else."""
     import h5py
-    pos, kind, vel, t = [], [], [], 0.0
-    for p in paths:
-        with h5py.File(p, "r") as h:
-            t = float(h.attrs["time"])
-            P = h["position"][...].astype(float)
+    cap = READ_CAP if cap is None else cap
+    files = [h5py.File(p, "r") for p in paths]
+    try:
+        sizes = [h["position"].shape[0] for h in files]
+        k = _read_stride(sizes, cap)
+        pos, kind, vel = [], [], []
+        for h in files:
+            P = h["position"][::k].astype(float)
             pos.append(P)
-            kind.append(h["kind"][...] if "kind" in h else np.zeros(len(P), np.int8))
-            vel.append(h["velocity"][...].astype(float) if "velocity" in h else np.zeros_like(P))
-    return t, np.concatenate(pos), np.concatenate(kind), np.concatenate(vel)
+            kind.append(h["kind"][::k] if "kind" in h else np.zeros(len(P), np.int8))
+            vel.append(h["velocity"][::k].astype(float) if "velocity" in h else np.zeros_like(P))
+        t = float(files[-1].attrs["time"])
+    finally:
+        for h in files:
+            h.close()
+    return _Frame(t, np.concatenate(pos), np.concatenate(kind), np.concatenate(vel),
+                  sum(sizes), k)
+
+
+def _subsample_note(frames) -> str:
+    """Caption sentence naming the frames read subsampled, empty when all were read whole."""
+    cut = [f for f in frames if f.stride > 1]
+    if not cut:
+        return ""
+    each = ", ".join(f"1 in {f.stride} of {f.total:,} at t = {f.time:.4g} s" for f in cut)
+    return (f" Subsampled on reading (at most {READ_CAP:,} particles per saved time): {each}; "
+            "particle counts and volumes there are estimates (count read × stride).")
 
 
 def _rect(ax, lo, hi, style, lw):
@@ -557,7 +599,7 @@ def _fig_snapshots(scene, out, summary):
     picks = sorted(set(np.round(np.linspace(0, len(groups) - 1, min(SNAPSHOTS, len(groups))))
                        .astype(int).tolist()))
     frames = [_read_particles(groups[k]) for k in picks]
-    dim = frames[0][1].shape[1]
+    dim = frames[0].position.shape[1]
     lo, hi = np.array(near.domain_min, float), np.array(near.domain_max, float)
     ax_x, ax_y = (0, 1)            # plan view x-y in 3D, side view x-z in 2D (points are [x, z])
     pad0 = 4 * near.spacing                       # the walls lie just outside the domain
@@ -569,7 +611,7 @@ def _fig_snapshots(scene, out, summary):
         view = [max(bl[0] - pad[0], lo[0]), min(bh[0] + pad[0], hi[0]),
                 max(bl[1] - pad[1], lo[1]), min(bh[1] + pad[1], hi[1])]
     rng = np.random.default_rng(0)
-    speeds = [np.linalg.norm(v[k == 0], axis=1) for _, _, k, v in frames]
+    speeds = [np.linalg.norm(f.velocity[f.kind == 0], axis=1) for f in frames]
     allsp = np.concatenate(speeds) if speeds else np.zeros(1)
     vmax = float(np.percentile(allsp, 99)) if allsp.size else 1.0
     ratio = (view[3] - view[2]) / max(view[1] - view[0], 1e-30)
@@ -586,8 +628,9 @@ def _fig_snapshots(scene, out, summary):
                              squeeze=False, sharex=True, sharey=True)
     sc = None
     rows = []
-    for i, ((t, pos, kind, vel), sp) in enumerate(zip(frames, speeds)):
+    for i, (frame, sp) in enumerate(zip(frames, speeds)):
         ax = axes[i // ncol, i % ncol]
+        t, pos, kind, stride = frame.time, frame.position, frame.kind, frame.stride
         fluid = kind == 0
         pf = pos[fluid]
         inview = ((pf[:, ax_x] >= view[0]) & (pf[:, ax_x] <= view[1]) &
@@ -616,9 +659,10 @@ def _fig_snapshots(scene, out, summary):
             w = b.wall
             inner_lo, inner_hi = np.array(b.min) + w, np.array(b.max) - w
             inside = np.all((pos[fluid] > inner_lo) & (pos[fluid] < inner_hi), axis=1)
-            n_in = int(inside.sum())
+            n_in = int(inside.sum()) * stride
             rows.append([b.name, _fmt(t), _fmt(n_in), _fmt(n_in * near.spacing ** dim)])
-        ax.set_title(f"t = {t:.4g} s  ({int(fluid.sum()):,} fluid)", fontsize=9)
+        about = "≈" if stride > 1 else ""
+        ax.set_title(f"t = {t:.4g} s  ({about}{int(fluid.sum()) * stride:,} fluid)", fontsize=9)
         ax.set_xlim(view[0], view[1])
         ax.set_ylim(view[2], view[3])
         ax.set_aspect(stretch if flat else "equal")
@@ -644,13 +688,14 @@ def _fig_snapshots(scene, out, summary):
                     + ("; red: building walls (outer and inner faces, inner walls), cyan: openings"
                        if near.buildings else "")
                     + ("; black: obstacles" if near.obstacles else "")
-                    + f". At most {MAX_POINTS:,} particles per panel.",
+                    + f". At most {MAX_POINTS:,} particles per panel." + _subsample_note(frames),
                     _png(fig))]
     if rows:
         rows.sort(key=lambda r: r[0])             # stable: per building, in time order
         unit = "m³" if dim == 3 else "m² per m width"
-        items.append(Table("Water inside buildings", ["building", "t (s)", "fluid particles",
-                                                      f"volume ({unit})"], rows))
+        estimated = " (estimated from a subsample)" if any(f.stride > 1 for f in frames) else ""
+        items.append(Table("Water inside buildings" + estimated,
+                           ["building", "t (s)", "fluid particles", f"volume ({unit})"], rows))
     return items
 
 

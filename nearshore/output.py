@@ -21,8 +21,10 @@ precision; checkpoints use :mod:`nearshore.checkpoint`, not these files).
 reader (``vtkXdmf3DataSet::CopyShape``) accepts XY and pads the third coordinate with
 zero, so no padded copy is stored; in ParaView the plot's y axis is the vertical z.
 
-Every file is written to ``NAME.part`` first and then moved over ``NAME`` with
-:func:`os.replace`, so a reader (or a crash) never sees half a file.
+Every step file is written to ``NAME.part`` first and then moved over ``NAME`` with
+:func:`os.replace`, so a reader (or a crash) never sees half a file. ``particles.xdmf`` is
+written that way when it is (re)started, and then each step is appended in place
+(:class:`XdmfWriter`): rewriting it whole would cost O(steps) bytes per snapshot.
 """
 from __future__ import annotations
 
@@ -141,13 +143,32 @@ def _data_item(parent, shape, dt, ref):
     return item
 
 
+# The index is HEAD, one fragment per step, TAIL. Appending a step overwrites the fixed TAIL
+# with the step's fragment and the TAIL again, so the file stays a complete document after
+# every snapshot and each snapshot costs O(1) bytes, not a rewrite of all earlier steps.
+# The indentation is the one ET.indent gives the whole tree (steps at level 3), so the
+# bytes are those of rendering the whole tree at once.
+_STEP_LEVEL = 3
+_INDENT = "  "
+_HEAD = ('<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n<Xdmf Version="3.0">\n'
+         '  <Domain>\n'
+         '    <Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n')
+_TAIL = "    </Grid>\n  </Domain>\n</Xdmf>\n"
+_TAIL_BYTES = _TAIL.encode("utf-8")
+
+
 class XdmfWriter:
-    """Keeps the list of written steps and rewrites ``out_dir/particles.xdmf`` after each.
+    """Keeps the list of written steps and appends each new one to ``out_dir/particles.xdmf``.
 
     The index is one temporal collection; each step is a spatial collection of the
     per-rank pieces, so ParaView shows one data set per time whatever the rank count.
     Empty pieces (a rank without particles) are left out: the reader skips attributes of
     grids without points but still chokes on zero-sized HDF5 references.
+
+    The first step after construction or :meth:`load_state` rewrites the whole file from
+    ``steps`` (so a restart drops the steps written after its checkpoint); later steps are
+    appended in place. The file is then not replaced atomically: a crash inside the one
+    write of a step can leave a broken tail, which the next restart rewrites.
     """
 
     def __init__(self, out_dir, dim, fields=DEFAULT_FIELDS, dtype="float32"):
@@ -158,6 +179,7 @@ class XdmfWriter:
         self.fields = _check_fields(fields)
         self.dtype = _check_dtype(dtype)
         self.steps = []     # (time, [(relative file, count), ...])
+        self._size = None   # bytes of the file as this writer last left it; None: not written yet
 
     @property
     def path(self):
@@ -169,50 +191,77 @@ class XdmfWriter:
         if self.steps and time < self.steps[-1][0]:
             raise ValueError(f"time={time}: before the last written step {self.steps[-1][0]}")
         self.steps.append((float(time), pieces))
-        self.write()
+        if not self._append(self._step_xml(len(self.steps) - 1)):
+            self.write()
 
     def state(self):
         return {"steps": [(t, list(p)) for t, p in self.steps]}
 
     def load_state(self, state):
         self.steps = [(float(t), [(str(f), int(c)) for f, c in p]) for t, p in state["steps"]]
+        # the file on disk may hold steps past the checkpoint: the next add rewrites it
+        self._size = None
+
+    def _step_element(self, k):
+        time, pieces = self.steps[k]
+        geometry_type = "XYZ" if self.dim == 3 else "XY"
+        step = ET.Element("Grid", Name=f"step_{k:06d}", GridType="Collection",
+                          CollectionType="Spatial")
+        ET.SubElement(step, "Time", Value=repr(time))
+        for file, count in pieces:
+            if count == 0:
+                continue
+            piece = ET.SubElement(step, "Grid", Name=pathlib.Path(file).stem, GridType="Uniform")
+            topo = ET.SubElement(piece, "Topology", TopologyType="Polyvertex",
+                                 NumberOfElements=str(count), NodesPerElement="1")
+            _data_item(topo, (count,), np.int32, f"{file}:/connectivity")
+            geom = ET.SubElement(piece, "Geometry", GeometryType=geometry_type)
+            _data_item(geom, (count, self.dim), self.dtype, f"{file}:/position")
+            for name in self.fields:
+                if name == "position":
+                    continue
+                vector = name in _VECTOR_FIELDS
+                att = ET.SubElement(piece, "Attribute", Name=name, Center="Node",
+                                    AttributeType="Vector" if vector else "Scalar")
+                shape = (count, self.dim) if vector else (count,)
+                _data_item(att, shape, disk_dtype(name, self.dtype), f"{file}:/{name}")
+        return step
+
+    def _step_xml(self, k):
+        """Step k's <Grid> as it sits in the whole document: indented, one line after it."""
+        step = self._step_element(k)
+        ET.indent(step, space=_INDENT, level=_STEP_LEVEL)
+        return _INDENT * _STEP_LEVEL + ET.tostring(step, encoding="unicode") + "\n"
 
     def to_xml(self):
-        root = ET.Element("Xdmf", Version="3.0")
-        domain = ET.SubElement(root, "Domain")
-        series = ET.SubElement(domain, "Grid", Name="particles", GridType="Collection",
-                               CollectionType="Temporal")
-        geometry_type = "XYZ" if self.dim == 3 else "XY"
-        for k, (time, pieces) in enumerate(self.steps):
-            step = ET.SubElement(series, "Grid", Name=f"step_{k:06d}", GridType="Collection",
-                                 CollectionType="Spatial")
-            ET.SubElement(step, "Time", Value=repr(time))
-            for file, count in pieces:
-                if count == 0:
-                    continue
-                piece = ET.SubElement(step, "Grid", Name=pathlib.Path(file).stem, GridType="Uniform")
-                topo = ET.SubElement(piece, "Topology", TopologyType="Polyvertex",
-                                     NumberOfElements=str(count), NodesPerElement="1")
-                _data_item(topo, (count,), np.int32, f"{file}:/connectivity")
-                geom = ET.SubElement(piece, "Geometry", GeometryType=geometry_type)
-                _data_item(geom, (count, self.dim), self.dtype, f"{file}:/position")
-                for name in self.fields:
-                    if name == "position":
-                        continue
-                    vector = name in _VECTOR_FIELDS
-                    att = ET.SubElement(piece, "Attribute", Name=name, Center="Node",
-                                        AttributeType="Vector" if vector else "Scalar")
-                    shape = (count, self.dim) if vector else (count,)
-                    _data_item(att, shape, disk_dtype(name, self.dtype), f"{file}:/{name}")
-        ET.indent(root)
-        return '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n' + \
-            ET.tostring(root, encoding="unicode") + "\n"
+        return _HEAD + "".join(self._step_xml(k) for k in range(len(self.steps))) + _TAIL
 
     def write(self):
+        """Rewrite the whole index from ``steps`` (atomically, through ``.part``)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        data = self.to_xml().encode("utf-8")
         part = self.path.with_name(self.path.name + ".part")
-        part.write_text(self.to_xml())
+        part.write_bytes(data)
         os.replace(part, self.path)
+        self._size = len(data)
+
+    def _append(self, fragment):
+        """Write ``fragment`` over the tail and the tail after it; False when the file is not
+        the one this writer left (never written, restarted, or changed by someone else)."""
+        if self._size is None:
+            return False
+        data = fragment.encode("utf-8") + _TAIL_BYTES
+        try:
+            with open(self.path, "r+b") as f:
+                if os.fstat(f.fileno()).st_size != self._size:
+                    return False
+                f.seek(self._size - len(_TAIL_BYTES))
+                # fragment + tail is longer than the old tail: nothing of it is left to cut
+                f.write(data)
+        except FileNotFoundError:
+            return False
+        self._size += len(data) - len(_TAIL_BYTES)
+        return True
 
 
 class SnapshotWriter:

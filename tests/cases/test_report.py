@@ -289,6 +289,8 @@ def test_water_volume_inside_building_counts_the_fluid_particles_in_its_inner_bo
         assert int(n.replace(",", "")) == n_exact
         assert float(vol) == pytest.approx(n_exact * DP ** 3, rel=1e-3)
     assert inside[-1] > 0 and inside[0] == 0      # the water did reach the building
+    # below the read cap the snapshots are read whole and the counts are exact
+    assert "Subsampled" not in md.read_text() and "estimated" not in md.read_text()
 
 
 def test_time_per_step_growth_exponent_is_fitted_from_the_summary(synthetic):
@@ -363,6 +365,56 @@ def test_a_broken_output_file_becomes_a_warning_not_a_lost_report(tmp_path):
     assert "## Warnings" in text and "Offshore: gauges: could not be drawn" in text
     assert {p.stem for p in (tmp_path / FIGURE_DIR).glob("*.png")} == {"snapshots"}
     assert assert_self_contained(html.read_text()) == 1
+
+
+def test_snapshot_reader_reads_a_strided_subsample_of_at_most_the_cap(tmp_path, monkeypatch):
+    """Three ranks' pieces of one saved time (one empty): every k-th particle of each, k the
+    smallest stride that keeps the frame within the cap; only position, kind and velocity
+    are touched, and no read returns more rows than the cap."""
+    import h5py
+
+    from cases.report import _read_particles
+    sizes, cap = (30_000, 20_001, 0), 1000
+    paths, whole = [], []
+    for r, n in enumerate(sizes):
+        pos = np.arange(3 * n, dtype=np.float32).reshape(n, 3)
+        whole.append(pos)
+        paths.append(tmp_path / f"step_000000_r{r:04d}.h5")
+        with h5py.File(paths[-1], "w") as h:
+            h.attrs["time"] = 3.5
+            h.create_dataset("position", data=pos)
+            h.create_dataset("velocity", data=-pos)
+            h.create_dataset("kind", data=(np.arange(n) % 2).astype(np.int8))
+            h.create_dataset("pressure", data=np.ones(n, np.float32))
+    reads = []
+    real = h5py.Dataset.__getitem__
+
+    def counting(self, key):
+        data = real(self, key)
+        reads.append((self.name, len(data)))
+        return data
+    monkeypatch.setattr(h5py.Dataset, "__getitem__", counting)
+    frame = _read_particles(paths, cap=cap)
+    k = 51                      # ceil(50001 / 1000); 589 + 393 + 0 = 982 rows
+    assert (frame.stride, frame.total, frame.time) == (k, sum(sizes), 3.5)
+    assert len(frame.position) == len(frame.kind) == len(frame.velocity) <= cap
+    np.testing.assert_array_equal(frame.position, np.concatenate([p[::k] for p in whole]))
+    np.testing.assert_array_equal(frame.kind, np.concatenate([np.arange(n)[::k] % 2 for n in sizes]))
+    assert {name for name, _ in reads} == {"/position", "/kind", "/velocity"}
+    for name in ("/position", "/kind", "/velocity"):
+        assert sum(n for nm, n in reads if nm == name) <= cap
+
+
+def test_snapshot_caption_and_building_table_say_the_frames_were_subsampled(tmp_path, monkeypatch):
+    """(Read whole, below the cap, they say nothing of it: see the synthetic run's test.)"""
+    from cases import report
+    write_particles(tmp_path, 2, nsteps=1)      # 200 fluid + 80 wall particles
+    monkeypatch.setattr(report, "READ_CAP", 100)
+    fig, table = report._fig_snapshots(coupled_scene(2), tmp_path, {})
+    assert "Subsampled on reading (at most 100 particles per saved time)" in fig.caption
+    assert "1 in 3 of 280 at t = 0 s" in fig.caption
+    assert "estimates" in fig.caption
+    assert table.title == "Water inside buildings (estimated from a subsample)"
 
 
 def test_building_outlines_follow_the_coupling_frame_rotation():
