@@ -142,8 +142,8 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     setup_s = time.perf_counter() - t0
     result = run_offshore(sw, scene.duration, snapshot_every=off.snapshot_every, gauges=gauges,
                           on_step=hooks, progress=progress,
-                          arrival_threshold=off.arrival_threshold, maxima=True,
-                          runup_depth=runup_depth)
+                          arrival_threshold=off.arrival_threshold,
+                          maxima="inundation" in scene.outputs, runup_depth=runup_depth)
     z = result.z
     attrs = {"scene": scene.name, "scheme": off.scheme, "dx": off.dx}
     if {"snapshots", "maxima"} & set(scene.outputs) or "report" in scene.outputs:
@@ -167,6 +167,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     if sample_line:
         context["boundary_path"] = context["boundary_sampler"].write(out / "boundary.nc")
     context["offshore"] = {"x": x, "y": y, "z": z.reshape(ny, nx),
+                           # the maxima of depth and speed are kept only for inundation.nc
                            "max_depth": result.max_depth, "max_speed": result.max_speed,
                            "sw": sw,
                            "result": result}
