@@ -293,8 +293,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         books = coupling_books()
         summary["coupling"] = books
         # with inflow the fluid mass grows by design: the error is what the books don't explain
+        # (the fluid that left the box, nearshore.escape, is booked in st["escaped"])
+        escaped = res.escaped["mass"] if res.escaped else 0.0
         st["mass_error"] = ((res.mass_end - res.mass_start - books["mass_created"]
-                             + books["mass_removed"]) / res.mass_start) if res.mass_start else 0.0
+                             + books["mass_removed"] + escaped) / res.mass_start) \
+            if res.mass_start else 0.0
     check = nearshore_check(scene, front, res, out, plot=comm is None or comm.rank == 0)
     if check:
         summary["checks"][check["name"]] = check

@@ -22,7 +22,9 @@ Reductions: one ``allreduce_min`` for dt, one ``allreduce_max`` of (max z, -min 
 fluid's vertical extent H (dt limit and artificial viscosity, through
 ``EISPH.fluid_height``), one ``allreduce_max`` of the displacement for the rebuild
 test, one ``Allgather`` of (id counter, particles made) after the ``on_step`` callbacks
-(:func:`renumber_new`: ids stay unique when callbacks make particles). Every
+(:func:`renumber_new`: ids stay unique when callbacks make particles), then, where the
+particles carry their box (``nearshore.escape``), :meth:`Halo.settle`'s ``allreduce_max``
+(did any rank remove fluid that left the box? then the sleeve is rebuilt). Every
 ``balance_every`` steps one ``Allgather`` of the measured times. With an inflow buffer
 (coupling.inflow) three more per step: its ``Allgather`` of the strip's measure, and
 :meth:`Halo.settle`'s ``allreduce_max`` (did any rank change its particles?) followed
@@ -48,7 +50,7 @@ from . import mpi as _mpi
 from .eisph import fluid_z_bounds
 from .exchange import halo_exchange, migrate, refresh_ghosts, sleeve_rebuild_due
 from .neighbours import CellList, cell_order
-from .particles import FLUID, WALL, Particles
+from .particles import FLUID, WALL, Particles, copy_domain
 from .slicegrid import SliceGrid
 
 
@@ -241,7 +243,8 @@ class Halo:
 
 # ---------------------------------------------------------------------- scatter
 def _meta(P):
-    return {"dim": P.dim, "rho0": P.rho0, "next_id": P.next_id, "faces": [dict(f) for f in P.faces]}
+    return {"dim": P.dim, "rho0": P.rho0, "next_id": P.next_id, "faces": [dict(f) for f in P.faces],
+            "domain": copy_domain(getattr(P, "domain", None))}
 
 
 # Starting weight of a wall particle against a fluid one for the time balancer's first grid:
@@ -300,7 +303,7 @@ def distribute(comm, particles, grid: SliceGrid) -> Particles:
         dest = grid.owner(P.position[:P.n])
     else:
         P = Particles(meta["dim"], capacity=16, rho0=meta["rho0"])
-        P.next_id, P.faces = meta["next_id"], meta["faces"]
+        P.next_id, P.faces, P.domain = meta["next_id"], meta["faces"], meta["domain"]
         dest = np.zeros(0, dtype=np.int32)
     views = _views(P, P.n)
     moved = migrate(comm, views, dest)
@@ -594,14 +597,15 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     from . import checkpoint as ckpt
     from .balance import CountBalancer, TimeBalancer, imbalance
     from .eisph import EISPH
-    from .model import NearshoreResult, _check, _next_dt, _smoothing_length
+    from .model import NearshoreResult, _check, _escape_of, _mass_error, _next_dt, _smoothing_length
     from .output import DEFAULT_FIELDS, SnapshotWriter
     from .probes import Probes
 
     fields = DEFAULT_FIELDS if fields is None else fields
     stateful = dict(stateful or {})
     for name in stateful:
-        _check("stateful", name, name not in ("run", "mpi", "balancer", "probes", "snapshots"),
+        _check("stateful", name, name not in ("run", "mpi", "balancer", "probes", "snapshots",
+                                              "escape"),
                "a name the run loop keeps for its own state")
     _check("balance", balance, balance in BALANCE_MODES, f"allowed are {BALANCE_MODES}")
     _check("balance_clock", balance_clock, balance_clock in BALANCE_CLOCKS,
@@ -634,9 +638,20 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             grid = make_grid(comm, particles, decomposition, support + skin, domain,
                              weigh_walls=balance == "time")
             P = distribute(comm, particles, grid)
+        # fluid that left the box (nearshore.escape): removed from the owned rows, booked
+        # per rank, summed at the end. One already outside goes now (no ghosts yet), before
+        # the solver sizes its runaway speed on it; the start mass holds it, its book too
+        escape = _escape_of(P, params)
+        mass_start = global_counts(comm, P)["fluid_mass"]
+        if escape is not None and snap is None:
+            escape(P)
         solver = EISPH(P, params)
         if snap is not None:
             ckpt.restore(snap, solver)
+            if escape is not None:
+                if "escape" in snap["extra"]:
+                    escape.load_state(snap["extra"]["escape"])
+                escape(P)           # a checkpoint written before the escape existed
         halo = Halo(comm, grid, P, solver, skin, rebuild_every)
         opts = dict(balancer_options or {})
         if balance == "time":
@@ -654,7 +669,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         elif probes:
             with owned_only(P):
                 probe_set = Probes(list(probes), P, params.spacing, _smoothing_length(solver, params))
-        books = _Books(global_counts(comm, P)["fluid_mass"])
+        books = _Books(mass_start)
         t = float(start_time)
         if snap is not None:
             missing = [k for k in stateful if k not in snap["extra"]]
@@ -684,6 +699,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
             extra = {"run": books, "mpi": {"ranks": comm.size, "rank": comm.rank, "grid": grid.state()},
                      **stateful}
+            if escape is not None:
+                extra["escape"] = escape
             if balancer is not None:
                 extra["balancer"] = balancer
             if writer is not None:
@@ -731,6 +748,11 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             # particles the callbacks made (inflow rows, expanding walls) took ids from this
             # rank's counter: one Allgather makes them unique over the ranks
             renumber_new(comm, P, id0)
+            if escape is not None:
+                # after the callbacks, as on one process; a rank that removed dropped its
+                # ghosts, so the sleeve is rebuilt on every rank where any did (one
+                # allreduce_max when none did)
+                halo.settle(escape(P) > 0, ())
             books.steps += 1
             steps_here += 1
             toc = _time.perf_counter()
@@ -803,12 +825,14 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                              ).round().astype(np.int64) if k else np.zeros(0, np.int64)
         wall_g = np.asarray(_mpi.allreduce_max(np.asarray(books.wall, dtype=np.float64), comm)) if k else np.zeros(0)
         m0 = books.mass_start
+        escaped = None if escape is None else escape.books(comm)
         res = NearshoreResult(
             particles=P, solver=solver, time=t, start_time=float(start_time), steps=k,
             particle_steps=int(count_g.sum()), particles_max=int(max(count_g.max(initial=0), end["n"])),
             dt_min=min(books.dts) if k else math.nan, dt_max=max(books.dts) if k else math.nan,
             wall_s=_mpi.allreduce_max(total_wall, comm), mass_start=m0, mass_end=end["fluid_mass"],
-            mass_error=(end["fluid_mass"] - m0) / m0 if m0 > 0 else 0.0,
+            mass_error=_mass_error(end["fluid_mass"], 0.0 if escaped is None else escaped["mass"], m0),
+            escaped=escaped,
             time_per_step=wall_g, particles_per_step=count_g, dt_per_step=np.asarray(books.dts),
             dt_limit_counts=dict(books.limits), snapshot_times=list(books.snapshot_times),
             snapshot_files=list(books.snapshot_files), probes=probe_set, out_dir=out,

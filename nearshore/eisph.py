@@ -846,7 +846,7 @@ class EISPH:
         P.reserve(src.n)
         for name in P.FIELDS:
             getattr(P, name)[: src.n] = getattr(src, name)[: src.n]
-        P.n, P.next_id, P.faces = src.n, src.next_id, src.faces
+        P.n, P.next_id, P.faces, P.domain = src.n, src.next_id, src.faces, src.domain
         self.time = float(d["time"])
         self.step_count = int(d["step"])
         self.last_dt = d.get("last_dt")

@@ -10,8 +10,16 @@ Per step the loop counts ``steps``, ``particle_steps`` (sum of n over steps),
 ``particles_max``, ``dt_min``/``dt_max``, the wall time of the step and the particle
 count (``time_per_step``/``particles_per_step``: the per-step wall time against particle
 count curve of the study). The mass error is the relative change of the fluid mass
-(kind 0), ``(M_end - M_start) / M_start``: zero to round-off in a closed tank; with
-inflow it is the added mass, which the coupling's books account for.
+(kind 0) less what left the box, ``(M_end + M_escaped - M_start) / M_start``: zero to
+round-off in a closed tank; with inflow it is the added mass, which the coupling's books
+account for.
+
+Escape (``nearshore.escape``): a fluid particle beyond a face of the box the particles were
+built in (``particles.domain``) by more than (L + 1) dx, L the wall layers, is removed at
+the end of the step in which it got there (after the ``on_step`` callbacks: an inflow
+buffer books the leaks under its floor itself) and before the run starts (a set that holds
+one already), and booked by face in ``summary()["escaped"]``; ``M_escaped`` is its mass.
+Left in, it fell for ever and its height made the pressure step dt ~ 1/sqrt(g H) collapse.
 
 Restart: every ``checkpoint_every`` steps the full state -- particles, solver, probe
 history, snapshot list, run counters and every object in ``stateful`` -- goes to
@@ -62,6 +70,7 @@ class NearshoreResult:
     checkpoint: object = None
     ranks: int = 1
     imbalance: list = dataclasses.field(default_factory=list)
+    escaped: dict | None = None         # Escape.books(): fluid that left the box, by face
 
     @property
     def particle_steps_per_s(self):
@@ -79,6 +88,7 @@ class NearshoreResult:
             "dt_max": float(self.dt_max),
             "dt_limits": dict(self.dt_limit_counts),
             "mass_error": float(self.mass_error),
+            "escaped": self.escaped,
             "start_time": float(self.start_time),
             "end_time": float(self.time),
             "snapshots": len(self.snapshot_times),
@@ -167,6 +177,22 @@ def _check(name, value, ok, allowed):
         raise ValueError(f"{name}={value!r}: {allowed}")
 
 
+def _escape_of(particles, params, solver=None):
+    """The run's ``nearshore.escape.Escape`` for the box of ``particles`` (None: it has none,
+    or no spacing is known)."""
+    from .escape import Escape
+    prm = params if params is not None else getattr(solver, "prm", None)
+    spacing = getattr(prm, "spacing", None)
+    if spacing is None:
+        return None
+    return Escape.of(particles, spacing, getattr(prm, "h_factor", 1.4), getattr(prm, "g", 9.81))
+
+
+def _mass_error(mass_end, escaped_mass, mass_start):
+    """(M_end + M_escaped - M_start) / M_start: what no book explains (0 where M_start is)."""
+    return (mass_end + escaped_mass - mass_start) / mass_start if mass_start > 0 else 0.0
+
+
 def _make_solver(particles, params):
     from .eisph import EISPH
     return EISPH(particles, params)
@@ -248,14 +274,19 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     on_step = tuple(on_step) if not callable(on_step) else (on_step,)
     stateful = dict(stateful or {})
     for name in stateful:
-        _check("stateful", name, name not in ("run", "probes", "snapshots"),
-               "names 'run', 'probes' and 'snapshots' are the loop's own")
+        _check("stateful", name, name not in ("run", "probes", "snapshots", "escape"),
+               "names 'run', 'probes', 'snapshots' and 'escape' are the loop's own")
 
     snap = None
     if restart is not None:
         snap = restart if isinstance(restart, dict) else ckpt.load_checkpoint(restart)
         particles = snap["particles"]
         solver = None       # the old solver belongs to the old particles
+    escape = _escape_of(particles, params, solver)
+    mass_start = fluid_mass(particles)
+    if escape is not None and snap is None:
+        # a particle already outside goes before the solver sizes its runaway speed on it
+        escape(particles)
     if solver is None:
         solver = _make_solver(particles, params)
     dim = particles.dim
@@ -269,10 +300,12 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
         probe_set = Probes(list(probes), particles, params.spacing, _smoothing_length(solver, params))
     else:
         probe_set = None
-    books = _RunBooks(fluid_mass(particles))
+    books = _RunBooks(mass_start)
 
     parts = dict(stateful)
     parts["run"] = books
+    if escape is not None:
+        parts["escape"] = escape
     if probe_set is not None:
         parts["probes"] = probe_set
     if writer is not None:
@@ -280,13 +313,17 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
 
     t = float(start_time)
     if snap is not None:
-        # probes and snapshots not in the checkpoint start afresh; the rest must be there
-        missing = [k for k in parts if k not in snap["extra"] and k not in ("probes", "snapshots")]
+        # probes, snapshots and the escape books (a checkpoint older than them) not in the
+        # checkpoint start afresh; the rest must be there
+        missing = [k for k in parts if k not in snap["extra"]
+                   and k not in ("probes", "snapshots", "escape")]
         _check("restart", "checkpoint", not missing, f"the checkpoint lacks the state of {missing}")
         t, _ = ckpt.restore(snap, solver, {k: v for k, v in parts.items() if k in snap["extra"]}, rng)
         # EISPH.load_state rebuilds its own particle store: follow it, or the loop would
         # write snapshots of a set the solver no longer moves
         particles = getattr(solver, "p", particles)
+        if escape is not None:
+            escape(particles)       # a checkpoint written before the escape existed
 
     def grab(step_t):
         return ckpt.capture(particles, solver, parts, time=step_t, step=books.steps, rng=rng)
@@ -337,6 +374,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             t = target if lands else t + dt
             for cb in on_step:
                 cb(t, particles, solver)
+            if escape is not None:
+                escape(particles)
             steps_here += 1
             books.record(dt, n, _time.perf_counter() - tic, str(which) if dt == dt_stable else "clip")
             if probe_set is not None and books.steps % probe_every == 0:
@@ -373,12 +412,14 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     mass_end = fluid_mass(particles)
     m0 = books.mass_start
     k = books.steps
+    escaped = None if escape is None else escape.books()
     return NearshoreResult(
         particles=particles, solver=solver, time=t, start_time=float(start_time), steps=k,
         particle_steps=books.particle_steps, particles_max=max(books.particles_max, int(particles.n)),
         dt_min=books.dt_min if k else math.nan, dt_max=books.dt_max if k else math.nan,
         wall_s=books.wall_s, mass_start=m0, mass_end=mass_end,
-        mass_error=(mass_end - m0) / m0 if m0 > 0 else 0.0,
+        mass_error=_mass_error(mass_end, 0.0 if escaped is None else escaped["mass"], m0),
+        escaped=escaped,
         time_per_step=books._wall[:k].copy(), particles_per_step=books._count[:k].copy(),
         dt_per_step=books._dt[:k].copy(), dt_limit_counts=dict(books.limits),
         snapshot_times=list(books.snapshot_times),

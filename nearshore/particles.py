@@ -22,6 +22,10 @@ Ghosts (distributed runs): the particles a rank owns are [0, n_owned); copies of
 ranks' particles (halo ghosts) are ordinary particles appended after them, [n_owned, n).
 ``n_owned`` equals ``n`` unless it has been set (then it is min(set value, n)); setting it
 to None makes it follow ``n`` again.
+
+``domain``: the box the set was built in, {"min": [...], "max": [...], "open": [...]}
+(``nearshore.setup.build_particles`` records it; None for a set built by hand): the run
+loop removes the fluid that leaves it (``nearshore.escape``).
 """
 from __future__ import annotations
 
@@ -59,6 +63,7 @@ class Particles:
         self.next_id = 0
         self.capacity = 0
         self.faces: list[dict] = []
+        self.domain: dict | None = None
         self._n_owned = None
         for name in self.FIELDS:
             setattr(self, name, self._empty(name, int(capacity)))
@@ -169,12 +174,14 @@ class Particles:
         return sum(getattr(self, f).nbytes for f in self.FIELDS) / max(self.capacity, 1)
 
     def state(self) -> dict:
-        """Copies of the in-use arrays plus ``next_id``, ``dim``, ``rho0`` and ``faces``."""
+        """Copies of the in-use arrays plus ``next_id``, ``dim``, ``rho0``, ``faces`` and
+        ``domain``."""
         d = {name: self.view(name).copy() for name in self.FIELDS}
         d["next_id"] = self.next_id
         d["dim"] = self.dim
         d["rho0"] = self.rho0
         d["faces"] = [dict(f) for f in self.faces]
+        d["domain"] = copy_domain(self.domain)
         return d
 
     @classmethod
@@ -188,4 +195,13 @@ class Particles:
                 getattr(p, name)[: p.n] = d[name]
         p.next_id = int(d["next_id"])
         p.faces = [dict(f) for f in d.get("faces", [])]
+        p.domain = copy_domain(d.get("domain"))     # a state saved before it existed: None
         return p
+
+
+def copy_domain(box):
+    """A copy of a ``Particles.domain`` box (plain lists), or None."""
+    if not box:
+        return None
+    return {"min": [float(v) for v in box["min"]], "max": [float(v) for v in box["max"]],
+            "open": [str(f) for f in box.get("open", ("top",))]}
