@@ -153,8 +153,10 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
     z = np.asarray(at["topographic__elevation"], dtype=float).reshape(ny, nx).copy()
 
     def fields():
-        # re-fetched each time: a solver may rebind its field arrays
-        return tuple(np.asarray(at[q]) for q in _QUANTITIES)
+        # the solver's own arrays where it keeps them (ShallowWater.node_fields: a landlab
+        # lookup builds an xarray view each time); else re-fetched, a solver may rebind them
+        own = getattr(sw, "node_fields", None)
+        return own() if own is not None else tuple(np.asarray(at[q]) for q in _QUANTITIES)
 
     snap_t = _snapshot_times(float(duration), snapshot_every)
     snaps = np.empty((snap_t.size, ny, nx), dtype=np.float32)

@@ -203,18 +203,6 @@ class NestLevel(ShallowWater):
         if self.filler is not None:
             self.filler(U, t)
 
-    def _fields(self):
-        # a nest's grid belongs to the hierarchy, whose fields are never rebound: look them up
-        # once (a landlab field lookup costs ~0.1 ms, a nest takes many small steps)
-        cached = getattr(self, "_field_cache", None)
-        if cached is None:
-            cached = self._field_cache = super()._fields()
-        return cached
-
-    def reload(self):
-        self._field_cache = None
-        super().reload()
-
 
 class Level:
     """One level of a ``NestedShallowWater``: its solver, geometry, parent and nests, and the

@@ -265,12 +265,24 @@ class ShallowWater(Component):
                 self._No = np.zeros((ny + 1, nx))
 
     def _fields(self):
-        f = self._grid.at_node
-        return (f["surface_water__depth"], f["surface_water__x_velocity"],
+        # looked up once per reload: a landlab field lookup builds an xarray view (~30 us),
+        # eight a step were 4 % of a linear step on 1000 x 1000 cells
+        cached = getattr(self, "_field_cache", None)
+        if cached is None:
+            f = self._grid.at_node
+            cached = self._field_cache = (
+                f["surface_water__depth"], f["surface_water__x_velocity"],
                 f["surface_water__y_velocity"], f["water_surface__elevation"])
+        return cached
+
+    def node_fields(self):
+        """(h, u, v, eta): the node field arrays the steps write, flat (the run loop reads
+        them after each step).  Fields replaced by hand need ``reload()``."""
+        return self._fields()
 
     def reload(self):
         """Take the state from the grid's fields (after changing them by hand)."""
+        self._field_cache = None
         hf, uf, vf, _ = self._fields()
         ny, nx = self._ny, self._nx
         if not (np.all(np.isfinite(hf)) and np.all(np.isfinite(uf)) and np.all(np.isfinite(vf))):
