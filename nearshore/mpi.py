@@ -158,19 +158,30 @@ class abort_on_error(contextlib.ContextDecorator):
     next collective. On one rank (``size == 1``) the exception is re-raised unchanged,
     so serial runs and pytest see ordinary Python errors.
 
+    Nested, only the outermost aborts: the exception passes the inner ones, so the handlers
+    between them run first.
+
     ``SystemExit(0)`` and ``KeyboardInterrupt`` on one rank are treated like errors
     when ``size > 1`` (a rank leaving early would hang the others too), except
     ``SystemExit`` with code 0 or None, which passes through.
     """
 
+    _depth = 0      # how many are open: only the outermost aborts
+
     def __init__(self, c=None):
         self._comm = c
 
     def __enter__(self):
+        abort_on_error._depth += 1
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        abort_on_error._depth -= 1
         if exc_type is None:
+            return False
+        if abort_on_error._depth > 0:
+            # an outer one ends the run, after the handlers between them have run (the
+            # pipeline's writes the failing rank's summary.json): aborting here raced them
             return False
         if exc_type is SystemExit and getattr(exc, "code", None) in (0, None):
             return False
