@@ -9,12 +9,14 @@ of shape (ny, nx) whose node fields are flat row-major arrays), the node fields
 
 Per step: dt = min(dt_stable, time to the next snapshot or the end); when the remaining
 time is between one and two stable steps it is split into two equal steps so that no
-sliver step is taken.  After each step one fused pass over the nodes checks that depth,
-velocities and eta are finite and updates
+sliver step is taken.  After each step the fields are watched (``offshore.watch``: one
+parallel numba pass, or inside the solver's own sweep where it offers it, ``sw.watch``): depth,
+velocities and eta finite, and
 
     eta_max(x)      = max over t of eta at wet nodes (h > h_dry); NaN where never wet,
     arrival_time(x) = first t with |eta| > threshold at a wet node; NaN if never,
 
+with ``maxima``/``runup_depth`` also max_depth, max_speed and the run-up;
 then gauges are sampled and each ``on_step(t, sw)`` is called.
 Mass balance: mass_error = (V_end + outflow - V_start) / V_start, outflow counted from
 the start of this run.

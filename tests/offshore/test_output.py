@@ -197,7 +197,7 @@ def test_arrival_time_and_eta_max_follow_the_moving_crest():
 
 def test_maxima_and_runup_kept_in_the_scan_equal_a_per_step_callback_over_the_fields():
     """max_depth, max_speed and the run-up are updated inside the fused per-step scan
-    (offshore.driver._scan); an on_step callback reading the same fields with numpy after each
+    (offshore.watch.scan); an on_step callback reading the same fields with numpy after each
     step (and the initial state) is the independent route."""
     sw = TranslatingHump(dt=0.03)
     at = sw.grid.at_node
