@@ -547,7 +547,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                     solver=None, probe_every=1, max_steps=None, dtype="float32",
                     decomposition=None, balance="time", balance_every=50, skin=None,
                     rebuild_every=None, domain=None, checkpoint_every=None, restart=None,
-                    balance_clock="model", balancer_options=None, stateful=None):
+                    balance_clock="model", balancer_options=None, stateful=None, rng=None):
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
@@ -591,7 +591,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     ``balance="count"`` or ``"off"`` the resumed run is bit-identical to the straight one;
     with ``"time"`` the bounds depend on measured times, as in any run. ``stateful`` (name ->
     object with ``state``/``load_state``, e.g. the inflow buffer or expanding walls) go into
-    each rank's checkpoint as that rank's state and come back from it on restart."""
+    each rank's checkpoint as that rank's state and come back from it on restart; so does
+    ``rng`` (the rank's own numpy Generator used by its callbacks)."""
     import pathlib
 
     from . import checkpoint as ckpt
@@ -681,7 +682,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 parts["snapshots"] = writer
             if probe_set is not None and "probes" in snap["extra"]:
                 parts["probes"] = probe_set
-            t, _ = ckpt.restore(snap, None, parts)
+            t, _ = ckpt.restore(snap, None, parts, rng)
 
         def snapshot(tt):
             if writer is not None:
@@ -708,7 +709,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             if probe_set is not None:
                 extra["probes"] = probe_set
             with owned_only(P):
-                state = ckpt.capture(P, solver, extra, time=tt, step=books.steps)
+                state = ckpt.capture(P, solver, extra, time=tt, step=books.steps, rng=rng)
             ckpt.write_snapshot(rank_path(out / "checkpoint.h5", comm.rank), state)
 
         if snap is None:

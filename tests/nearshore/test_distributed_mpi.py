@@ -118,6 +118,20 @@ def test_a_rank_that_raises_ends_the_whole_run():
 
 @pytest.mark.mpi
 @needs_mpiexec
+def test_the_callbacks_generator_resumes_from_each_ranks_checkpoint(tmp_path):
+    """As above with each rank's callback nudging its fluid by draws of its own numpy
+    Generator (``rng``): 60 steps straight equal 30 + 30 resumed only if every rank's
+    checkpoint carried its generator's state."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "restart_ranks.py"), "30",
+                        str(tmp_path), "rng"], capture_output=True, text=True, timeout=60, env=env)
+    r = _result(p)
+    assert all(r["same"].values()), r["diff"]
+    assert r["time_a"] == r["time_b"] and r["steps_b"] == 60
+
+
+@pytest.mark.mpi
+@needs_mpiexec
 def test_per_rank_checkpoints_resume_bit_for_bit(tmp_path):
     """60 steps straight against 30 + checkpoint (one file per rank) + 30 resumed, 2 ranks,
     count balancing every 20 steps (a round falls after the restart)."""

@@ -3,7 +3,11 @@
 starts (count balancing, so the bounds do not depend on measured times). Rank 0 prints
 whether every fluid particle's position, velocity and pressure are bit-identical.
 
-usage: restart_ranks.py K OUT_DIR"""
+With ``rng``, each rank's callback nudges its owned fluid's velocities by a draw of its own
+numpy Generator every step: the split run matches only if the checkpoint carried the
+generator's state.
+
+usage: restart_ranks.py K OUT_DIR [rng]"""
 import json
 import sys
 from pathlib import Path
@@ -30,15 +34,35 @@ def gathered(c, res):
     return {k: v[o] for k, v in g.items()}
 
 
-def main(k, out):
+def nudge(rng):
+    """on_step callback: the owned fluid's x velocity + 1e-6 m/s times a draw of rng."""
+    def cb(t, P, solver):
+        no = P.n_owned if P.n_owned is not None else P.n
+        f = P.kind[:no] == 0
+        P.velocity[:no][f, 0] += 1e-6 * rng.standard_normal()
+    return cb
+
+
+def main(k, out, use_rng=False):
     c = mpi.comm()
     prm = EISPHParams(dim=2, spacing=0.01)
     kw = dict(duration=1e3, progress=False, comm=c, decomposition=(c.size, 1), balance="count", balance_every=20)
+    gens = []
+    if use_rng:
+        def extra():
+            g = np.random.default_rng(100 + c.rank)
+            gens.append(g)
+            return {"rng": g, "on_step": nudge(g)}
+    else:
+        def extra():
+            return {}
     with mpi.abort_on_error(c):
-        a = run_nearshore(build(), prm, max_steps=2 * k, out_dir=Path(out) / "straight", checkpoint_every=k, **kw)
-        run_nearshore(build(), prm, max_steps=k, out_dir=Path(out) / "split", checkpoint_every=k, **kw)
+        a = run_nearshore(build(), prm, max_steps=2 * k, out_dir=Path(out) / "straight", checkpoint_every=k,
+                          **kw, **extra())
+        run_nearshore(build(), prm, max_steps=k, out_dir=Path(out) / "split", checkpoint_every=k, **kw, **extra())
+        # a fresh generator, as a resumed job would make: its state comes from the checkpoint
         b = run_nearshore(None, prm, max_steps=k, out_dir=Path(out) / "split",
-                          restart=Path(out) / "split" / "checkpoint.h5", **kw)
+                          restart=Path(out) / "split" / "checkpoint.h5", **kw, **extra())
         ga, gb = gathered(c, a), gathered(c, b)
         if c.rank == 0:
             same = {k2: bool(np.array_equal(ga[k2], gb[k2])) for k2 in ga}
@@ -49,4 +73,4 @@ def main(k, out):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]), sys.argv[2])
+    main(int(sys.argv[1]), sys.argv[2], len(sys.argv) > 3 and sys.argv[3] == "rng")
