@@ -88,7 +88,7 @@ def cmd_run(args) -> int:
     # under mpiexec -n N every rank runs this (run_scene takes the world communicator);
     # rank 0 alone prints
     summary = run_scene(scene, out, force=args.force, progress=not args.quiet,
-                        from_boundary=args.from_boundary)
+                        from_boundary=args.from_boundary, restart=args.restart)
     if _rank() != 0:
         return 0
     print(f"wrote {out}/ ; summary:")
@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output folder (default out_<scene>)")
     r.add_argument("--force", action="store_true", help="write into a non-empty output folder")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument("--restart", action="store_true",
+                   help="continue the run in --out from its last checkpoint "
+                        "(nearshore.checkpoint_every); nearshore-only scenes for now")
     r.add_argument("--from", dest="from_boundary", help="feed the nearshore stage from a saved "
                    "boundary.nc instead of running the offshore stage")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

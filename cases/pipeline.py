@@ -132,8 +132,34 @@ def check_boundary_file(scene: Scene, path) -> None:
         raise SceneError(f"--from {path}: {err}") from None
 
 
+def restart_refusal(scene: Scene, plan, out: pathlib.Path, ranks: int) -> str | None:
+    """Why ``--restart`` cannot resume this scene from ``out`` (None: it can). It resumes the
+    nearshore stage from the checkpoint a run with ``nearshore.checkpoint_every`` left there,
+    on the rank count that wrote it; scenes with an offshore, coupling or loads stage are not
+    resumed yet (their state is not all in the checkpoint)."""
+    others = [n for n in ("offshore", "loads") if plan.runs(n)]
+    if scene.coupling is not None:
+        others.append("coupling")
+    if not plan.runs("nearshore") or others:
+        return (f"--restart: resumes scenes whose only stage is the nearshore one; "
+                f"{scene.name} runs {', '.join(others) or 'no nearshore stage'} (not resumable yet: "
+                "run it again from the start)")
+    if ranks == 1:
+        need = [out / "checkpoint.h5"]
+    else:
+        need = [out / f"checkpoint_r{r:04d}.h5" for r in range(ranks)]
+    missing = [p.name for p in need if not p.is_file()]
+    if missing:
+        found = sorted(p.name for p in out.glob("checkpoint*.h5")) if out.is_dir() else []
+        return (f"--restart: {out} holds no checkpoint for {ranks} rank(s) (missing "
+                f"{', '.join(missing[:3])}{'...' if len(missing) > 3 else ''}; found "
+                f"{', '.join(found) or 'none'}): set nearshore.checkpoint_every (s) for a run to "
+                "write them, and resume on the rank count that wrote them")
+    return None
+
+
 def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bool = True,
-              from_boundary: str | None = None, comm=None) -> dict:
+              from_boundary: str | None = None, comm=None, restart: bool = False) -> dict:
     """Run the scene's stages into ``out``; returns the summary (summary.json's content).
 
     MPI (``comm`` of N > 1 ranks; default :func:`world_comm`, the world communicator
@@ -142,12 +168,21 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
     outputs; every rank runs the nearshore stage on its piece of the slice grid (the
     scene's ``[nearshore.decomposition]``, default (N, 1)); rank 0 runs the offshore stage
     and the FEM. Scenes with no nearshore stage are refused (:func:`mpi_refusal`). With
-    one rank nothing changes."""
+    one rank nothing changes.
+
+    ``restart``: resume the run whose checkpoint is in ``out`` (:func:`restart_refusal`
+    says what can be), writing on into the same folder."""
     out = pathlib.Path(out)
     comm = world_comm() if comm is None else comm
     plan = make_plan(scene, from_boundary=bool(from_boundary))
     if from_boundary and plan.runs("nearshore"):
         check_boundary_file(scene, from_boundary)
+    if restart:
+        from .validation import SceneError
+        why = restart_refusal(scene, plan, out, 1 if comm is None else comm.size)
+        if why:
+            raise SceneError(why)
+        force = True            # the folder holds the run being resumed
     if comm is not None and comm.size > 1:
         from nearshore import mpi as _mpi
         from .validation import SceneError
@@ -167,9 +202,9 @@ def run_scene(scene: Scene, out: pathlib.Path, force: bool = False, progress: bo
         if err is not None:
             raise OutputFolderError(err)
         with _mpi.abort_on_error(comm):
-            return _run_stages(scene, out, progress, from_boundary, plan, comm)
+            return _run_stages(scene, out, progress, from_boundary, plan, comm, restart)
     prepare_out(out, force)
-    return _run_stages(scene, out, progress, from_boundary, plan, None)
+    return _run_stages(scene, out, progress, from_boundary, plan, None, restart)
 
 
 def _compile_first(scene, plan, stage: str, progress: bool, summary: dict) -> bool:
@@ -193,7 +228,7 @@ def _room_warning(scene, plan, out) -> str | None:
     return disk_room(out, sum(output_bytes(scene, plan).values()))[1]
 
 
-def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
+def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) -> dict:
     root = comm is None or comm.rank == 0
     summary: dict[str, Any] = {
         "scene": scene.name, "scene_file": str(scene.path) if scene.path else None,
@@ -218,7 +253,7 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm) -> dict:
                                        **({"estimated_saving_s": st["estimated_saving_s"]}
                                           if "estimated_saving_s" in st else {})}
     t_all = time.perf_counter()
-    context: dict[str, Any] = {}
+    context: dict[str, Any] = {"restart": restart}
     stage = None            # the stage running now: the failed block names it
     try:
         if plan.runs("offshore"):

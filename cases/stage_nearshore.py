@@ -172,6 +172,13 @@ class FrontTracker:
         self.t.append(t)
         self.x.append(x + self.half)
 
+    # checkpointed with the run (the front check of a resumed run reads the whole history)
+    def state(self):
+        return {"t": np.asarray(self.t, float), "x": np.asarray(self.x, float)}
+
+    def load_state(self, st):
+        self.t, self.x = [float(v) for v in st["t"]], [float(v) for v in st["x"]]
+
 
 def default_layout(near, ranks: int) -> tuple[int, int]:
     """The slice grid a scene that names none gets, the one ``sojo plan --ranks`` predicts:
@@ -228,6 +235,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         stateful["walls"] = walls
     front = FrontTracker(near.spacing, comm)
     hooks.append(front)
+    stateful["front"] = front
     start_time = 0.0
     duration = scene.duration
     coupling_books = None
@@ -258,7 +266,10 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                         snapshot_every=near.snapshot_every,
                         probes=probes,
                         fields=near.fields, progress=progress, on_step=hooks,
-                        start_time=start_time, stateful=stateful, **mpi_kw)
+                        start_time=start_time, stateful=stateful,
+                        checkpoint_interval=near.checkpoint_every,
+                        restart=out / "checkpoint.h5" if context.get("restart") else None,
+                        **mpi_kw)
     if ranks > 1:
         comm.Barrier()      # every rank has written its last step file
     if not write_particles and (comm is None or comm.rank == 0):

@@ -547,7 +547,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                     solver=None, probe_every=1, max_steps=None, dtype="float32",
                     decomposition=None, balance="time", balance_every=50, skin=None,
                     rebuild_every=None, domain=None, checkpoint_every=None, restart=None,
-                    balance_clock="model", balancer_options=None, stateful=None, rng=None):
+                    balance_clock="model", balancer_options=None, stateful=None, rng=None,
+                    checkpoint_interval=None):
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
@@ -598,7 +599,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     from . import checkpoint as ckpt
     from .balance import CountBalancer, TimeBalancer, imbalance
     from .eisph import EISPH
-    from .model import NearshoreResult, _check, _escape_of, _mass_error, _next_dt, _smoothing_length
+    from .model import (CheckpointClock, NearshoreResult, _check, _escape_of, _mass_error, _next_dt,
+                        _smoothing_length)
     from .output import DEFAULT_FIELDS, SnapshotWriter
     from .probes import Probes
 
@@ -715,6 +717,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         if snap is None:
             snapshot(t)
             sample(t)
+        clock = CheckpointClock(checkpoint_every, checkpoint_interval, start_time, t)
         every = snapshot_every
         bar = None
         if progress and comm.rank == 0:
@@ -811,7 +814,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 # the measured time imbalance is the measure that matters, whatever is balanced
                 books.imbalance.append(imbalance(times))
                 books.t_load, books.n_load, books.win = 0.0, 0, []
-            if checkpoint_every is not None and out is not None and books.steps % checkpoint_every == 0:
+            if out is not None and clock.due(books.steps, t):
                 write_checkpoint(t)
             if bar is not None:
                 bar.update(dt)
@@ -837,7 +840,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             time_per_step=wall_g, particles_per_step=count_g, dt_per_step=np.asarray(books.dts),
             dt_limit_counts=dict(books.limits), snapshot_times=list(books.snapshot_times),
             snapshot_files=list(books.snapshot_files), probes=probe_set, out_dir=out,
-            checkpoint=None if out is None or checkpoint_every is None else out / "checkpoint.h5",
+            checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
             ranks=comm.size, imbalance=list(books.imbalance))
         res.halo, res.grid, res.balancer = halo, grid, balancer
         res.load_per_step = np.asarray(books.loads)

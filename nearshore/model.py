@@ -21,7 +21,8 @@ buffer books the leaks under its floor itself) and before the run starts (a set 
 one already), and booked by face in ``summary()["escaped"]``; ``M_escaped`` is its mass.
 Left in, it fell for ever and its height made the pressure step dt ~ 1/sqrt(g H) collapse.
 
-Restart: every ``checkpoint_every`` steps the full state -- particles, solver, probe
+Restart: every ``checkpoint_every`` steps (and/or every ``checkpoint_interval`` seconds of
+simulated time: ``CheckpointClock``) the full state -- particles, solver, probe
 history, snapshot list, run counters and every object in ``stateful`` -- goes to
 ``out_dir/checkpoint.h5``. ``restart=PATH`` (with the same other arguments) resumes from
 it and continues bit for bit. An in-memory copy is also kept every ``keep_every`` steps:
@@ -193,6 +194,35 @@ def _mass_error(mass_end, escaped_mass, mass_start):
     return (mass_end + escaped_mass - mass_start) / mass_start if mass_start > 0 else 0.0
 
 
+class CheckpointClock:
+    """When a run loop writes its checkpoint: every ``steps`` steps and/or at the first step
+    that reaches each multiple of ``seconds`` of simulated time after ``start_time`` (a scene's
+    ``nearshore.checkpoint_every``); from a restart at t the next multiple after t."""
+
+    def __init__(self, steps=None, seconds=None, start_time=0.0, t=None):
+        _check("checkpoint_interval", seconds,
+               seconds is None or (np.isfinite(seconds) and seconds > 0), "must be None or > 0 (s)")
+        self.steps, self.seconds, self.start = steps, seconds, float(start_time)
+        self.next_t = None
+        if seconds is not None:
+            self._after(self.start if t is None else float(t))
+
+    @property
+    def on(self) -> bool:
+        return self.steps is not None or self.seconds is not None
+
+    def _after(self, t):
+        k = np.floor((t - self.start) / self.seconds * (1 + 1e-12) + 1e-9)
+        self.next_t = self.start + (k + 1) * self.seconds
+
+    def due(self, step: int, t: float) -> bool:
+        hit = self.steps is not None and step % self.steps == 0
+        if self.seconds is not None and t >= self.next_t - 1e-12 * max(1.0, abs(t)):
+            self._after(t)
+            hit = True
+        return hit
+
+
 def _make_solver(particles, params):
     from .eisph import EISPH
     return EISPH(particles, params)
@@ -229,7 +259,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                   start_time=0.0, restart=None, *, solver=None, stateful=None, probe_every=1,
                   keep_every=10, max_steps=None, dtype="float32", rng=None, comm=None,
                   decomposition=None, balance="time", balance_every=50, skin=None,
-                  balance_clock="model", balancer_options=None):
+                  balance_clock="model", balancer_options=None, checkpoint_interval=None):
     """Run EISPH from ``start_time`` to ``start_time + duration``; returns NearshoreResult.
 
     ``params`` is an ``EISPHParams`` (a solver ``EISPH(particles, params)`` is built) unless
@@ -260,7 +290,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                                dtype=dtype, decomposition=decomposition, balance=balance,
                                balance_every=balance_every, skin=skin, balance_clock=balance_clock,
                                balancer_options=balancer_options, checkpoint_every=checkpoint_every,
-                               restart=restart, stateful=stateful, rng=rng)
+                               restart=restart, stateful=stateful, rng=rng,
+                               checkpoint_interval=checkpoint_interval)
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
     _check("start_time", start_time, np.isfinite(start_time), "must be finite")
     _check("snapshot_every", snapshot_every,
@@ -325,6 +356,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
         if escape is not None:
             escape(particles)       # a checkpoint written before the escape existed
 
+    clock = CheckpointClock(checkpoint_every, checkpoint_interval, start_time, t)
+
     def grab(step_t):
         return ckpt.capture(particles, solver, parts, time=step_t, step=books.steps, rng=rng)
 
@@ -384,7 +417,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                 write_snapshot(t)
                 if every is not None:
                     k_next += 1
-            if checkpoint_every is not None and books.steps % checkpoint_every == 0 and out is not None:
+            if out is not None and clock.due(books.steps, t):
                 ckpt.write_snapshot(out / "checkpoint.h5", grab(t))
             if books.steps % keep_every == 0:
                 last_good = grab(t)
@@ -425,7 +458,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
         snapshot_times=list(books.snapshot_times),
         snapshot_files=[] if writer is None else [p for _, p in writer.xdmf.steps],
         probes=probe_set, out_dir=out,
-        checkpoint=None if out is None or checkpoint_every is None else out / "checkpoint.h5",
+        checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
     )
 
 
