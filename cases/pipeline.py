@@ -147,7 +147,8 @@ def restart_refusal(scene: Scene, plan, out: pathlib.Path, ranks: int) -> str | 
     if ranks == 1:
         need = [out / "checkpoint.h5"]
     else:
-        need = [out / f"checkpoint_r{r:04d}.h5" for r in range(ranks)]
+        from nearshore.distributed import rank_path     # the names run_distributed writes
+        need = [rank_path(out / "checkpoint.h5", r) for r in range(ranks)]
     missing = [p.name for p in need if not p.is_file()]
     if missing:
         found = sorted(p.name for p in out.glob("checkpoint*.h5")) if out.is_dir() else []

@@ -33,7 +33,8 @@ PROBE_KINDS = ("pressure", "water_level", "force")
 KERNELS = ("wendland", "cubic")
 SECTIONS = ("scene", "offshore", "coupling", "nearshore", "loads")
 # the solvers' own stability bounds, here so that a scene is refused when read, not when its
-# stage starts (tests/cases/test_scene_sections.py holds them equal to the solvers')
+# stage starts: the offshore ones are imported (OFFSHORE_MAX_CFL, above), the nearshore ones
+# copied (the solver's module loads kernels; tests/cases/test_scene_sections.py holds them equal)
 NEARSHORE_MAX_CFL = 0.5                   # nearshore.eisph.EISPHParams: 0 < cfl <= 0.5
 NEARSHORE_ALPHA_MAX = 1.0e-3              # nearshore.eisph.ALPHA_MAX (the lagged sweep's bound)
 REFERENCES = ("none", "ritter", "stoker", "thacker", "synolakis", "martin_moyce", "kleefsman",

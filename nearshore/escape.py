@@ -1,4 +1,4 @@
-"""Fluid that leaves the domain box is removed and booked, not left to fall (issue 17).
+"""Fluid that leaves the domain box is removed and booked, not left to fall.
 
 The nearshore model is the box [domain_min, domain_max] of the scene; ``open`` faces have no
 wall (``nearshore.walls``: each closed face has L = ceil(2h/dx) wall layers behind it, 3 at
@@ -24,7 +24,7 @@ has left the model, and is removed at the end of the step in which it got there:
   lost.  Its height is bounded by its speed, v^2 / 2g, and enters H only while it flies
   (there 0.51 m against the column's 0.2 m: dt 1.6x smaller for that while).
 
-Left in, such a particle falls for ever: today one reached z = -136 m, the fluid's height H
+Left in, such a particle falls for ever: before this module one reached z = -136 m, the fluid's height H
 behind the pressure step dt = C_p h / sqrt(g H) (``EISPH.dt_pressure_limit``, H = max z -
 min z of the fluid) made dt 13x smaller, the search grid (``CellList.build`` spans every
 particle) grew to 117 k cells, and the run ended 34,490 steps later as an "EISPH

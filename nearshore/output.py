@@ -191,7 +191,7 @@ class XdmfWriter:
         if self.steps and time < self.steps[-1][0]:
             raise ValueError(f"time={time}: before the last written step {self.steps[-1][0]}")
         self.steps.append((float(time), pieces))
-        if not self._append(self._step_xml(len(self.steps) - 1)):
+        if self._size is None or not self._append(self._step_xml(len(self.steps) - 1)):
             self.write()
 
     def state(self):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .particles import FLUID, WALL, Particles
+from .particles import FLUID, WALL, Particles, copy_domain
 from .walls import _check_box, site_lattice
 
 
@@ -44,8 +44,7 @@ def build_particles(dim, spacing, domain_min, domain_max, fluid=(), obstacles=()
     P.add(pts_w, kind=WALL, mass=m, face=lat.face[wall], normal=lat.normals()[wall])
     P.faces = lat.faces
     # the box the run loop takes escaped fluid out of (nearshore.escape)
-    P.domain = {"min": [float(v) for v in domain_min], "max": [float(v) for v in domain_max],
-                "open": [str(f) for f in open]}
+    P.domain = copy_domain({"min": domain_min, "max": domain_max, "open": open})
     if hydrostatic and pts_f.shape[0]:
         P.pressure[: pts_f.shape[0]] = hydrostatic_pressure(pts_f, spacing, rho0, g)
     return P

@@ -187,7 +187,7 @@ def run_offshore(sw, duration: float, snapshot_every: float | None = None, gauge
             nests=tuple(b.result(n_snap) for b in nests),
             max_depth=scan.max_depth.reshape(ny, nx) if maxima else None,
             max_speed=scan.max_speed.reshape(ny, nx) if maxima else None,
-            runup=max([scan.runup] + [b.scan_.runup for b in nests]))
+            runup=max([scan.runup] + [b.watch.runup for b in nests]))
 
     def on_level(tl, lev):
         book = nests[lev.index - 1]
@@ -279,14 +279,14 @@ class _LevelBook:
         self.lev = lev
         g = lev.geometry
         self.shape = (g.ny, g.nx)
-        self.scan_ = Watch(g.ny, g.nx, False, runup_depth, H_DRY)
+        self.watch = Watch(g.ny, g.nx, False, runup_depth, H_DRY)
         self.snaps = np.empty((n_snaps, g.ny, g.nx), dtype=np.float32)
-        at = lev.sw.grid.at_node
-        self.fields = tuple(np.asarray(at[q]) for q in _QUANTITIES)
-        self.z = np.asarray(at["topographic__elevation"], float).reshape(self.shape).copy()
+        self.fields = lev.sw.node_fields()
+        self.z = np.asarray(lev.sw.grid.at_node["topographic__elevation"], float
+                            ).reshape(self.shape).copy()
 
     def scan(self, t, threshold):
-        bad = self.scan_.scan(self.fields, t, threshold)
+        bad = self.watch.scan(self.fields, t, threshold)
         if bad is None:
             return None
         node, qi, val = bad
@@ -300,8 +300,8 @@ class _LevelBook:
         g = self.lev.geometry
         return LevelResult(name=g.name, dx=g.dx, x=g.x, y=g.y, z=self.z,
                            eta_snapshots=self.snaps[:n_snap],
-                           eta_max=self.scan_.eta_max.reshape(self.shape),
-                           arrival_time=self.scan_.arrival.copy().reshape(self.shape))
+                           eta_max=self.watch.eta_max.reshape(self.shape),
+                           arrival_time=self.watch.arrival.copy().reshape(self.shape))
 
 
 def _level_books(sw, n_snaps, runup_depth=None):
