@@ -62,7 +62,8 @@ def tank(dim=3, dx=0.025):
     s.step()
     ss = s.start_solve
     print(f"threads {numba.get_num_threads()}, dim {dim}, dx {dx}: {ss['unknowns']} unknowns, "
-          f"{ss['method']}, {ss['active_set_rounds']} active-set rounds, residual "
+          f"{ss['method']}, {ss['active_set_rounds']} active-set rounds, "
+          f"{ss['iterations']} GMRES steps, residual "
           f"{ss['residual']:.1e}: solve {ss['wall_s']:.2f} s "
           f"({ss['wall_s'] / ss['unknowns']:.2e} s an unknown), first step "
           f"{time.perf_counter() - t0:.2f} s")

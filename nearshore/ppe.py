@@ -47,6 +47,11 @@ from .particles import FLUID, WALL
 SMALL_SYSTEM = {2: 20000, 3: 5000}
 #: relative residual the iterative solve is taken to (the sweeps' START_TOL finishes it)
 RTOL = 1e-9
+#: ... and while the active set of clipped rows still changes (the set is checked again after
+#: the tight solve, so the answer is the tight fixed point): a 3D tank of 120 k unknowns took
+#: 71 GMRES steps over 4 rounds at RTOL each round, 32 over 5 this way, 46 at 1e-5
+#: (benchmarks/start_solve.py tank --dx 0.01)
+ROUND_RTOL = 1e-3
 
 
 @njit(cache=True, parallel=True)
@@ -261,8 +266,8 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     """Solve the current step's pressure equation at once (module docstring) for the
     owned rows of ``solver`` (an EISPH after its density pass and first wall
     extrapolation, before the sweeps); writes P.pressure (fluid and, with walls_solved,
-    walls) and returns {"unknowns", "nnz", "method", "active_set_rounds", "clipped",
-    "residual", "wall_s"}.
+    walls) and returns {"unknowns", "nnz", "method", "active_set_rounds", "iterations"
+    (GMRES steps over all rounds; 0 by SuperLU), "clipped", "residual", "wall_s"}.
 
     The sweep's clips (p_i >= 0; a wall's max(f_w, .)) make the fixed point the solution
     of a complementarity problem; it is found by the primal-dual active-set iteration:
@@ -302,16 +307,20 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     method = None
     rounds = 0
     pre = {}         # the first round's AMG preconditioner, kept for the later rounds
+    rtol = ROUND_RTOL    # loose while the active set still moves, RTOL once it stands
     for rounds in range(1, ACTIVE_SET_ROUNDS + 1):
         A = sp.csr_matrix((np.where(active[row_of], val_c, val), col, rowptr), shape=(n, n))
         b = np.where(active, rhs_c, rhs)
-        sol, method = _linear_solve(A, b, sol, pre, SMALL_SYSTEM[dim])
+        sol, method = _linear_solve(A, b, sol, pre, SMALL_SYSTEM[dim], rtol)
         # the clips: fluid max(0, lin), wall max(f_w, lin); lin, f_w from the rows
         lin = rhs - (A_n @ sol - sol)
         clip = rhs_c - (A_c @ sol - sol)
         new = clippable & (clip > lin)
         if np.array_equal(new, active):
-            break
+            if rtol == RTOL or method == "superlu":
+                break
+            rtol = RTOL         # the set stood on a loose solve: solve it tight, check again
+            continue
         active = new
     A = sp.csr_matrix((np.where(active[row_of], val_c, val), col, rowptr), shape=(n, n))
     b = np.where(active, rhs_c, rhs)
@@ -322,7 +331,8 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
         wall = kind == WALL
         P.pressure[:n][wall] = sol[wall]
     return {"unknowns": n, "nnz": nnz, "method": method, "active_set_rounds": rounds,
-            "clipped": int(active.sum()), "residual": res,
+            "iterations": pre.get("iterations", 0), "clipped": int(active.sum()),
+            "residual": res,
             "wall_s": time.perf_counter() - t0}
 
 
@@ -330,10 +340,12 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
 ACTIVE_SET_ROUNDS = 30
 
 
-def _linear_solve(A, b, x0, pre: dict, small: int):
+def _linear_solve(A, b, x0, pre: dict, small: int, rtol: float = None):
     """x with A x = b: SuperLU up to ``small`` unknowns, else GMRES preconditioned by
-    smoothed-aggregation AMG (pyamg) to RTOL; the preconditioner is built once per
-    ``pre`` (the active-set rounds change a few rows only).  Returns (x, method)."""
+    smoothed-aggregation AMG (pyamg) to ``rtol`` (RTOL by default); the preconditioner is
+    built once per ``pre`` (the active-set rounds change a few rows only).  Returns
+    (x, method)."""
+    rtol = RTOL if rtol is None else rtol
     n = A.shape[0]
     if n <= small:
         from scipy.sparse.linalg import spsolve
@@ -350,5 +362,8 @@ def _linear_solve(A, b, x0, pre: dict, small: int):
             A, symmetry="nonsymmetric", max_coarse=500, presmoother=gs, postsmoother=gs,
             smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}))
         pre["M"] = ml.aspreconditioner()
-    x, info = gmres(A, b, x0=x0, rtol=RTOL, restart=50, maxiter=40, M=pre["M"])
+    def count(_):
+        pre["iterations"] = pre.get("iterations", 0) + 1
+    x, info = gmres(A, b, x0=x0, rtol=rtol, restart=50, maxiter=40, M=pre["M"],
+                    callback=count, callback_type="pr_norm")
     return x, "gmres+amg" if info == 0 else f"gmres+amg (stopped, info={info})"
