@@ -155,5 +155,7 @@ START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}
 # particles), assembly and the active-set rounds included: 2D 0.18 s at 2.2 k, 0.89 s at
 # 7.6 k; 3D 0.83 s at 5.1 k (SuperLU), 2.2 s at 13.6 k and 17.3 s at 69 k (AMG, 4 rounds),
 # wall clock, one thread, on the busy 2-core machine (benchmarks/start_solve.py tank, 2026-12-20) --
-# an idle machine's are lower; 3D grows a little faster than n (the larger figure kept)
-START_SOLVE_S_PER_UNKNOWN = {2: 1.2e-4, 3: 2.5e-4}
+# an idle machine's are lower; 3D grows a little faster than n (the larger figure kept).
+# Since the loose active-set rounds (ppe.ROUND_RTOL): 3D 120 k unknowns 9.4-11.4 s, 572 k
+# 75 s (1.3e-4 s an unknown), 2 threads, load average 3.5 on the 2 cores (2026-12-23)
+START_SOLVE_S_PER_UNKNOWN = {2: 1.2e-4, 3: 1.5e-4}
