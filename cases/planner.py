@@ -200,23 +200,36 @@ def arrival_estimate(scene: Scene) -> float:
     return float(np.trapezoid(1.0 / np.sqrt(G * h), xs)) if x_src > x_line else 0.0
 
 
+def _plain_box(near) -> bool:
+    """Water blocks in a bare box (no terrain, obstacles or buildings): counted from volumes
+    and faces. Anything else is counted on the builder's particles (cases.scaling)."""
+    return bool(near.fluid) and not (near.terrain or near.obstacles or near.buildings)
+
+
 def nearshore_estimate(scene: Scene) -> dict:
     near = scene.nearshore
     dim, dp = near.dimension, near.spacing
-    if near.fluid:
-        fluid = sum(math.prod(b - a for a, b in zip(lo, hi)) for lo, hi in near.fluid)
-    else:
-        # coupled scenes start with still water up to z = 0 over the terrain: about half the box
-        lo, hi = near.domain_min, near.domain_max
-        fluid = near.volume * max(min(-lo[-1] / (hi[-1] - lo[-1]), 1.0), 0.0)
-    n_fluid = fluid / dp ** dim
-    # wall: the domain's closed faces (plus buildings), LAYERS particles deep
     ext = [b - a for a, b in zip(near.domain_min, near.domain_max)]
-    area = 2 * (ext[0] + ext[-1]) if dim == 2 else 2 * (ext[0] * ext[1] + ext[0] * ext[2] + ext[1] * ext[2])
-    for b in near.buildings:
-        be = [h - l for l, h in zip(b.min, b.max)]
-        area += 2 * (be[0] + be[-1]) if dim == 2 else 2 * (be[0] * be[1] + be[0] * be[2] + be[1] * be[2])
-    n_wall = costs.WALL_LAYERS * area / dp ** (dim - 1)
+    if _plain_box(near):
+        n_fluid = sum(math.prod(b - a for a, b in zip(lo, hi)) for lo, hi in near.fluid) / dp ** dim
+        # wall: the domain's outline, WALL_LAYERS particles deep (open faces too: the
+        # xfail in tests/cases/test_costs.py)
+        area = 2 * (ext[0] + ext[-1]) if dim == 2 else 2 * (ext[0] * ext[1] + ext[0] * ext[2] + ext[1] * ext[2])
+        n_wall = costs.WALL_LAYERS * area / dp ** (dim - 1)
+        counted_at = None
+    else:
+        # still water over terrain (coupled scenes), obstacles, buildings: the run's builder,
+        # at the scene's spacing or, for a large site, a coarser one scaled back (fluid by
+        # f^dim, walls by f^(dim-1)). The box below z = 0 with walls on its whole outline
+        # planned coupled_beach at 32,348 particles against the 7,050 built (the beach fills
+        # most of that box). Every wall the builder makes is counted: with expanding walls the
+        # run starts with those near the water and makes the rest as it comes. The inflow's
+        # water is not added (one count serves time, memory and disk): coupled_beach's run
+        # held 5,216 at the start, made 3,019 of the 3,020 walls, 7,807 on the mean step and
+        # 9,053 at most
+        from .scaling import built_counts
+        c = built_counts(scene)
+        n_fluid, n_wall, counted_at = c["fluid"], c["wall"], c["spacing"]
     height = max((hi[-1] - lo[-1]) for lo, hi in near.fluid) if near.fluid else ext[-1] / 2
     umax = 2 * math.sqrt(G * height)             # Ritter's front speed bounds a dam-break surge
     h = costs.SMOOTHING_FACTOR * dp
@@ -232,7 +245,7 @@ def nearshore_estimate(scene: Scene) -> dict:
     # measured 1 -> 2 ranks (bench_scaling.py); more ranks lose more, so this is a lower bound
     ranks = max(1, math.ceil(wall / (costs.RANK_TARGET_WALL_S * costs.NEARSHORE_PARALLEL_EFFICIENCY)))
     return {"particles": int(n), "fluid_particles": int(n_fluid), "wall_particles": int(n_wall),
-            "window_s": window, "estimated_start_s": start,
+            "counted_at_spacing": counted_at, "window_s": window, "estimated_start_s": start,
             "dt": dt, "steps": steps, "memory_mb": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6,
             "estimated_wall_s": wall, "ranks_for_1h": ranks,
             "memory_mb_per_rank": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6 / ranks}
