@@ -159,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--restart", action="store_true",
                    help="continue the run in --out from its last checkpoint "
-                        "(nearshore.checkpoint_every); nearshore-only scenes for now")
+                        "(nearshore.checkpoint_every), on the rank count that wrote it; an "
+                        "offshore stage is not run again (its outputs in --out are reused)")
     r.add_argument("--from", dest="from_boundary", help="feed the nearshore stage from a saved "
                    "boundary.nc instead of running the offshore stage")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -16,6 +16,12 @@ gathered on rank 0, which alone runs the FEM. A scene without a nearshore stage 
 refused before anything runs (:func:`mpi_refusal`), as is a ``[nearshore.decomposition]``
 whose nx * ny is not N. A rank that raises ends every rank (``MPI_Abort``,
 :class:`nearshore.mpi.abort_on_error`).
+
+``--restart`` (:func:`restart_refusal` says what can be resumed) continues the nearshore
+stage from the checkpoint in the folder, on the rank count that wrote it; an offshore
+stage is not run again (its outputs in the folder and its record in the checkpoint are
+reused, :func:`cases.stage_offshore.resume_offshore_stage`); the loads stage, inundation.nc,
+the report and summary.json are made after it as in any run.
 """
 from __future__ import annotations
 
@@ -132,30 +138,54 @@ def check_boundary_file(scene: Scene, path) -> None:
         raise SceneError(f"--from {path}: {err}") from None
 
 
+def checkpoint_files(out: pathlib.Path, ranks: int) -> list[pathlib.Path]:
+    """The checkpoint files a run on ``ranks`` ranks writes in ``out`` (rank 0's first)."""
+    if ranks == 1:
+        return [out / "checkpoint.h5"]
+    from nearshore.distributed import rank_path     # the names run_distributed writes
+    return [rank_path(out / "checkpoint.h5", r) for r in range(ranks)]
+
+
 def restart_refusal(scene: Scene, plan, out: pathlib.Path, ranks: int) -> str | None:
     """Why ``--restart`` cannot resume this scene from ``out`` (None: it can). It resumes the
     nearshore stage from the checkpoint a run with ``nearshore.checkpoint_every`` left there,
-    on the rank count that wrote it; scenes with an offshore, coupling or loads stage are not
-    resumed yet (their state is not all in the checkpoint)."""
-    others = [n for n in ("offshore", "loads") if plan.runs(n)]
-    if scene.coupling is not None:
-        others.append("coupling")
-    if not plan.runs("nearshore") or others:
-        return (f"--restart: resumes scenes whose only stage is the nearshore one; "
-                f"{scene.name} runs {', '.join(others) or 'no nearshore stage'} (not resumable yet: "
-                "run it again from the start)")
-    if ranks == 1:
-        need = [out / "checkpoint.h5"]
-    else:
-        from nearshore.distributed import rank_path     # the names run_distributed writes
-        need = [rank_path(out / "checkpoint.h5", r) for r in range(ranks)]
+    on the rank count that wrote it (every rank's file of the same step); the coupling's
+    inflow buffer, the expanding walls, the loads' wall-pressure record and front-flow
+    maxima and the site's inundation maxima are in it. An offshore stage is not run again:
+    its outputs in ``out`` are reused, so they must all be there, boundary.nc complete, for
+    the scene that wrote them (:func:`cases.stage_offshore.reuse_refusal`). The loads stage
+    runs after the nearshore one as in any run."""
+    if not plan.runs("nearshore"):
+        ran = [n for n in ("offshore", "loads") if plan.runs(n)]
+        return (f"--restart: resumes the nearshore stage from its checkpoint; {scene.name} has "
+                f"no nearshore stage (it runs {', '.join(ran) or 'nothing'}): run it again from "
+                "the start")
+    need = checkpoint_files(out, ranks)
     missing = [p.name for p in need if not p.is_file()]
     if missing:
         found = sorted(p.name for p in out.glob("checkpoint*.h5")) if out.is_dir() else []
-        return (f"--restart: {out} holds no checkpoint for {ranks} rank(s) (missing "
-                f"{', '.join(missing[:3])}{'...' if len(missing) > 3 else ''}; found "
-                f"{', '.join(found) or 'none'}): set nearshore.checkpoint_every (s) for a run to "
-                "write them, and resume on the rank count that wrote them")
+        why = (f"--restart: {out} holds no checkpoint for {ranks} rank(s) (missing "
+               f"{', '.join(missing[:3])}{'...' if len(missing) > 3 else ''}; found "
+               f"{', '.join(found) or 'none'}): set nearshore.checkpoint_every (s) for a run to "
+               "write them, and resume on the rank count that wrote them")
+        if plan.runs("offshore") and scene.coupling is not None and not found \
+                and not (out / "boundary.nc").is_file():
+            why += ("; there is no boundary.nc either: the run stopped before its offshore stage "
+                    "finished, so run it again from the start")
+        return why
+    from nearshore.checkpoint import read_header
+    try:
+        heads = [read_header(p) for p in need]
+    except ValueError as err:
+        return f"--restart: {err}"
+    if len({(h["time"], h["step"]) for h in heads}) > 1:
+        at = ", ".join(f"{p.name} step {h['step']} (t = {h['time']:.9g} s)"
+                       for p, h in zip(need, heads))
+        return (f"--restart: the per-rank checkpoints in {out} are not of one step ({at}): the run "
+                "stopped while its ranks were writing them; run it again from the start")
+    if plan.runs("offshore"):
+        from .stage_offshore import reuse_refusal
+        return reuse_refusal(scene, out, need[0])
     return None
 
 
@@ -248,6 +278,11 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
         warnings.append(f"outputs: {room}")
     if warnings:
         summary["warnings"] = warnings
+    if restart:
+        from nearshore.checkpoint import read_header
+        ck = checkpoint_files(out, 1 if comm is None else comm.size)[0]
+        head = read_header(ck)
+        summary["restart"] = {"checkpoint": ck.name, "time": head["time"], "step": head["step"]}
     for name, st in plan.stages.items():
         if not st["run"]:
             summary["stages"][name] = {"ran": False, "reason": st["reason"],
@@ -259,8 +294,15 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
     try:
         if plan.runs("offshore"):
             stage = "offshore"
-            from .stage_offshore import run_offshore_stage
-            if root:
+            from .stage_offshore import resume_offshore_stage, run_offshore_stage
+            if root and restart:
+                # not run again: its outputs in out are reused, its record is in the checkpoint
+                summary["stages"]["offshore"] = resume_offshore_stage(
+                    scene, out, context, summary, checkpoint_files(out, 1 if comm is None
+                                                                   else comm.size)[0])
+                summary["restart"]["offshore"] = ("not run again: its outputs in the folder "
+                                                  "are those of the run that wrote the checkpoint")
+            elif root:
                 bar = _compile_first(scene, plan, "offshore", progress, summary)
                 summary["stages"]["offshore"] = run_offshore_stage(scene, out, bar, context,
                                                                    summary)
@@ -379,6 +421,10 @@ def _share_offshore(comm, context: dict) -> None:
     path = comm.bcast(None if path is None else str(path), root=0)
     if comm.rank != 0 and path is not None:
         context["boundary_path"] = pathlib.Path(path)
+    if comm.rank != 0:
+        # the stage's record (kept in the checkpoints for --restart) is rank 0's
+        from .stage_offshore import OffshoreRecord
+        context["offshore_record"] = OffshoreRecord()
 
 
 def _numba_threads() -> int:

@@ -62,6 +62,17 @@ class SiteInundation:
         u = np.sqrt((particles.velocity[:n][f] ** 2).sum(axis=1))
         np.maximum.at(self.speed, k, u)
 
+    # checkpointed with the nearshore run (per rank: each holds the maxima of what it owned)
+    def state(self) -> dict:
+        return {"top": self.top.copy(), "speed": self.speed.copy(), "calls": int(self.calls)}
+
+    def load_state(self, d) -> None:
+        top, speed = np.asarray(d["top"], float), np.asarray(d["speed"], float)
+        if top.shape != self.top.shape or speed.shape != self.speed.shape:
+            raise ValueError(f"site inundation state: a raster of {top.size} cells, this scene's "
+                             f"has {self.top.size} (another nearshore domain or spacing)")
+        self.top, self.speed, self.calls = top.copy(), speed.copy(), int(d["calls"])
+
     def result(self) -> dict:
         """The maxima on the site raster (collective under MPI: every rank calls it)."""
         top, speed = self.top, self.speed

@@ -115,14 +115,37 @@ class WallPressureRecorder:
             self.p = []
         self.rows = None
 
+    # checkpointed with the nearshore run, per rank: its times, its pressures per step (a
+    # distributed rank's steps hold only the walls it owned then, so they are stored flat
+    # with their lengths) and, distributed, the rows of ``ids`` they belong to
     def state(self):
-        return {"t": np.array(self.t), "p": np.array(self.p) if self.p else np.zeros((0, 0)),
-                "calls": self.calls}
+        lengths = np.array([len(p) for p in self.p], dtype=np.int64)
+        d = {"t": np.asarray(self.t, dtype=np.float64), "p_lengths": lengths,
+             "p": np.concatenate(self.p).astype(np.float32) if self.p else np.zeros(0, np.float32),
+             "calls": int(self.calls), "distributed": self.rows is not None}
+        if self.rows is not None:
+            d["rows"] = np.concatenate(self.rows).astype(np.int32) if self.rows \
+                else np.zeros(0, np.int32)
+        return d
 
     def load_state(self, d):
-        self.t = list(np.asarray(d["t"]))
-        self.p = list(np.asarray(d["p"]))
+        self.t = [float(v) for v in np.asarray(d["t"], dtype=np.float64)]
         self.calls = int(d["calls"])
+        flat = np.asarray(d["p"])
+        if "p_lengths" not in d:            # the (steps, walls) table of one process
+            self.p = [np.asarray(r, np.float32).copy() for r in flat]
+            self.rows = None
+            return
+        cut = np.cumsum(np.asarray(d["p_lengths"], dtype=np.int64))
+        if len(cut) != len(self.t) or (len(cut) and cut[-1] != flat.size):
+            raise ValueError(f"wall pressure record: {len(self.t)} times, {len(cut)} steps of "
+                             f"pressures and {flat.size} values do not fit together")
+        self.p = [a.astype(np.float32).copy() for a in np.split(flat, cut[:-1])] if len(cut) else []
+        if d.get("distributed"):
+            rows = np.asarray(d["rows"], dtype=np.int32)
+            self.rows = [a.copy() for a in np.split(rows, cut[:-1])] if len(cut) else []
+        else:
+            self.rows = None
 
 
 class FrontFlowMonitor:
@@ -139,6 +162,20 @@ class FrontFlowMonitor:
                 self.boxes[b.name] = (hi[0], hi[0] + 3 * near.spacing, lo[1], hi[1])
         self.h_max = {k: 0.0 for k in self.boxes}
         self.hu2_max = {k: 0.0 for k in self.boxes}
+
+    # checkpointed with the nearshore run (the maxima are global: the same on every rank)
+    def state(self):
+        names = list(self.boxes)
+        return {"names": names, "h_max": np.array([self.h_max[k] for k in names], float),
+                "hu2_max": np.array([self.hu2_max[k] for k in names], float)}
+
+    def load_state(self, d):
+        names = [str(k) for k in d["names"]]
+        if names != list(self.boxes):
+            raise ValueError(f"front-flow monitor state: buildings {names}, this scene loads "
+                             f"{list(self.boxes)}")
+        self.h_max = {k: float(v) for k, v in zip(names, np.asarray(d["h_max"], float))}
+        self.hu2_max = {k: float(v) for k, v in zip(names, np.asarray(d["hu2_max"], float))}
 
     def ground(self, x):
         if self.terrain and "slope" in self.terrain:

@@ -213,8 +213,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     keeps those it owns); the returned block is the same on every rank (global counts).
     Every rank reads the boundary series (``context["boundary_path"]``, shared by rank 0
     after the offshore stage, or ``--from``) and runs the inflow buffer over the particles
-    it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. The
-    buffer's and the expanding walls' states are checkpointed per rank (``stateful``)."""
+    it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. Every
+    callback that keeps state is checkpointed per rank (``stateful``): the inflow buffer,
+    the expanding walls, the front tracker, the site's inundation maxima, the loads' wall
+    pressures and front-flow maxima, and the offshore stage's record (rank 0's), so that
+    ``--restart`` continues all the stages after this one read."""
     from nearshore.model import run_nearshore
 
     near = scene.nearshore
@@ -251,14 +254,19 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         from .site_inundation import SiteInundation
         site = SiteInundation(near, comm=comm)
         hooks.append(site)
+        stateful["site_inundation"] = site
     probes = probe_specs(near)
     load_hooks = None
     if scene.loads is not None and "loads" in scene.outputs:
         from .stage_loads import load_hooks as make_load_hooks
         load_hooks, extra_probes = make_load_hooks(scene, particles)
         hooks += load_hooks
+        stateful["loads_pressures"], stateful["loads_front_flow"] = load_hooks
         taken = {p["name"] for p in probes}
         probes += [p for p in extra_probes if p["name"] not in taken]
+    if context.get("offshore_record") is not None:
+        # what the stages after this one need of the offshore stage, for --restart
+        stateful["offshore_stage"] = context["offshore_record"]
     setup_s = time.perf_counter() - t0
     write_particles = "particles" in scene.outputs
     res = run_nearshore(particles, params, duration,

@@ -1,6 +1,7 @@
 """The offshore stage of the pipeline: grid, source, shallow-water run, netCDF outputs, checks."""
 from __future__ import annotations
 
+import json
 import pathlib
 import time
 
@@ -118,6 +119,8 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
 
     off = scene.offshore
     t0 = time.perf_counter()
+    checks_before = set(summary.get("checks", {}))
+    written = []            # the files this stage writes in out (for a later --restart)
     sw, x, y = build_offshore(scene)
     ny, nx = sw.grid.shape
     nested = getattr(sw, "levels", None) is not None
@@ -149,6 +152,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     if {"snapshots", "maxima"} & set(scene.outputs) or "report" in scene.outputs:
         write_offshore(out / "offshore.nc", x, y, result.times, result.eta_snapshots,
                        result.eta_max, result.arrival_time, z, attrs=attrs)
+        written += ["offshore.nc", "eta_max.png"]
         lines = []
         if scene.coupling is not None:
             pts = np.array(scene.coupling.points)
@@ -161,11 +165,14 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
             write_offshore(out / f"offshore_{lr.name}.nc", lr.x, lr.y, result.times,
                            lr.eta_snapshots, lr.eta_max, lr.arrival_time, lr.z,
                            attrs=dict(attrs, dx=lr.dx, level=lr.name))
+            written.append(f"offshore_{lr.name}.nc")
     if gauges is not None and "gauges" in scene.outputs:
         write_gauges(out / "gauges.nc", gauges.names, gauges.times, gauges.eta, gauges.u, gauges.v,
                      attrs=attrs, xs=gauges.xs, ys=gauges.ys)
+        written.append("gauges.nc")
     if sample_line:
         context["boundary_path"] = context["boundary_sampler"].write(out / "boundary.nc")
+        written.append("boundary.nc")
     context["offshore"] = {"x": x, "y": y, "z": z.reshape(ny, nx),
                            # the maxima of depth and speed are kept only for inundation.nc
                            "max_depth": result.max_depth, "max_speed": result.max_speed,
@@ -191,6 +198,10 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     check = offshore_check(scene, sw, result, x, y)
     if check:
         summary["checks"][check["name"]] = check
+    o = context["offshore"]
+    context["offshore_record"] = OffshoreRecord.of_stage(
+        scene, st, {k: v for k, v in summary.get("checks", {}).items() if k not in checks_before},
+        effects, written, {k: o[k] for k in ("x", "y", "z", "max_depth", "max_speed")})
     return st
 
 
@@ -252,3 +263,126 @@ def offshore_check(scene: Scene, sw, result, x, y) -> dict | None:
                 "measured": runup, "expected": law, "error": err, "tolerance": 0.02,
                 "passed": err <= 0.02}
     return None
+
+
+# ------------------------------------------------------------------ --restart of a coupled run
+def offshore_fingerprint(scene: Scene) -> dict:
+    """The scene keys the offshore stage's outputs depend on: a restart reuses those outputs
+    only for the scene that wrote them (the same [offshore], [coupling], duration, outputs
+    and reference)."""
+    from .scene import _thaw
+    raw = _thaw(scene.raw) if scene.raw else {}
+    return json.loads(json.dumps({
+        "scene.duration": scene.duration, "scene.outputs": list(scene.outputs),
+        "scene.reference": scene.reference, "[offshore]": raw.get("offshore"),
+        "[coupling]": raw.get("coupling")}, sort_keys=True, default=str))
+
+
+def _json_default(v):
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, pathlib.Path):
+        return str(v)
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
+
+
+class OffshoreRecord:
+    """What a finished offshore stage hands to the stages after it, kept in the nearshore
+    stage's checkpoint (its stateful part ``offshore_stage``) so that ``sojo run --restart``
+    resumes a coupled run without running the offshore stage again: the stage's summary
+    block, the checks and effects it wrote into summary.json, the files it wrote in --out
+    (offshore.nc, gauges.nc, boundary.nc, ...: reused as they are), the scene keys they
+    depend on (:func:`offshore_fingerprint`) and the grid with the maxima of depth and speed
+    (what inundation.nc is drawn on). Under MPI the offshore stage runs on rank 0, whose
+    record this is; the other ranks carry an empty one."""
+
+    def __init__(self, text: str = "{}", grid: dict | None = None):
+        self.text = text            # JSON, fixed when the stage ends
+        self.grid = dict(grid or {})
+
+    @classmethod
+    def of_stage(cls, scene, stage: dict, checks: dict, effects: dict, files, grid: dict):
+        text = json.dumps({"stage": stage, "checks": checks, "effects": effects,
+                           "files": list(files), "fingerprint": offshore_fingerprint(scene)},
+                          default=_json_default)
+        return cls(text, {k: np.asarray(v) for k, v in grid.items() if v is not None})
+
+    @property
+    def data(self) -> dict:
+        return json.loads(self.text)
+
+    @property
+    def empty(self) -> bool:
+        return "stage" not in self.data
+
+    def state(self) -> dict:
+        return {"summary": self.text, "grid": {k: np.asarray(v) for k, v in self.grid.items()}}
+
+    def load_state(self, d) -> None:
+        self.text = str(d["summary"])
+        self.grid = {k: np.asarray(v) for k, v in dict(d.get("grid") or {}).items()}
+
+
+def reuse_refusal(scene: Scene, out: pathlib.Path, checkpoint: pathlib.Path) -> str | None:
+    """Why ``--restart`` cannot reuse the offshore stage's outputs in ``out`` for this scene
+    (None: it can): the checkpoint (rank 0's) must hold the stage's record, for the same
+    offshore keys, and every file the stage wrote must be there, boundary.nc complete and
+    fitting the hand-over. The offshore stage is not run again on a restart."""
+    from nearshore.checkpoint import read_extra
+    again = "run the scene again from the start (without --restart)"
+    st = read_extra(checkpoint, "offshore_stage")
+    rec = OffshoreRecord()
+    if st is not None:
+        rec.load_state(st)
+    if rec.empty:
+        return (f"--restart: the checkpoint {checkpoint.name} in {out} holds no record of the "
+                "offshore stage (written by a run without one, or by a sojo that did not keep "
+                f"it there), so the offshore outputs in {out} cannot be reused; {again}")
+    data = rec.data
+    now, then = offshore_fingerprint(scene), data["fingerprint"]
+    changed = [k for k in sorted(set(now) | set(then)) if now.get(k) != then.get(k)]
+    if changed:
+        return (f"--restart: this scene's {', '.join(changed)} are not those of the run whose "
+                f"offshore outputs are in {out} ({changed[0]}: {then.get(changed[0])!r} then, "
+                f"{now.get(changed[0])!r} now); the offshore stage is not run again on a "
+                f"restart, so resume with the scene that wrote the checkpoint, or {again}")
+    missing = [f for f in data["files"] if not (out / f).is_file()]
+    if missing:
+        return (f"--restart: {out} lacks the offshore stage's outputs {', '.join(missing)} "
+                f"(the offshore stage is not run again on a restart: it reuses the files the "
+                f"run that wrote the checkpoint left there); {again}")
+    if "boundary.nc" in data["files"]:
+        from coupling.boundary import BoundarySeries
+        from coupling.handover import HandoverError, check_handover
+        try:
+            check_handover(scene, BoundarySeries.open(out / "boundary.nc"))
+        except (HandoverError, ValueError, OSError) as err:
+            return (f"--restart: {out / 'boundary.nc'} is not the complete hand-over series "
+                    f"the checkpoint was fed from ({err}); {again}")
+    return None
+
+
+def resume_offshore_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
+                          checkpoint: pathlib.Path) -> dict:
+    """``--restart``: the offshore stage is not run again. Its record in the nearshore
+    checkpoint (:class:`OffshoreRecord`) gives back the stage's summary block, checks and
+    effects, and the grid and maxima inundation.nc needs; its files in ``out`` are left as
+    the run that wrote them left them, and the nearshore stage reads boundary.nc from there
+    (as ``--from`` does). Returns the stage's summary block."""
+    from nearshore.checkpoint import read_extra
+    rec = OffshoreRecord()
+    rec.load_state(read_extra(checkpoint, "offshore_stage"))
+    data = rec.data
+    if "boundary.nc" in data["files"]:
+        context["boundary_path"] = out / "boundary.nc"
+    summary.setdefault("checks", {}).update(data["checks"])
+    effects = summary.setdefault("effects", {})
+    effects.update(data["effects"])
+    g = rec.grid
+    if "z" in g:
+        context["offshore"] = {"x": g["x"], "y": g["y"], "z": g["z"],
+                               "max_depth": g.get("max_depth"), "max_speed": g.get("max_speed")}
+    context["offshore_record"] = rec
+    return data["stage"]

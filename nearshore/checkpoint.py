@@ -277,6 +277,38 @@ def load_checkpoint(path):
     return snap
 
 
+def read_header(path) -> dict:
+    """What a checkpoint is of, without reading its particles: ``time``, ``step`` and the
+    names of its ``extra`` parts (``extra``). Raises ValueError for a file that is not a
+    complete checkpoint (missing, empty, not HDF5, not sojo's, no time/step)."""
+    path = pathlib.Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        raise ValueError(f"path={str(path)!r}: no checkpoint there (missing or empty)")
+    try:
+        with h5py.File(path, "r") as h:
+            if h.attrs.get("format") != FORMAT:
+                raise ValueError(f"path={str(path)!r}: not a sojo nearshore checkpoint")
+            if "time" not in h.attrs or "step" not in h.attrs or "extra" not in h:
+                raise ValueError(f"path={str(path)!r}: the checkpoint lacks its time, step or "
+                                 "extra parts (written incompletely?)")
+            return {"time": float(h.attrs["time"]), "step": int(h.attrs["step"]),
+                    "extra": sorted(h["extra"].keys())}
+    except OSError as err:
+        raise ValueError(f"path={str(path)!r}: cannot be read as HDF5 ({err}); the checkpoint "
+                         "is truncated, damaged or not a checkpoint") from None
+
+
+def read_extra(path, name: str):
+    """The state of one ``extra`` part of a checkpoint (what its ``state()`` gave), read alone
+    (the particles are not loaded); None when the checkpoint has no part of that name."""
+    path = pathlib.Path(path)
+    read_header(path)
+    with h5py.File(path, "r") as h:
+        if name not in h["extra"]:
+            return None
+        return _get(h["extra"][name])
+
+
 def _particles_from_state(state):
     try:
         from nearshore.particles import Particles

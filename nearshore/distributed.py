@@ -432,6 +432,9 @@ class _Books:
         self.snapshot_times, self.snapshot_files = [], []
         self.k_next = 1
         self.t_load, self.n_load = 0.0, 0
+        self.rebuilds = None      # the halo's sleeve rebuilds at the checkpoint (None: unknown)
+        self.wall_before = 0.0    # wall time of the loop before a restart (s, this rank)
+        self.wall_total = 0.0     # ... and up to the checkpoint, as written
 
     def state(self):
         return {"mass_start": self.mass_start, "steps": self.steps, "wall": np.array(self.wall),
@@ -443,7 +446,10 @@ class _Books:
                 "round_times": np.array(self.round_times), "round_counts": np.array(self.round_counts),
                 "win": np.array(self.win, dtype=np.float64).reshape(-1, 6),
                 "round_feats": np.array(self.round_feats, dtype=np.float64).reshape(-1, 3),
-                "round_cpu": np.array(self.round_cpu, dtype=np.float64), "costs": np.array(self.costs)}
+                "round_cpu": np.array(self.round_cpu, dtype=np.float64),
+                "costs": np.array(self.costs),
+                **({} if self.rebuilds is None else {"rebuilds": int(self.rebuilds)}),
+                "wall_total": float(self.wall_total)}
 
     def load_state(self, d):
         self.mass_start, self.steps = float(d["mass_start"]), int(d["steps"])
@@ -465,6 +471,8 @@ class _Books:
         self.round_feats = feats.reshape(nr, -1, 3).tolist() if nr else []
         self.round_cpu = np.asarray(d.get("round_cpu", []), dtype=np.float64).tolist()
         self.costs = np.asarray(d.get("costs", []), dtype=np.float64).tolist()
+        self.rebuilds = None if d.get("rebuilds") is None else int(d["rebuilds"])
+        self.wall_before = self.wall_total = float(d.get("wall_total", 0.0))
 
 
 FILL_CAP = 1.5          # rho_i / rho0 above this (a compressed impact) costs no more
@@ -685,6 +693,9 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             if probe_set is not None and "probes" in snap["extra"]:
                 parts["probes"] = probe_set
             t, _ = ckpt.restore(snap, None, parts, rng)
+            if books.rebuilds is not None:
+                # the count goes on from the checkpoint's (its sleeve is the one rebuilt here)
+                halo.rebuilds = books.rebuilds
 
         def snapshot(tt):
             if writer is not None:
@@ -700,6 +711,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
 
         def write_checkpoint(tt):
             halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
+            books.rebuilds = halo.rebuilds
+            books.wall_total = books.wall_before + (_time.perf_counter() - wall0)
             extra = {"run": books, "mpi": {"ranks": comm.size, "rank": comm.rank, "grid": grid.state()},
                      **stateful}
             if escape is not None:
@@ -818,7 +831,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 write_checkpoint(t)
             if bar is not None:
                 bar.update(dt)
-        total_wall = _time.perf_counter() - wall0
+        # the run's wall time over its parts (a restart's books hold the time before it)
+        total_wall = books.wall_before + (_time.perf_counter() - wall0)
         if bar is not None:
             bar.close()
         if probe_set is not None and out is not None and comm.rank == 0:

@@ -86,9 +86,10 @@ def test_what_cannot_be_resumed_is_refused_naming_why(tmp_path):
     empty.mkdir()
     p = sojo("run", "dam_break_2d", *COARSE, "--out", str(empty), "--restart")
     assert p.returncode == 2 and "holds no checkpoint" in p.stderr and "checkpoint_every" in p.stderr
-    # a scene with an offshore stage: its state is not in the checkpoint
+    # a scene with no nearshore stage: nothing to resume (coupled scenes:
+    # tests/cases/test_restart_coupled.py)
     p = sojo("run", "dam_break_1d", "--out", str(empty), "--restart", "--quiet")
-    assert p.returncode == 2 and "only stage is the nearshore one" in p.stderr and "offshore" in p.stderr
+    assert p.returncode == 2 and "has no nearshore stage" in p.stderr and "offshore" in p.stderr
     # checkpoints written by 2 ranks, resumed on 1
     (empty / "checkpoint_r0000.h5").write_bytes(b"")
     (empty / "checkpoint_r0001.h5").write_bytes(b"")
