@@ -172,7 +172,10 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
     ghost value, an impulse ~ rho0 u_n d/dt at an impact), not what loads the wall: the load
     is the fluid's own pressure carried to the wall's surface r_s = r_w + (dx/2) n_w,
         p_load,w = max(0, sum_f W_wf [p_f + rho0 g.(r_s - r_f)] / sum_f W_wf),
-    which is the momentum the fluid gives the wall: summed over a face it equals the pair
+    over the fluid f on the wall's own side, n_w.(r_f - r_w) >= 0 (a wall thinner than the
+    support 2h = 2.8 dx has the other side's water in reach: a 2 dx wall between water 0.3
+    and 0.1 m deep read 0.84x and 1.3-2.1x its two sides' hydrostatic pressure with it;
+    tests/nearshore/test_wall_load.py), which is the momentum the fluid gives the wall: summed over a face it equals the pair
     forces of the fluid on the face's wall particles (the reaction of the corrector's
     pressure gradient) within a few percent (tests: test_wall_load.py), where sum p_w A
     overstates an impact 1.5-3x."""
@@ -187,6 +190,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
         sw = 0.0
         sp = 0.0
         sl = 0.0
+        swl = 0.0
         sws = 0.0
         sps = 0.0
         u0 = 0.0
@@ -198,6 +202,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
         n0 = nrm[i, 0]
         n1 = nrm[i, 1]
         n2 = nrm[i, 2] if dim == 3 else 0.0
+        no_normal = n0 * n0 + n1 * n1 + n2 * n2 == 0.0
         # neighbours: the density pass's list (one range of nidx), or the cell rows
         # around i (ranges of srt) when the list is off
         x0, x1, y0, y1, z0, z1 = 0, 0, 0, 1, 0, 1
@@ -245,8 +250,13 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
-                    # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2
-                    sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1 + g2 * n2)))
+                    # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2,
+                    # from the water on the wall's own side (n.(r_j - r_w) >= 0): a wall
+                    # thinner than the support 2h has the other side's water in reach
+                    if n0 * e0 + n1 * e1 + n2 * e2 <= 0.0 or no_normal:
+                        swl += wv
+                        sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1
+                                                                   + g2 * n2)))
                     if free[j] == 1:
                         sws += wv
                         sps += wv * p[j]
@@ -265,7 +275,7 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             side = ng * ng < 0.25 * gg
             fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
             p_out[i] = max(fl, sp / sw)
-            p_load[i] = max(0.0, sl / sw)
+            p_load[i] = max(0.0, sl / swl) if swl > 0.0 else 0.0
             if adami != 2:
                 us[i, 0] = u0 / sw
                 us[i, 1] = u1 / sw

@@ -80,3 +80,60 @@ def test_wall_load_of_a_surge_impact_is_the_momentum_the_fluid_loses():
     assert impulse_fluid > 100.0                                 # the surge did hit the face
     assert impulse_load == pytest.approx(impulse_fluid, rel=0.05)
     assert np.sum(p_wall * dt) > 1.5 * impulse_fluid
+
+
+def test_a_thin_walls_load_reads_the_water_on_its_own_side():
+    """A wall 2 dx thick (the support 2h = 2.8 dx reaches through it) between water 0.3 m
+    and 0.1 m deep: each face's load pressure is its own side's water.  With the other
+    side's water in the sum the low side read 1.3-2.1x its hydrostatic pressure."""
+    dx = 0.01
+    P = build_particles(2, dx, [0, 0], [0.6, 0.45],
+                        fluid=[{"min": [0, 0], "max": [0.29, 0.3]},
+                               {"min": [0.31, 0], "max": [0.6, 0.1]}],
+                        obstacles=[{"min": [0.29, 0.0], "max": [0.31, 0.4]}])
+    s = EISPH(P, EISPHParams(2, dx))
+    while s.time < 0.2:
+        s.step()
+    n = P.n
+    x, kind = P.position[:n], P.kind[:n]
+    low = (x[:, 1] > 0.02) & (x[:, 1] < 0.08)
+    wall = (kind == WALL) & (x[:, 0] > 0.28) & (x[:, 0] < 0.32) & low
+    right = wall & (P.normal[:n, 0] > 0)
+    z = x[right, 1]
+    assert right.sum() >= 5
+    np.testing.assert_allclose(P.load_pressure[:n][right], RHO0 * G * (0.1 - z), rtol=0.05)
+    # the deep side: the load is the water beside the wall (that water itself sits below
+    # hydrostatic next to a wall this thin, a finding of the README), not a mix of both sides
+    left = wall & (P.normal[:n, 0] < 0)
+    beside = (kind == FLUID) & (x[:, 0] > 0.28) & (x[:, 0] < 0.29) & low
+    p_beside = np.interp(x[left, 1], x[beside, 1][np.argsort(x[beside, 1])],
+                         P.pressure[:n][beside][np.argsort(x[beside, 1])])
+    # carried half a spacing (to the fluid's first layer, dx/2 from the face: same z)
+    np.testing.assert_allclose(P.load_pressure[:n][left], p_beside, rtol=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 15, a finding: where water flows around a "
+                   "building the load pressure gives 0.58 of the momentum the water loses to "
+                   "the face; the stopping is carried by the wall particles' p_w, which the "
+                   "lagged fluid pressure beside them does not reach (README, What a wall feels)")
+def test_face_force_of_water_flowing_around_a_building_is_the_momentum_it_loses():
+    """A column 0.2 x 0.4 x 0.4 m runs onto a building half the channel's width (3D,
+    dx = 0.025, 1 s): the impulse of the west face's load, sum p_load A, against the pair
+    forces of the fluid on the face (probes' force and force_fluid).  A full-width building
+    (no flow around it) gives 1.02 (benchmark in the README), a door in it 0.95."""
+    from nearshore.probes import Probes
+    dx, width = 0.025, 0.4
+    P = build_particles(3, dx, [0, 0, 0], [1.0, width, 0.6],
+                        fluid=[{"min": [0, 0, 0], "max": [0.2, width, 0.4]}],
+                        buildings=[{"name": "B1", "min": [0.5, 0.1, 0.0], "max": [0.7, 0.3, 0.2],
+                                    "wall": 3 * dx}], hydrostatic=False)
+    s = EISPH(P, EISPHParams(3, dx, start_pressure="converged"))
+    probes = Probes([{"name": "w", "kind": "force", "building": "B1", "face": "west"}], P, dx, s.h)
+    while s.time < 1.0:
+        s.step()
+        probes.sample(P, s.time, solver=s)
+    c = probes.count
+    dt = np.diff(probes.time[:c], prepend=0.0)
+    wall, fluid = np.sum(probes.force[:c, 0] * dt), np.sum(probes.force_fluid[:c, 0] * dt)
+    assert fluid > 10.0                     # the surge did load the face
+    assert wall == pytest.approx(fluid, rel=0.05)

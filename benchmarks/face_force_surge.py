@@ -1,0 +1,73 @@
+"""A 3D surge onto a building: the west face's force by the two routes -- the wall particles'
+load pressure (probes.nc ``force``, sum p_load A) and the pair forces of the fluid on the face
+(``force_fluid``, the momentum the water loses to it) -- and, split by where it lands, the
+pair force against the wall particles' own p_w.
+
+    python benchmarks/face_force_surge.py                       # full-width building
+    python benchmarks/face_force_surge.py --building-width 0.5  # water flows around it
+    python benchmarks/face_force_surge.py --door                # a door in the west face
+    python benchmarks/face_force_surge.py --wall-layers 1.5     # a wall 1.5 spacings thick
+
+Tank 1.0 x W x 0.6 m (W = 0.2, or 0.4 with --building-width < 1), a column 0.2 m long and
+0.4 m high at x = 0, a building 0.2 m high from x = 0.5 to 0.7, run 1 s, converged start.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
+
+from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
+from nearshore.particles import WALL  # noqa: E402
+from nearshore.probes import Probes  # noqa: E402
+from nearshore.setup import build_particles  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dx", type=float, default=0.02)
+    ap.add_argument("--building-width", type=float, default=1.0,
+                    help="building width over the channel's (1: wall to wall)")
+    ap.add_argument("--door", action="store_true")
+    ap.add_argument("--wall-layers", type=float, default=3.0)
+    ap.add_argument("--t-end", type=float, default=1.0)
+    a = ap.parse_args(argv)
+    dx = a.dx
+    W = 0.2 if a.building_width >= 1 else 0.4
+    y0, y1 = 0.5 * W * (1 - a.building_width), 0.5 * W * (1 + a.building_width)
+    b = {"name": "B1", "min": [0.5, y0, 0.0], "max": [0.7, y1, 0.2], "wall": a.wall_layers * dx}
+    if a.door:
+        c = 0.5 * (y0 + y1)
+        b["openings"] = [{"face": "west", "min": [0.5, c - 0.2 * (y1 - y0), 0.0],
+                          "max": [0.5 + a.wall_layers * dx, c + 0.2 * (y1 - y0), 0.12]}]
+    P = build_particles(3, dx, [0, 0, 0], [1.0, W, 0.6],
+                        fluid=[{"min": [0, 0, 0], "max": [0.2, W, 0.4]}], buildings=[b],
+                        hydrostatic=False)
+    s = EISPH(P, EISPHParams(3, dx, start_pressure="converged"))
+    pr = Probes([{"name": "w", "kind": "force", "building": "B1", "face": "west"}], P, dx, s.h)
+    b1 = [i for i, f in enumerate(P.faces) if f["name"].startswith("B1.")]
+    pw = 0.0
+    while s.time < a.t_end:
+        s.step()
+        pr.sample(P, s.time, solver=s)
+        n = P.n
+        x = P.position[:n]
+        wet = (P.kind[:n] == WALL) & np.isin(P.face[:n], b1) & \
+              (np.abs(x[:, 0] - (0.5 + 0.5 * dx)) < 0.5 * dx) & \
+              (x[:, 1] > y0 - dx) & (x[:, 1] < y1 + dx)
+        pw += np.maximum(P.pressure[:n][wet], 0.0).sum() * dx * dx * s.last_dt
+    c = pr.count
+    dt = np.diff(pr.time[:c], prepend=0.0)
+    iw, i_f = np.sum(pr.force[:c, 0] * dt), np.sum(pr.force_fluid[:c, 0] * dt)
+    print(f"dx {dx}, building {a.building_width:g} of the channel, door {a.door}, wall "
+          f"{a.wall_layers:g} dx, {a.t_end} s: west face impulse: load pressure {iw:.2f} N s, "
+          f"fluid's pair forces {i_f:.2f} N s (ratio {iw / i_f:.3f}), wall particles' own p_w "
+          f"{pw:.2f} N s; peak {pr.force[:c, 0].max():.1f} / {pr.force_fluid[:c, 0].max():.1f} N")
+
+
+if __name__ == "__main__":
+    main()
