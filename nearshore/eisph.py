@@ -837,7 +837,9 @@ class EISPH:
     def state(self) -> dict:
         return {"particles": self.p.state(), "time": self.time, "step": self.step_count,
                 "params": asdict(self.prm), "last_dt": self.last_dt,
-                "after_jump": self._after_jump}
+                "after_jump": self._after_jump,
+                # the counters the run's summary reports (a resumed run reports the whole run's)
+                "start_sweeps": self.start_sweeps, "pressure_solves": self.pressure_solves}
 
     def load_state(self, d: dict) -> None:
         """Restore in place: the Particles object the caller holds is refilled."""
@@ -851,6 +853,8 @@ class EISPH:
         self.step_count = int(d["step"])
         self.last_dt = d.get("last_dt")
         self._after_jump = bool(d.get("after_jump", False))
+        self.start_sweeps = int(d.get("start_sweeps", 0))
+        self.pressure_solves = int(d.get("pressure_solves", 0))
         self._cap = 0
         self._grow()
         self._nut_step = None

@@ -55,6 +55,8 @@ def _same_outputs(whole, split):
     na, nb = sa["stages"]["nearshore"], sb["stages"]["nearshore"]
     for k in ("steps", "particle_steps", "dt_min", "dt_max", "end_time", "snapshots", "mass_error"):
         assert na[k] == nb[k], k
+    # the converged start's sweeps are the first step's: a resumed run reports them too
+    assert na.get("start_sweeps") == nb.get("start_sweeps")
     # the front tracker's history came back with the checkpoint: the check reads all of it
     ca, cb = sa["checks"]["martin_moyce_front"], sb["checks"]["martin_moyce_front"]
     assert ca == cb           # Z(T) read off the whole front history
