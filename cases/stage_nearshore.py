@@ -310,17 +310,32 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         context["nearshore_inundation"] = site.result()      # collective under MPI
     if coupling_books is not None:
         books = coupling_books()
+        # the books count buffer particles made and removed: they balance the fluid + buffer
+        # mass, so the strip's mass at the end is measured beside the fluid's (collective)
+        books["buffer_mass_end"] = inflow.buffer_mass(res.particles, comm if ranks > 1 else None)
         summary["coupling"] = books
-        # with inflow the fluid mass grows by design: the error is what the books don't explain
-        # (the fluid that left the box, nearshore.escape, is booked in st["escaped"])
-        escaped = res.escaped["mass"] if res.escaped else 0.0
-        st["mass_error"] = ((res.mass_end - res.mass_start - books["mass_created"]
-                             + books["mass_removed"] + escaped) / res.mass_start) \
-            if res.mass_start else 0.0
+        st["mass_error"] = coupled_mass_error(res, books)
     check = nearshore_check(scene, front, res, out, plot=comm is None or comm.rank == 0)
     if check:
         summary["checks"][check["name"]] = check
     return st
+
+
+def coupled_mass_error(res, books: dict) -> float:
+    """A coupled run's mass error: what the inflow buffer's books and the escape's don't explain,
+        (M_end - M_start - mass_created + mass_removed + M_escaped) / M_start,
+    M the fluid (kind 0, ``res.mass_start``/``res.mass_end``) and buffer (kind 2,
+    ``books["buffer_mass_start"]``/``["buffer_mass_end"]``) mass together: the buffer makes
+    its rows as buffer and removes buffer particles, so its books balance that sum exactly,
+    not the fluid's alone (the strip's own content changes with the boundary depth: the
+    plant's 264 -> 475 buffer particles read -14.2 % against the fluid alone). Round-off on
+    a run that loses nothing; a leak under the floor (``mass_lost``, a solver defect kept
+    out of the books) reads -mass_lost / M_start."""
+    m0 = res.mass_start + books["buffer_mass_start"]
+    m1 = res.mass_end + books["buffer_mass_end"]
+    escaped = res.escaped["mass"] if res.escaped else 0.0     # nearshore.escape, st["escaped"]
+    return ((m1 - m0 - books["mass_created"] + books["mass_removed"] + escaped) / m0) \
+        if m0 else 0.0
 
 
 def martin_moyce_error(t, x_front, a: float, height: float) -> dict:

@@ -22,7 +22,11 @@ and builds the ``InflowBuffer`` at the nearshore +x face (``nearshore.open`` mus
     balance_error        = (entered - left - through) / |through|   (net)
     entered_error        = (entered - in) / in,  left_error = (left - out) / out
     volume_lost          = mass of the particles that leaked below the domain's floor / rho0
-                           (``InflowBuffer`` step 5: a solver defect, not an outflow).
+                           (``InflowBuffer`` step 5: a solver defect, not an outflow)
+    buffer_mass_start    = the buffer particles' mass at the start (the still water in the
+                           strip); the nearshore stage adds ``buffer_mass_end`` (measured at
+                           the end): mass_created - mass_removed balance the fluid + buffer
+                           mass, not the fluid's alone (``cases.stage_nearshore.coupled_mass_error``).
 
 MPI: in a distributed nearshore run every rank calls ``make_inflow`` on the full particle
 set (the same buffer everywhere, before the set is scattered) and reads the same series
@@ -427,7 +431,8 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
                "crest_depth_m": geo["crest_depth"], "reflection": reflection,
                "boundary": str(path), **{k: b[k] for k in b if k.startswith("particles_")},
                "mass_created": b["mass_created"], "mass_removed": b["mass_removed"],
-               "mass_lost": b["mass_lost"], "volume_lost": b["volume_lost"]}
+               "mass_lost": b["mass_lost"], "volume_lost": b["volume_lost"],
+               "buffer_mass_start": b["buffer_mass_start"]}
         return out
 
     buf.handover_books = books

@@ -66,7 +66,15 @@ the same times, sums in another order (round-off).
 
 Books: ``mass_created``, ``mass_removed`` and ``mass_lost`` are sums of the particle masses
 made and destroyed; nothing else changes the fluid + buffer mass, so
-M(t) - M(t0) = mass_created - mass_removed - mass_lost exactly (checked in the tests).
+M(t) - M(t0) = mass_created - mass_removed - mass_lost exactly (checked in the tests), M the
+mass of the fluid (kind 0) and buffer (kind 2) particles together. They do not balance the
+fluid's mass alone: the rows are made as buffer and turn fluid later (``converted``), fluid
+turns back into buffer under seaward flow (not booked), and the strip's own content changes
+with the boundary depth (the plant: 264 buffer particles at the start, 475 at the end, 14 %
+of the fluid's start mass). ``buffer_mass_start`` is the strip's mass the buffer made buffer
+when it was built (M(t0) = fluid + it), :meth:`InflowBuffer.buffer_mass` the strip's mass
+now (collective), which the nearshore stage's ``mass_error`` adds to the fluid's
+(``cases.stage_nearshore.coupled_mass_error``).
 
 The reflected wave (the one-way hand-over).  For subcritical flow only the incoming
 characteristic may be prescribed at an inflow face; imposing both h and u from the
@@ -328,6 +336,8 @@ class InflowBuffer:
         self._usum = np.zeros(ncol)
         # the still water already in the strip is buffer from the start
         self._classify(particles)
+        # the books' M(t0) is the fluid's mass plus this (built on the full set: global)
+        self.buffer_mass_start = self.buffer_mass(particles, comm=None)
         self._boundary_state(self.t_prev, particles, dt=None)
         self._impose(particles)
 
@@ -511,6 +521,19 @@ class InflowBuffer:
         """Factor from particle mass / rho0 to m^3: the slice's width in 2D, 1 in 3D."""
         return self.width if self.dim == 2 else 1.0
 
+    def buffer_mass(self, particles, comm=None) -> float:
+        """The mass of the buffer particles (kind 2) now: the owned rows' sum, over the ranks
+        where ``comm`` (default: the run's, once a distributed step ran) has several
+        (collective)."""
+        P = particles
+        no = P.n_owned
+        m = float(np.sum(P.mass[:no][P.kind[:no] == INFLOW]))
+        comm = self.comm if comm is None else comm
+        if comm is not None and comm.size > 1:
+            from nearshore.mpi import allreduce_sum
+            m = float(allreduce_sum(m, comm))
+        return m
+
     def books(self) -> dict:
         """The buffer's books; in a distributed run the sums over the ranks (collective)."""
         s = self.volume_scale() / self.rho0
@@ -524,12 +547,12 @@ class InflowBuffer:
         return {"mass_created": self.mass_created, "mass_removed": m_rem,
                 "particles_created": self.created, "particles_removed": removed,
                 "particles_turned_fluid": converted, "mass_lost": m_lost,
-                "particles_lost": lost,
+                "particles_lost": lost, "buffer_mass_start": self.buffer_mass_start,
                 "volume_entered": self.mass_created * s, "volume_left": m_rem * s,
                 "volume_lost": m_lost * s}
 
     _SCALARS = ("t_prev", "mass_created", "mass_removed", "mass_lost", "created", "removed",
-                "lost", "converted", "steps")
+                "lost", "converted", "steps", "buffer_mass_start")
     _ARRAYS = ("x_last", "ub", "vb", "hb", "h_near", "u_near")
 
     def state(self) -> dict:
@@ -543,7 +566,10 @@ class InflowBuffer:
             if float(d[k]) != float(want):
                 raise ValueError(f"inflow state: {k}={d[k]!r} differs from this buffer's {want!r}")
         for k in self._SCALARS:
-            # a state saved before the leak books existed has none lost
+            # a state saved before the leak books existed has none lost; one saved before
+            # buffer_mass_start keeps this buffer's (the same build of the same scene)
+            if k == "buffer_mass_start" and k not in d:
+                continue
             setattr(self, k, type(getattr(self, k))(d.get(k, 0) if k in ("mass_lost", "lost") else d[k]))
         for k in self._ARRAYS:
             setattr(self, k, np.array(d[k], dtype=float))

@@ -11,8 +11,10 @@ Per step the loop counts ``steps``, ``particle_steps`` (sum of n over steps),
 count (``time_per_step``/``particles_per_step``: the per-step wall time against particle
 count curve of the study). The mass error is the relative change of the fluid mass
 (kind 0) less what left the box, ``(M_end + M_escaped - M_start) / M_start``: zero to
-round-off in a closed tank; with inflow it is the added mass, which the coupling's books
-account for.
+round-off in a closed tank. With an inflow buffer (kind 2 particles, ``coupling.inflow``) it
+is not a conservation check: the fluid also gains and loses what crosses the buffer's inner
+face; the coupled stage's ``mass_error`` adds the buffer's mass to the fluid's and balances
+it against the buffer's books (``cases.stage_nearshore.coupled_mass_error``).
 
 Escape (``nearshore.escape``): a fluid particle beyond a face of the box the particles were
 built in (``particles.domain``) by more than (L + 1) dx, L the wall layers, is removed at
@@ -167,7 +169,7 @@ class _RunBooks:
 
 
 def fluid_mass(particles):
-    """Total mass of the fluid particles (kind 0)."""
+    """Total mass of the fluid particles (kind 0; an inflow buffer's, kind 2, not counted)."""
     n = particles.n
     kind = particles.kind[:n]
     return float(np.sum(particles.mass[:n][kind == 0]))
@@ -190,7 +192,9 @@ def _escape_of(particles, params, solver=None):
 
 
 def _mass_error(mass_end, escaped_mass, mass_start):
-    """(M_end + M_escaped - M_start) / M_start: what no book explains (0 where M_start is)."""
+    """(M_end + M_escaped - M_start) / M_start of the fluid (kind 0): what no book explains
+    (0 where M_start is) where no inflow buffer turns particles into fluid and back; with one
+    the coupled stage replaces it (``cases.stage_nearshore.coupled_mass_error``)."""
     return (mass_end + escaped_mass - mass_start) / mass_start if mass_start > 0 else 0.0
 
 
