@@ -93,8 +93,9 @@ def warm_up(variants, out: pathlib.Path) -> None:
 
 def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
     """Named engineering quantities of one run: inundation depth (m) at each water-level probe
-    = max over t of the water level - ground z there (0 when it stayed dry), peak force (N) on
-    each force probe (probes.nc); maximum eta (m) at each offshore gauge (gauges.nc)."""
+    = max over t of the water level - ground z there (0 when it stayed dry), peak pressure
+    (Pa) at each pressure probe, peak force (N) on each force probe (probes.nc); maximum eta
+    (m) at each offshore gauge (gauges.nc)."""
     import numpy as np
     import xarray as xr
     q: dict[str, float] = {}
@@ -103,6 +104,9 @@ def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
         ground = ground_height(scene)
         with xr.open_dataset(probes) as ds:
             for k, name in enumerate(ds["probe"].values.tolist()):
+                if str(ds["probe_kind"].values[k]) == "pressure":
+                    p = ds["pressure"].values[:, k].astype(float)
+                    q[f"pressure_{name}_Pa"] = float(np.nanmax(p)) if np.isfinite(p).any() else 0.0
                 if str(ds["probe_kind"].values[k]) != "water_level":
                     continue
                 level = ds["water_level"].values[:, k].astype(float)
