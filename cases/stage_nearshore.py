@@ -86,16 +86,33 @@ def probe_specs(near) -> list[dict]:
     return out
 
 
-def particle_setup(scene: Scene):
-    """Particles and solver parameters for the scene's [nearshore] section."""
-    from nearshore.eisph import EISPHParams
-    from nearshore.setup import build_particles
+def particle_setup(scene: Scene, comm=None, decomposition=None, balance="time"):
+    """Particles and solver parameters for the scene's [nearshore] section.
+
+    With ``comm`` of N > 1 ranks (collective) each rank builds only its piece of the set
+    (``nearshore.setup.build_particles_on_ranks``: the whole set's particles and ids where
+    the first slice grid ``decomposition`` puts them, walls weighed as ``make_grid`` weighs
+    them for ``balance``), which ``run_distributed`` keeps as it is."""
+    from nearshore.setup import build_particles, build_particles_on_ranks
 
     near = scene.nearshore
     level = 0.0 if not near.fluid else None
-    particles = build_particles(
-        **_geometry(near), fluid=[{"min": list(lo), "max": list(hi)} for lo, hi in near.fluid],
-        still_water_level=level)
+    blocks = [{"min": list(lo), "max": list(hi)} for lo, hi in near.fluid]
+    params = _params(near)
+    if comm is not None and comm.size > 1:
+        from nearshore.distributed import WALL_COST_WEIGHT
+        # the run's sleeve: kernel support + skin (run_distributed's default skin, one spacing)
+        halo = 2.0 * params.h + float(params.spacing)
+        particles, _ = build_particles_on_ranks(
+            comm, decomposition, halo, **_geometry(near), fluid=blocks, still_water_level=level,
+            wall_weight=WALL_COST_WEIGHT if balance == "time" else 1.0)
+    else:
+        particles = build_particles(**_geometry(near), fluid=blocks, still_water_level=level)
+    return particles, params
+
+
+def _params(near):
+    from nearshore.eisph import EISPHParams
     # a fluid block need not be at rest (a dam-break column): its first pressure is the
     # incompressible one at t = 0+, the first sweep iterated to convergence (the hydrostatic
     # guess puts 2.7x the exact heel pressure under a released column); still water over
@@ -110,7 +127,17 @@ def particle_setup(scene: Scene):
         kw["dt_max"] = near.dt
     if near.pressure_cfl:
         kw["pressure_cfl"] = near.pressure_cfl
-    return particles, EISPHParams(**kw)
+    return EISPHParams(**kw)
+
+
+def builds_pieces(scene: Scene, ranks: int) -> bool:
+    """Whether the nearshore stage on ``ranks`` builds each rank's piece only (no rank holds
+    the whole set): on several ranks, unless a part made from the whole set before the run
+    needs it -- expanding walls (their candidates), the coupling's inflow buffer and the
+    loads' wall-pressure recorder (every recorded wall on every rank)."""
+    near = scene.nearshore
+    return (ranks > 1 and near.walls != "expanding" and scene.coupling is None
+            and not (scene.loads is not None and "loads" in scene.outputs))
 
 
 def expanding_walls(scene: Scene, particles, params):
@@ -209,8 +236,10 @@ def mpi_layout(scene: Scene, ranks: int) -> tuple[int, int]:
 def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: dict,
                         summary: dict, from_boundary: str | None = None, comm=None) -> dict:
     """The nearshore stage; with ``comm`` of N > 1 ranks every rank calls it and runs its
-    piece of the slice grid (every rank builds the same particles, deterministically, and
-    keeps those it owns); the returned block is the same on every rank (global counts).
+    piece of the slice grid (each rank builds only its piece of the particles,
+    ``particle_setup`` with ``comm``, where ``builds_pieces``; otherwise every rank builds
+    the same whole set, deterministically, and keeps those it owns); the returned block is
+    the same on every rank (global counts).
     Every rank reads the boundary series (``context["boundary_path"]``, shared by rank 0
     after the offshore stage, or ``--from``) and runs the inflow buffer over the particles
     it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. Every
@@ -228,10 +257,17 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         mpi_kw = dict(comm=comm, decomposition=mpi_layout(scene, ranks), balance=d.balance,
                       balance_every=d.balance_every)
     t0 = time.perf_counter()
-    particles, params = particle_setup(scene)
+    pieces = builds_pieces(scene, ranks)
+    if pieces:
+        # each rank builds only its piece of the particles (issue 16: no rank holds the set)
+        particles, params = particle_setup(scene, comm, mpi_kw["decomposition"], mpi_kw["balance"])
+        particles_start = _global_n_of(particles, comm)
+    else:
+        particles, params = particle_setup(scene)
     walls = expanding_walls(scene, particles, params) if near.walls == "expanding" else None
     walls_before = 0 if walls is None else int(walls.created)
-    particles_start = int(particles.n)
+    if not pieces:
+        particles_start = int(particles.n)
     hooks, stateful = [], {}
     if walls is not None:
         hooks.append(walls)
@@ -348,6 +384,11 @@ def martin_moyce_error(t, x_front, a: float, height: float) -> dict:
     m = front_against_martin_moyce(t, xf, a, G)
     ritter = a + 2 * math.sqrt(G * height) * t
     return {**m, "ahead_of_ritter_m": float(np.max(xf - ritter))}
+
+
+def _global_n_of(particles, comm) -> int:
+    from nearshore.mpi import allreduce_sum
+    return int(round(allreduce_sum(float(particles.n), comm)))
 
 
 def _global_n(res, comm) -> int:

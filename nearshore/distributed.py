@@ -269,6 +269,16 @@ def make_grid(comm, particles, decomposition, halo, domain=None, weigh_walls=Fal
     if int(nx) * int(ny) != comm.size:
         raise ValueError(f"decomposition=({nx}, {ny}): nx * ny = {nx * ny} must equal the number "
                          f"of ranks {comm.size}")
+    pieces = comm.allgather(getattr(particles, "piece_grid", None) is not None)
+    if any(pieces):
+        # built piece by piece (nearshore.setup.build_particles_on_ranks): its grid
+        if not all(pieces):
+            raise ValueError("particles: built as pieces (piece_grid) on some ranks only")
+        grid = particles.piece_grid
+        if (grid.nx, grid.ny) != (int(nx), int(ny)) or grid.halo < halo - 1e-12:
+            raise ValueError(f"particles.piece_grid: {grid.nx} x {grid.ny} pieces with halo "
+                             f"{grid.halo}, the run needs {nx} x {ny} with halo >= {halo}")
+        return grid
     state = None
     if comm.rank == 0:
         pos = particles.position[:particles.n]
@@ -285,13 +295,27 @@ def distribute(comm, particles, grid: SliceGrid) -> Particles:
 
     Either rank 0 alone holds the full set (others pass None): it is scattered with one
     ``migrate``; or every rank holds the same full set (built deterministically): each keeps
-    the particles it owns, with no communication. Ids are kept either way."""
+    the particles it owns, with no communication; or every rank holds its piece
+    (``nearshore.setup.build_particles_on_ranks``, ``P.piece_grid``, the grid
+    :func:`make_grid` then returns), kept as it is. Ids are kept either way. The arrays
+    are then compacted to the owned particles and the first sleeve's ghosts
+    (:func:`headroom`): ``Particles.remove`` keeps the capacity, which left the whole
+    set's arrays on every rank."""
     have = comm.allgather(particles is not None)
     if all(have):
         P = particles
-        keep = grid.owner(P.position[:P.n]) == comm.rank
+        owner = grid.owner(P.position[:P.n])
+        keep = owner == comm.rank
+        if getattr(P, "piece_grid", None) is not None:
+            # this rank's piece (nearshore.setup.build_particles_on_ranks), sized already
+            if not keep.all():
+                raise ValueError(f"particles: a piece holds {int((~keep).sum())} particles "
+                                 "other ranks own")
+            return P
+        sleeve = sleeve_count(grid, comm.rank, P.position[:P.n][~keep])
         P.n_owned = None
         P.remove(~keep)
+        P.compact(headroom(P.n, sleeve))
         return P
     if not have[0] or any(have[1:]):
         raise ValueError("particles: give the full set on rank 0 only (others None) or the same "
@@ -309,7 +333,39 @@ def distribute(comm, particles, grid: SliceGrid) -> Particles:
     moved = migrate(comm, views, dest)
     if moved["id"] is not views["id"]:
         _store(P, moved, 0)
+    del views, moved
+    P.compact(headroom(P.n, 0))
     return P
+
+
+def headroom(owned: int, sleeve: int) -> int:
+    """The capacity a rank's particle arrays get at set-up: its owned particles and their
+    ghosts-to-be (``sleeve``, the sleeve's count) with 5 % + 64 to spare, so the first
+    sleeve rebuild does not double them (``Particles.reserve``)."""
+    return max(16, int(1.05 * (owned + sleeve)) + 64)
+
+
+def sleeve_count(grid: SliceGrid, rank: int, pos) -> int:
+    """How many of the points ``pos`` (other ranks' particles) lie in the rank's piece
+    grown by the grid's halo: the ghosts its first sleeve will hold (``halo_targets``'s
+    rule, the grid's outer edges at infinity)."""
+    pos = np.asarray(pos)
+    if pos.shape[0] == 0:
+        return 0
+    c, p = grid.column_piece(rank)
+    h = grid.halo
+    xb, yb = grid.x_bounds, grid.y_bounds[c]
+    ok = np.ones(pos.shape[0], dtype=bool)
+    if c > 0:
+        ok &= pos[:, 0] >= xb[c] - h
+    if c < grid.nx - 1:
+        ok &= pos[:, 0] < xb[c + 1] + h
+    if pos.shape[1] == 3:
+        if p > 0:
+            ok &= pos[:, 1] >= yb[p] - h
+        if p < grid.ny - 1:
+            ok &= pos[:, 1] < yb[p + 1] + h
+    return int(ok.sum())
 
 
 def global_counts(comm, P) -> dict:
@@ -560,8 +616,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
-    ``particles``: the full set on rank 0 (others None) or on every rank (see
-    :func:`distribute`). ``decomposition = (nx, ny)`` (default (size, 1)); ``balance``:
+    ``particles``: the full set on rank 0 (others None), on every rank, or each rank's
+    piece (``nearshore.setup.build_particles_on_ranks``; see :func:`distribute`). ``decomposition = (nx, ny)`` (default (size, 1)); ``balance``:
     ``"time"`` (TimeBalancer on the measured time per step), ``"count"`` (CountBalancer on
     the owned count) or ``"off"`` (bounds stay; the imbalance is still measured), every
     ``balance_every`` steps. The measured time of a rank is the time of its step kernels:

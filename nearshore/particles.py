@@ -142,6 +142,17 @@ class Particles:
         self.n += k
         return s
 
+    def compact(self, capacity: int | None = None) -> None:
+        """Shrink every array to ``capacity`` entries (default n; never below n, at least 1),
+        e.g. after a distributed set-up removed the particles other ranks own: ``remove``
+        keeps the capacity, so every rank would keep arrays the size of the whole set."""
+        cap = max(self.n, 1, int(self.n if capacity is None else capacity))
+        if cap >= self.capacity:
+            return
+        for name in self.FIELDS:
+            setattr(self, name, getattr(self, name)[:cap].copy())
+        self.capacity = cap
+
     def remove(self, mask) -> int:
         """Remove particles where ``mask`` (length n) is True; keeps the order of the rest."""
         mask = np.asarray(mask, dtype=bool)

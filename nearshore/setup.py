@@ -1,6 +1,8 @@
 """Build a particle set (fluid + walls) from a geometry description (DESIGN.md §3)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .particles import FLUID, WALL, Particles, copy_domain
@@ -23,18 +25,7 @@ def build_particles(dim, spacing, domain_min, domain_max, fluid=(), obstacles=()
         raise ValueError(f"rho0={rho0!r} must be > 0")
     lat = site_lattice(dim, spacing, domain_min, domain_max, obstacles, buildings, terrain, open,
                        h_factor, terrain_walls)
-    wall = lat.wall_mask()
-    free = lat.inside & ~lat.solid
-    if fluid:
-        inblock = np.zeros_like(free)
-        for k, blk in enumerate(fluid):
-            lo, hi = _check_box(blk, dim, f"fluid[{k}]")
-            inblock |= lat.in_box(lo, hi)
-        wet = free & inblock
-    elif still_water_level is not None:
-        wet = free & (lat.points[:, -1] < float(still_water_level))
-    else:
-        raise ValueError("fluid=[] and still_water_level=None: give fluid blocks or a level")
+    wet, wall = _site_masks(lat, dim, fluid, still_water_level)
     # a lattice point inside a building room counts as fluid only if it is not solid: done
     pts_f = lat.points[wet]
     pts_w = lat.points[wall]
@@ -48,6 +39,172 @@ def build_particles(dim, spacing, domain_min, domain_max, fluid=(), obstacles=()
     if hydrostatic and pts_f.shape[0]:
         P.pressure[: pts_f.shape[0]] = hydrostatic_pressure(pts_f, spacing, rho0, g)
     return P
+
+
+def _site_masks(lat, dim, fluid, still_water_level):
+    """(wet, wall) point masks of a (piece of a) site lattice."""
+    wall = lat.wall_mask()
+    free = lat.inside & ~lat.solid
+    if fluid:
+        inblock = np.zeros_like(free)
+        for k, blk in enumerate(fluid):
+            lo, hi = _check_box(blk, dim, f"fluid[{k}]")
+            inblock |= lat.in_box(lo, hi)
+        wet = free & inblock
+    elif still_water_level is not None:
+        wet = free & (lat.points[:, -1] < float(still_water_level))
+    else:
+        raise ValueError("fluid=[] and still_water_level=None: give fluid blocks or a level")
+    return wet, wall
+
+
+def _split(n, parts, k):
+    """The k-th of ``parts`` near-equal consecutive ranges of range(n)."""
+    return (n * k) // parts, (n * (k + 1)) // parts
+
+
+def _column_counts(lat, wet, wall, lo, hi):
+    """Per plan column (x index, y index) of the whole lattice, the wet and wall points of
+    the sub-lattice ``lat`` whose x index lies in [lo, hi): (2, hi - lo, ny) int64."""
+    shape = lat.shape
+    a = lo - lat.start[0]
+    b = hi - lat.start[0]
+    f = wet.reshape(shape)[a:b].sum(axis=-1)
+    w = wall.reshape(shape)[a:b].sum(axis=-1)
+    if lat.dim == 2:
+        f, w = f[:, None], w[:, None]
+    return np.stack([f, w]).astype(np.int64)
+
+
+def build_particles_on_ranks(comm, decomposition, halo, dim, spacing, domain_min, domain_max,
+                             fluid=(), obstacles=(), buildings=(), terrain=None, open=("top",),
+                             rho0=1000.0, still_water_level=None, h_factor=1.4, g=9.81,
+                             hydrostatic=True, terrain_walls="lattice", wall_weight=1.0):
+    """Each rank builds only its piece of ``build_particles``'s set: the same particles
+    (position, velocity, pressure, density, mass, kind, face, normal, id: bit for bit) as
+    the whole set has, where ``distribute`` would keep them, on any number of ranks.
+    Collective; returns (this rank's Particles, the SliceGrid), the grid also as
+    ``P.piece_grid`` (``run_distributed`` then takes it for its first grid and keeps every
+    particle).
+
+    1. Column counts: each rank builds the lattice over its 1/N of the lattice's x indices,
+       grown by ``piece_margin(layers, dim, normals=False)`` points, and counts the wet and
+       wall points of each plan column (x index, y index) of its share; one
+       ``allreduce_sum`` gives every rank the counts of all columns.
+    2. The slice grid: ``SliceGrid.initial`` over the columns (a point per column at its plan
+       position, weighed fluid + ``wall_weight`` x walls: ``make_grid``'s count quantiles on
+       the lattice's columns), decomposition (nx, ny), pieces at least ``halo`` wide; the same
+       on every rank (the same counts, the same arithmetic).
+    3. The piece: each rank builds the lattice over the index box of the columns it owns,
+       grown by ``piece_margin(layers, dim)`` points in x and y (the normals' reach; z whole),
+       and keeps the points of its columns, fluid then walls, each in lattice order (the
+       whole set's order, which ``distribute``'s removal keeps). Ids: the whole set numbers
+       fluid then walls in lattice order (z fastest, then y, then x), so a point's id is the
+       wet (wall: all wet + the wall) points of the columns before its own, from the counts
+       of 1, plus its place in its column. Hydrostatic pressure reads only its own column.
+
+    Memory: a rank holds its share of the lattice, never the whole (the lattice box has
+    ~100 bytes a point while its normals are made); its arrays are sized to its particles
+    and their sleeve (the ghosts within ``halo``), with 5 % to spare."""
+    from .distributed import headroom, sleeve_count
+    from .slicegrid import SliceGrid
+    from .walls import Lattice, layers_for, piece_margin
+    if not rho0 > 0:
+        raise ValueError(f"rho0={rho0!r} must be > 0")
+    nxd, nyd = (int(v) for v in decomposition)
+    if nxd * nyd != comm.size:
+        raise ValueError(f"decomposition=({nxd}, {nyd}): nx * ny must equal the number of "
+                         f"ranks {comm.size}")
+    geo = (dim, spacing, domain_min, domain_max, obstacles, buildings, terrain, open, h_factor,
+           terrain_walls)
+    layers = layers_for(h_factor)
+    full = Lattice(dim, spacing, domain_min, domain_max, layers=layers,
+                   index_box=[(0, 1)] * dim)          # the axes alone (one point)
+    axes, shape = full.full_axes, full.full_shape
+    del full
+    nxl = shape[0]
+    nyl = shape[1] if dim == 3 else 1
+    rest = [(0, n) for n in shape[1:]]
+
+    # 1. column counts over this rank's share of the x indices
+    counts = np.zeros((2, nxl, nyl), dtype=np.float64)
+    a, b = _split(nxl, comm.size, comm.rank)
+    if b > a:
+        m1 = piece_margin(layers, dim, normals=False)
+        lat = site_lattice(*geo, index_box=[(a - m1, b + m1)] + rest)
+        wet, wall = _site_masks(lat, dim, fluid, still_water_level)
+        counts[:, a:b] = _column_counts(lat, wet, wall, a, b)
+        del lat, wet, wall
+    if comm.size > 1:
+        from .mpi import allreduce_sum
+        counts = np.asarray(allreduce_sum(counts, comm))
+    counts = np.rint(counts).astype(np.int64).reshape(2, -1)      # (kind, column)
+
+    # 2. the slice grid from the columns' counts
+    cx = np.repeat(axes[0], nyl)
+    cy = np.tile(axes[1], nxl) if dim == 3 else np.zeros(nxl)
+    load = counts[0] + wall_weight * counts[1]
+    has = (counts[0] + counts[1]) > 0
+    plan = np.stack([cx, cy, np.zeros_like(cx)], axis=1) if dim == 3 else \
+        np.stack([cx, np.zeros_like(cx)], axis=1)
+    grid = SliceGrid.initial(nxd, nyd, plan[has], halo, weights=load[has])
+    owner_col = grid.owner(plan)                                   # (columns,)
+
+    # 3. this rank's piece: the index box of its columns, grown by the normals' margin
+    mine = np.flatnonzero(owner_col == comm.rank)
+    P = Particles(dim, capacity=16, rho0=rho0)
+    P.faces = []
+    n_fluid_all = int(counts[0].sum())
+    if mine.size:
+        ix, iy = np.divmod(mine, nyl)
+        m2 = max(piece_margin(layers, dim), int(math.ceil(halo / spacing)) + 1)
+        box = [(int(ix.min()) - m2, int(ix.max()) + 1 + m2)]
+        if dim == 3:
+            box.append((int(iy.min()) - m2, int(iy.max()) + 1 + m2))
+        box += [(0, shape[-1])]
+        lat = site_lattice(*geo, index_box=box)
+        wet, wall = _site_masks(lat, dim, fluid, still_water_level)
+        # every point's plan column (global index) and owner
+        gi = [np.arange(s, s + k) for s, k in zip(lat.start, lat.shape)]
+        colx = gi[0][:, None] * nyl + (gi[1][None, :] if dim == 3 else 0)     # (lx, ly)
+        col = np.broadcast_to(colx.reshape(colx.shape + (1,)) if dim == 3 else colx,
+                              lat.shape).ravel()
+        own = owner_col[col] == comm.rank
+        fl = wet & own
+        wa = wall & own
+        # ghosts-to-be: the other ranks' points within the piece grown by the halo
+        sleeve = sleeve_count(grid, comm.rank, lat.points[(wet | wall) & ~own])
+        nf, nw = int(fl.sum()), int(wa.sum())
+        cap = headroom(nf + nw, sleeve)
+        P = Particles(dim, capacity=cap, rho0=rho0)
+        m = rho0 * spacing ** dim
+        for mask, kind, before, total in ((fl, FLUID, 0, 0), (wa, WALL, 1, n_fluid_all)):
+            c = col[mask]
+            got = np.bincount(c, minlength=counts.shape[1])[c] if c.size else c
+            if c.size and not np.array_equal(got, counts[before][c]):
+                raise RuntimeError("build_particles_on_ranks: a piece's column counts differ "
+                                   "from the first pass's (margin too small?)")
+            offs = np.concatenate([[0], np.cumsum(counts[before])])[:-1]
+            place = np.arange(c.size) - np.searchsorted(c, c, side="left")
+            ids = total + offs[c] + place
+            if kind == FLUID:
+                s = P.add(lat.points[mask], kind=FLUID, mass=m)
+            else:
+                s = P.add(lat.points[mask], kind=WALL, mass=m, face=lat.face[mask],
+                          normal=lat.normals()[mask])
+            P.id[s] = ids
+        P.faces = lat.faces
+        if hydrostatic and nf:
+            P.pressure[:nf] = hydrostatic_pressure(P.position[:nf], spacing, rho0, g)
+        del lat, wet, wall, col, own
+    else:
+        # the face table (buildings') is the same on every rank: build it on one point
+        lat = site_lattice(*geo, index_box=[(0, 1)] * dim)
+        P.faces = lat.faces
+    P.next_id = int(counts.sum())
+    P.domain = copy_domain({"min": domain_min, "max": domain_max, "open": open})
+    P.piece_grid = grid
+    return P, grid
 
 
 def hydrostatic_pressure(pos, spacing, rho0=1000.0, g=9.81):

@@ -57,7 +57,13 @@ def _check_box(b, dim, what):
 class Lattice:
     """Lattice points and the solid / wall masks for one geometry."""
 
-    def __init__(self, dim, spacing, domain_min, domain_max, layers=3):
+    def __init__(self, dim, spacing, domain_min, domain_max, layers=3, index_box=None):
+        """``index_box``: ((start, stop), ...) per axis, a sub-box of the whole lattice's
+        point indices (0 is the first point, ``layers`` outside the domain): only those
+        points are made, with the coordinates the whole lattice gives them (each axis is
+        computed whole and sliced), so a piece built anywhere is the whole lattice's
+        points there, bit for bit. ``full_shape`` is the whole lattice's, ``start`` the
+        box's first index."""
         if dim not in (2, 3):
             raise ValueError(f"dim={dim!r} is not allowed: use 2 or 3")
         if not spacing > 0:
@@ -71,6 +77,16 @@ class Lattice:
         counts = np.ceil((self.hi - self.lo) / self.dx - 1e-9).astype(int)
         axes = [self.lo[d] + (np.arange(-layers, counts[d] + layers) + 0.5) * self.dx
                 for d in range(dim)]
+        self.full_axes = axes
+        self.full_shape = tuple(a.size for a in axes)
+        self.start = (0,) * dim
+        if index_box is not None:
+            box = [(max(0, int(a)), min(int(b), n)) for (a, b), n in zip(index_box, self.full_shape)]
+            if len(box) != dim or any(b <= a for a, b in box):
+                raise ValueError(f"index_box={index_box!r}: need {dim} (start, stop) pairs with "
+                                 f"start < stop inside the lattice {self.full_shape}")
+            axes = [a[i:j] for a, (i, j) in zip(axes, box)]
+            self.start = tuple(i for i, _ in box)
         self.axes = axes
         self.shape = tuple(a.size for a in axes)
         grids = np.meshgrid(*axes, indexing="ij")
@@ -219,6 +235,8 @@ class Lattice:
 
     def wall_mask(self):
         solid = self.solid.reshape(self.shape)
+        if solid.all():     # no water at all (a piece deep in rock): the transform has no zero
+            return np.zeros(solid.size, dtype=bool)
         dist = ndimage.distance_transform_edt(solid)
         return (solid & (dist <= self.layers + 1e-9)).ravel()
 
@@ -227,7 +245,7 @@ class Lattice:
         phi = d(to water) inside solids - d(to solid) outside, smoothed over one point."""
         solid = self.solid.reshape(self.shape)
         phi = ndimage.distance_transform_edt(solid) - ndimage.distance_transform_edt(~solid)
-        phi = ndimage.uniform_filter(phi.astype(float), size=3, mode="nearest")
+        phi = box3(phi.astype(float))
         grads = np.gradient(phi)
         nrm = -np.stack([g.ravel() for g in grads], axis=1)
         mag = np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -236,6 +254,28 @@ class Lattice:
         if own is not None:
             nrm[own] = self._dem_normal[own]
         return nrm
+
+
+def box3(a):
+    """The mean over the 3 x 3 (x 3) points around each point, edges repeated (``mode =
+    "nearest"``): along each axis in turn (a[i-1] + a[i]) + a[i+1], then / 3. The sum is
+    the same at a point whatever the array's extent (``ndimage.uniform_filter`` keeps a
+    running sum along each line, whose round-off depends on where the line starts), so a
+    lattice piece's normals are the whole lattice's bit for bit (lattice_piece)."""
+    out = np.asarray(a, dtype=float)
+    for ax in range(out.ndim):
+        n = out.shape[ax]
+        p = np.concatenate([out.take([0], axis=ax), out, out.take([-1], axis=ax)], axis=ax)
+        cut = [slice(None)] * out.ndim
+
+        def at(k):
+            cut[ax] = slice(k, k + n)
+            return p[tuple(cut)]
+        out = at(0) + at(1)
+        out += at(2)
+        out /= 3.0
+        del p
+    return out
 
 
 def terrain_height(terrain, dim):
@@ -265,14 +305,18 @@ TERRAIN_WALLS = ("following", "lattice")
 
 
 def site_lattice(dim, spacing, domain_min, domain_max, obstacles=(), buildings=(), terrain=None,
-                 open=("top",), h_factor=1.4, terrain_walls="lattice"):
+                 open=("top",), h_factor=1.4, terrain_walls="lattice", index_box=None):
     """The wall lattice of a site: domain faces (less the ``open`` ones), obstacles, terrain
     and buildings, with wall layers for a full kernel support at h = h_factor * spacing.
     ``terrain_walls``: "following" moves the lattice's columns onto the terrain
-    (``Lattice.follow_terrain``), "lattice" keeps the staircase."""
+    (``Lattice.follow_terrain``), "lattice" keeps the staircase. ``index_box``: only that
+    sub-box of the lattice's points (``Lattice``); every step above is point by point, so
+    its solid mask is the whole lattice's there, and so are the wall mask and normals at
+    points far enough inside it (``PIECE_MARGIN``)."""
     if terrain_walls not in TERRAIN_WALLS:
         raise ValueError(f"terrain_walls={terrain_walls!r}: allowed {list(TERRAIN_WALLS)}")
-    lat = Lattice(dim, spacing, domain_min, domain_max, layers=layers_for(h_factor))
+    lat = Lattice(dim, spacing, domain_min, domain_max, layers=layers_for(h_factor),
+                  index_box=index_box)
     lat.add_domain_walls(tuple(open))
     for ob in obstacles:
         lat.add_obstacle(ob)
@@ -287,3 +331,19 @@ def site_lattice(dim, spacing, domain_min, domain_max, obstacles=(), buildings=(
 
 def layers_for(h_factor=1.3, support=2.0):
     return int(math.ceil(support * h_factor - 1e-9))
+
+
+def piece_margin(layers, dim, normals=True):
+    """Lattice points a sub-box must reach beyond the points it is built for, so that their
+    wall mask (and normals) equal the whole lattice's.
+
+    Wall mask: a solid point is a wall where its distance to the nearest non-solid point is
+    <= ``layers``; that point then lies within ``layers`` index steps, inside a box grown by
+    ``layers + 1`` (the distance transform sees no background beyond the box, so a point
+    whose nearest water is outside reads a larger distance, never a smaller one). Normals:
+    the gradient of the box-filtered signed distance reads points up to 2 steps away, whose
+    distances reach ``layers + 2 sqrt(dim)`` (solid) or ``2 sqrt(dim)`` (water); a margin
+    of 2 + ceil(layers + 2 sqrt(dim)) + 1 holds their nearest features too."""
+    if not normals:
+        return int(layers) + 1
+    return 2 + int(math.ceil(layers + 2.0 * math.sqrt(dim))) + 1
