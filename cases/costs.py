@@ -24,9 +24,11 @@ OFFSHORE_FRICTION_OVERHEAD = {"linear": 4.1, "nonlinear": 0.57, "fv2": 0.30}
 # earlier 8 * 24 counted the solver's float64 arrays only, not landlab's grid
 OFFSHORE_BYTES_PER_CELL = 520
 
-# bench_nearshore.py --quick, one thread, idle machine (2026-12-14)
-NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 3.4e5}
-NEARSHORE_BYTES_PER_PARTICLE = 252        # the larger of 2D (252, neighbour list on) and 3D (180)
+# bench_nearshore.py --quick, one thread, idle machine (2026-12-14); 3D with the neighbour list
+# (on by default since 2026-12-23): 3.4e5 searching x 1.46, the ratio of 3d+list to 3d measured
+# side by side at one thread (4.41-4.46e5 against 3.02-3.03e5, a loaded machine)
+NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 5.0e5}
+NEARSHORE_BYTES_PER_PARTICLE = 340        # the larger of 2D (252) and 3D (332), neighbour list on
 NEARSHORE_CFL = 0.25
 # dt <= factor * dp / sqrt(g H): EISPH's C_PRESSURE h / sqrt(g H) = 0.1 x 1.4 dp (nearshore.eisph)
 NEARSHORE_DT_PRESSURE_FACTOR = 0.14
@@ -132,8 +134,9 @@ STAGE_KERNELS = {
                   "nearshore/momentum.py:predict", "nearshore/pressure.py:density",
                   "nearshore/pressure.py:buffer_bins", "nearshore/pressure.py:wall_extrapolate",
                   "nearshore/pressure.py:pressure_sweep", "nearshore/momentum.py:correct"),
-    # the neighbour list, on by default in 2D (EISPHParams.neighbour_list)
+    # the neighbour list, on by default (EISPHParams.neighbour_list)
     "nearshore:2d": ("nearshore/neighbours.py:_plan", "nearshore/neighbours.py:_overflow"),
+    "nearshore:3d": ("nearshore/neighbours.py:_plan", "nearshore/neighbours.py:_overflow"),
     "nearshore:probes": ("nearshore/probes.py:_point_partials", "nearshore/probes.py:_point_finish"),
     "nearshore:expanding": ("nearshore/expanding.py:_mark_candidates",),
     "nearshore:force": ("nearshore/probes.py:_face_planes", "nearshore/probes.py:_face_extents",

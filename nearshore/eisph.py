@@ -163,7 +163,7 @@ Performance (issue 3; old and new timed back to back in one script by CPU time -
    so sums keep their order and a run is reproducible).
  * C_i^-1 (72 bytes a particle in 3D) is computed and stored only for the "corrected"
    gradient; walls skip it.  Kernels loop over the owned rows only (MPI ghosts skipped).
- * Neighbour list (neighbour_list; default on in 2D, off in 3D): the density pass (the
+ * Neighbour list (neighbour_list; default on): the density pass (the
    first on r*) writes each particle's neighbours (for a wall only its fluid neighbours)
    into a flat int32 list with headroom (neighbours.NeighbourList; a particle that outgrew
    its room is moved to the tail and refilled by list_refill); the two wall extrapolations,
@@ -174,7 +174,8 @@ Performance (issue 3; old and new timed back to back in one script by CPU time -
    3D: predict 31 -> 21 -> 19, density 66 -> 31 -> 32, 2 x wall 27 -> 20 -> 2.3, sweep
        32 -> 19 -> 7, correct 33 -> 19 -> 6; step 190 -> 111 (1.7x) -> 67 (2.8x);
        bytes a particle 255 -> 180 -> 324 (the list: 77 neighbours x 4 bytes x 1.1 a fluid
-       particle), hence off by default in 3D (budget 300).
+       particle); off by default in 3D until the slice grid's pieces made memory per rank
+       fall with the ranks (issue 16), on since.
    2D: step 10.6 -> 6.0 (1.8x) -> 4.7 ms (2.2x); bytes 178 -> ~190 -> 244.
    At 2 threads (machine shared) the ratios hold: 2D 2.1x, 3D 1.8x / 2.7x.
  Results equal to round-off: max |dp| 1e-6 Pa of 2.6 kPa after 8 steps in 3D, 1e-11 Pa in
@@ -324,10 +325,11 @@ class EISPHParams:
     (module docstring).  neighbour_list: the density pass stores each particle's
     neighbours for the wall, sweep and corrector passes (False: they search the cells
     again; both give the same numbers bit for bit).  It costs ~1.1 x 4 bytes a neighbour
-    of a fluid particle: ~90 bytes in 2D, ~340 in 3D (77 neighbours), so None (default)
-    means on in 2D (2.2x the old step; 1.3x searching) and off in 3D (1.7x the old step;
-    on: 2.8x, but 324 instead of 180 bytes a particle on the 3D benchmark, over the
-    300-byte budget).
+    of a fluid particle: ~90 bytes in 2D, ~150 in 3D (77 neighbours), so None (default)
+    means on in 2D (2.2x the old step; 1.3x searching) and in 3D (2.8x the old step, 1.7x
+    searching; 332 instead of 188 bytes a particle on the 3D benchmark: 1.46x the
+    particle-steps/s at 1 thread, 1.44-1.55x at 2, measured side by side on a loaded
+    machine, 1.8x quiet; bench_nearshore.py).  False trades that speed for the memory.
     """
     dim: int
     spacing: float
@@ -398,7 +400,7 @@ class EISPHParams:
 
     @property
     def use_neighbour_list(self) -> bool:
-        return self.dim == 2 if self.neighbour_list is None else bool(self.neighbour_list)
+        return True if self.neighbour_list is None else bool(self.neighbour_list)
 
     @property
     def eta(self):
