@@ -34,7 +34,8 @@ from .scene import Scene
 class WallPressureRecorder:
     """on_step callback: pressures of the named buildings' wall particles (by id), every k steps.
 
-    Made from the full particle set (before a distributed run scatters it), so ``ids``,
+    Made from the full particle set (before a distributed run scatters it; or from every
+    rank's piece, ``comm``, its recorded walls gathered), so ``ids``,
     ``position`` and ``face`` list every recorded wall particle on every rank. In a
     distributed run (the solver has a ``halo``) each rank records only the wall particles it
     owns, as (row in ``ids``, p) per step -- a wall particle's owner changes when the
@@ -45,17 +46,28 @@ class WallPressureRecorder:
 
     GATHER_CHUNK = 1 << 22          # table entries per reduction (16 MiB of float32)
 
-    def __init__(self, particles, buildings: list[str], every: int = 1):
+    def __init__(self, particles, buildings: list[str], every: int = 1, comm=None):
+        """``comm``: ``particles`` is this rank's piece of a set built piece by piece
+        (``nearshore.setup.build_particles_on_ranks``; collective): the recorded walls of
+        every rank are gathered, so ``ids``, ``position`` and ``face`` are the whole set's."""
         self.every = max(int(every), 1)
         faces = particles.faces
         self.face_ids = np.array([i for i, f in enumerate(faces) if f["building"] in buildings],
                                  dtype=np.int32)
         n = particles.n_owned
         sel = np.isin(particles.face[:n], self.face_ids)
-        order = np.argsort(particles.id[:n][sel])
-        self.ids = particles.id[:n][sel][order].copy()
-        self.position = particles.position[:n][sel][order].copy()
-        self.face = particles.face[:n][sel][order].copy()
+        ids = particles.id[:n][sel]
+        position = particles.position[:n][sel]
+        face = particles.face[:n][sel]
+        if comm is not None and comm.size > 1:
+            from nearshore.exchange import allgather_rows
+            ids = allgather_rows(comm, np.ascontiguousarray(ids))
+            position = allgather_rows(comm, np.ascontiguousarray(position))
+            face = allgather_rows(comm, np.ascontiguousarray(face))
+        order = np.argsort(ids)
+        self.ids = ids[order].copy()
+        self.position = position[order].copy()
+        self.face = face[order].copy()
         self.t: list[float] = []
         self.p: list[np.ndarray] = []
         self.rows: list[np.ndarray] | None = None    # distributed: rows of self.ids per step
@@ -218,10 +230,11 @@ class FrontFlowMonitor:
             self.hu2_max[name] = max(self.hu2_max[name], h * u * u)
 
 
-def load_hooks(scene: Scene, particles) -> tuple[list, list[dict]]:
-    """The callbacks and extra force probes the nearshore stage needs for the loads stage."""
+def load_hooks(scene: Scene, particles, comm=None) -> tuple[list, list[dict]]:
+    """The callbacks and extra force probes the nearshore stage needs for the loads stage
+    (``comm``: ``particles`` is this rank's piece, ``WallPressureRecorder``)."""
     names = list(scene.loads.buildings)
-    rec = WallPressureRecorder(particles, names, every=1)
+    rec = WallPressureRecorder(particles, names, every=1, comm=comm)
     mon = FrontFlowMonitor(scene, names)
     probes = [{"name": f["name"], "kind": "force", "building": f["building"], "face": f["name"]}
               for f in particles.faces if f["building"] in names and f["side"] != "inner_wall"]

@@ -132,28 +132,38 @@ def _params(near):
 
 def builds_pieces(scene: Scene, ranks: int) -> bool:
     """Whether the nearshore stage on ``ranks`` builds each rank's piece only (no rank holds
-    the whole set): on several ranks, unless a part made from the whole set before the run
-    needs it -- expanding walls (their candidates), the coupling's inflow buffer and the
-    loads' wall-pressure recorder (every recorded wall on every rank)."""
-    near = scene.nearshore
-    return (ranks > 1 and near.walls != "expanding" and scene.coupling is None
-            and not (scene.loads is not None and "loads" in scene.outputs))
+    the whole set): on several ranks. What is made from the whole set before the run is
+    made from the pieces: expanding walls' candidates (gathered from the pieces' wall
+    particles, ``ExpandingWalls.from_pieces``), the coupling's inflow buffer (its strip's
+    sums gathered in the whole set's order) and the loads' wall-pressure recorder (its
+    walls gathered)."""
+    return ranks > 1
 
 
-def expanding_walls(scene: Scene, particles, params):
+def expanding_walls(scene: Scene, particles, params, comm=None):
     """nearshore.walls = "expanding": drop the site's wall particles and make them as the
     water comes within a kernel support + skin (nearshore.expanding), so terrain, buildings
     and inner walls the water never reaches never exist. Walls whose pressures are read from
-    the first step -- buildings named by [loads] or by a force probe -- are made up front."""
+    the first step -- buildings named by [loads] or by a force probe -- are made up front.
+    On a set built piece by piece (``particles.piece_grid``; ``comm``, collective) the
+    candidates are the pieces' wall particles, gathered, and each rank makes those it owns
+    (``ExpandingWalls.from_pieces``, ``start_on_pieces``): the whole set's walls and ids."""
     from nearshore.expanding import ExpandingWalls
     from nearshore.particles import WALL
 
     near = scene.nearshore
-    particles.remove(particles.kind[:particles.n] == WALL)
-    walls = ExpandingWalls.from_geometry(**_geometry(near), h_factor=params.h_factor)
     named = {p.building for p in near.probes if p.kind == "force"}
     if scene.loads is not None and "loads" in scene.outputs:
         named |= set(scene.loads.buildings)
+    grid = getattr(particles, "piece_grid", None)
+    if grid is not None:
+        walls = ExpandingWalls.from_pieces(particles, comm, near.spacing,
+                                           2.0 * params.h_factor * near.spacing)
+        particles.remove(particles.kind[:particles.n] == WALL)
+        walls.start_on_pieces(particles, sorted(named), comm, grid)
+        return walls
+    particles.remove(particles.kind[:particles.n] == WALL)
+    walls = ExpandingWalls.from_geometry(**_geometry(near), h_factor=params.h_factor)
     walls.make_buildings(particles, sorted(named))
     walls.activate(particles)
     return walls
@@ -261,13 +271,13 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     if pieces:
         # each rank builds only its piece of the particles (issue 16: no rank holds the set)
         particles, params = particle_setup(scene, comm, mpi_kw["decomposition"], mpi_kw["balance"])
-        particles_start = _global_n_of(particles, comm)
     else:
         particles, params = particle_setup(scene)
-    walls = expanding_walls(scene, particles, params) if near.walls == "expanding" else None
+    piece_comm = comm if pieces else None
+    walls = expanding_walls(scene, particles, params, piece_comm) \
+        if near.walls == "expanding" else None
     walls_before = 0 if walls is None else int(walls.created)
-    if not pieces:
-        particles_start = int(particles.n)
+    particles_start = _global_n_of(particles, comm) if pieces else int(particles.n)
     hooks, stateful = [], {}
     if walls is not None:
         hooks.append(walls)
@@ -281,7 +291,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     if scene.coupling is not None:
         from coupling.handover import make_inflow
         inflow, start_time, coupling_books = make_inflow(scene, particles, params, context,
-                                                         from_boundary)
+                                                         from_boundary, comm=piece_comm)
         hooks.insert(0, inflow)
         stateful["inflow"] = inflow
         duration = scene.duration - start_time
@@ -295,7 +305,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     load_hooks = None
     if scene.loads is not None and "loads" in scene.outputs:
         from .stage_loads import load_hooks as make_load_hooks
-        load_hooks, extra_probes = make_load_hooks(scene, particles)
+        load_hooks, extra_probes = make_load_hooks(scene, particles, comm=piece_comm)
         hooks += load_hooks
         stateful["loads_pressures"], stateful["loads_front_flow"] = load_hooks
         taken = {p["name"] for p in probes}

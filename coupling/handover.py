@@ -29,7 +29,9 @@ and builds the ``InflowBuffer`` at the nearshore +x face (``nearshore.open`` mus
                            mass, not the fluid's alone (``cases.stage_nearshore.coupled_mass_error``).
 
 MPI: in a distributed nearshore run every rank calls ``make_inflow`` on the full particle
-set (the same buffer everywhere, before the set is scattered) and reads the same series
+set (the same buffer everywhere, before the set is scattered), or, where each rank built
+only its piece (``comm``: collective), on its piece, the set-up's sums gathered in the
+whole set's order so the buffer is the same; every rank reads the same series
 (rank 0's boundary.nc); the buffer then runs on every rank over the particles it owns
 (``coupling.inflow``), and ``books()`` is collective (the buffer's books summed over the
 ranks): every rank calls it.
@@ -348,8 +350,9 @@ def coast_warning(scene) -> str | None:
             "offshore DEM the site on cells that resolve it)")
 
 
-def _bed(near, particles, dx):
-    """Bed elevation function of plan coordinates for the buffer."""
+def _bed(near, particles, dx, comm=None):
+    """Bed elevation function of plan coordinates for the buffer (``comm``: the set is
+    built piece by piece, the floor's top is the max over the ranks, collective)."""
     terr = _terrain(near)
     if terr is not None:
         return terr
@@ -361,7 +364,11 @@ def _bed(near, particles, dx):
         (pos[:, 0] < near.domain_max[0])
     for d in range(1, near.dimension - 1):
         wall &= (pos[:, d] > near.domain_min[d]) & (pos[:, d] < near.domain_max[d])
-    top = float(pos[wall, -1].max()) + 0.5 * dx if wall.any() else near.domain_min[-1]
+    top = float(pos[wall, -1].max()) if wall.any() else -math.inf
+    if comm is not None and comm.size > 1:
+        from nearshore.mpi import allreduce_max
+        top = float(allreduce_max(top, comm))
+    top = top + 0.5 * dx if top > -math.inf else near.domain_min[-1]
     return lambda xy, b=top: np.full(np.asarray(xy).shape[0], b)
 
 
@@ -387,8 +394,11 @@ def volume_through(series, s_col, t0, t1, width, part="net"):
     return float(np.trapezoid(per_t, t))
 
 
-def make_inflow(scene, particles, params, context, from_boundary=None, reflection="characteristic"):
-    """(inflow callback, start_time, books()) for the scene's nearshore stage."""
+def make_inflow(scene, particles, params, context, from_boundary=None, reflection="characteristic",
+                comm=None):
+    """(inflow callback, start_time, books()) for the scene's nearshore stage. ``comm``:
+    ``particles`` is this rank's piece of a set built piece by piece (collective; the
+    buffer's set-up sums are gathered in the whole set's order, ``InflowBuffer``)."""
     path = from_boundary or (context or {}).get("boundary_path")
     if path is None:
         raise HandoverError("line", "boundary series",
@@ -408,10 +418,10 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
     buf = InflowBuffer(particles, near.domain_max[0], width if near.dimension == 2 else
                        (near.domain_min[1], near.domain_max[1]), dx, series_fn,
                        rho0=params.rho0, layers=BUFFER_LAYERS, profile=scene.coupling.profile,
-                       bed=_bed(near, particles, dx), z_min=near.domain_min[-1],
+                       bed=_bed(near, particles, dx, comm), z_min=near.domain_min[-1],
                        start_time=start, reflection=reflection, g=params.g,
                        rows_follow_bed=near.terrain is not None
-                       and near.terrain_walls == "following")
+                       and near.terrain_walls == "following", setup_comm=comm)
 
     def books():
         t1 = buf.t_prev

@@ -245,6 +245,47 @@ def _measure(pos, vel, kind, mass, n, dim, y0, dx, ncol, x_c, rho0, depth, usum)
         usum[j] += v * vel[i, 0]
 
 
+@njit(cache=True)
+def _measure_terms(pos, vel, kind, mass, n, dim, y0, dx, ncol, x_c, rho0):
+    """``_measure``'s terms, one per row it adds: (row, column, v, v u)."""
+    rows = np.empty(n, np.int64)
+    col = np.empty(n, np.int64)
+    v_ = np.empty(n)
+    vu = np.empty(n)
+    k = 0
+    for i in range(n):
+        if kind[i] != 0:
+            continue
+        w = _bspline2((pos[i, 0] - x_c) / dx)
+        if w == 0.0:
+            continue
+        j = 0
+        b = 1.0
+        if dim == 3:
+            j = int(math.floor((pos[i, 1] - y0) / dx))
+            if j < 0 or j >= ncol:
+                continue
+            b = dx
+        v = mass[i] / rho0 * w / (dx * b)
+        rows[k] = i
+        col[k] = j
+        v_[k] = v
+        vu[k] = v * vel[i, 0]
+        k += 1
+    return rows[:k], col[:k], v_[:k], vu[:k]
+
+
+@njit(cache=True)
+def _add_terms(col, terms, depth, usum):
+    """``_measure``'s sums from its terms, added in the order given."""
+    for j in range(depth.shape[0]):
+        depth[j] = 0.0
+        usum[j] = 0.0
+    for k in range(col.shape[0]):
+        depth[col[k]] += terms[k, 0]
+        usum[col[k]] += terms[k, 1]
+
+
 class InflowBuffer:
     """Inflow/outflow buffer at the +x face ``face_x`` of a nearshore particle set.
 
@@ -261,7 +302,7 @@ class InflowBuffer:
 
     def __init__(self, particles, face_x, width, spacing, series_fn, rho0=1000.0, layers=4,
                  profile="uniform", *, bed=0.0, z_min=None, y_min=0.0, start_time=0.0,
-                 reflection="characteristic", g=9.81, rows_follow_bed=False):
+                 reflection="characteristic", g=9.81, rows_follow_bed=False, setup_comm=None):
         dim = particles.dim
         if not (np.isfinite(spacing) and spacing > 0):
             raise ValueError(f"spacing={spacing!r} is not allowed: a number > 0 (m)")
@@ -336,9 +377,18 @@ class InflowBuffer:
         self._usum = np.zeros(ncol)
         # the still water already in the strip is buffer from the start
         self._classify(particles)
+        # ``setup_comm``: ``particles`` is this rank's piece of a set built piece by piece
+        # (nearshore.setup.build_particles_on_ranks); the set-up's sums are then taken over
+        # every rank's rows in id order -- the whole set's order -- so they are the whole
+        # set's bit for bit (collective)
+        self._setup_comm = setup_comm if setup_comm is not None and setup_comm.size > 1 else None
         # the books' M(t0) is the fluid's mass plus this (built on the full set: global)
-        self.buffer_mass_start = self.buffer_mass(particles, comm=None)
+        if self._setup_comm is None:
+            self.buffer_mass_start = self.buffer_mass(particles, comm=None)
+        else:
+            self.buffer_mass_start = self._buffer_mass_in_id_order(particles)
         self._boundary_state(self.t_prev, particles, dt=None)
+        self._setup_comm = None
         self._impose(particles)
 
     # geometry --------------------------------------------------------------------------
@@ -376,9 +426,12 @@ class InflowBuffer:
         h, u, v = (np.asarray(a, dtype=float) * np.ones(self.ncol) for a in self.series_fn(t, self.y))
         h = np.maximum(h, 0.0)
         if self.reflection == "characteristic":
-            _measure(P.position, P.velocity, P.kind, P.mass, P.n_owned, P.dim, self.y0,
-                     self.dx, self.ncol, self.x_in - 1.5 * self.dx, self.rho0, self._depth,
-                     self._usum)
+            if getattr(self, "_setup_comm", None) is not None:
+                self._measure_in_id_order(P)
+            else:
+                _measure(P.position, P.velocity, P.kind, P.mass, P.n_owned, P.dim, self.y0,
+                         self.dx, self.ncol, self.x_in - 1.5 * self.dx, self.rho0, self._depth,
+                         self._usum)
             if self.comm is not None:
                 self._gather_measure()
             wet = self._depth > 0
@@ -427,6 +480,32 @@ class InflowBuffer:
             usum += got[r, 1]
         self._depth[:] = depth
         self._usum[:] = usum
+
+    def _measure_in_id_order(self, P):
+        """``_measure`` over every rank's rows (set-up on pieces): each rank's terms, gathered
+        and added in id order, the whole set's order of its rows (collective)."""
+        from nearshore.exchange import allgather_rows
+        c = self._setup_comm
+        n = P.n_owned
+        rows, col, v, vu = _measure_terms(P.position, P.velocity, P.kind, P.mass, n, P.dim,
+                                          self.y0, self.dx, self.ncol,
+                                          self.x_in - 1.5 * self.dx, self.rho0)
+        ids = allgather_rows(c, np.ascontiguousarray(P.id[rows]))
+        col = allgather_rows(c, col)
+        terms = allgather_rows(c, np.ascontiguousarray(np.stack([v, vu], axis=1)))
+        order = np.argsort(ids, kind="stable")
+        _add_terms(col[order], np.ascontiguousarray(terms[order]), self._depth, self._usum)
+
+    def _buffer_mass_in_id_order(self, P) -> float:
+        """``buffer_mass`` of the whole set from its pieces: the buffer rows' masses of every
+        rank, in id order, summed as the whole set's array is (collective)."""
+        from nearshore.exchange import allgather_rows
+        c = self._setup_comm
+        no = P.n_owned
+        sel = P.kind[:no] == INFLOW
+        ids = allgather_rows(c, np.ascontiguousarray(P.id[:no][sel]))
+        m = allgather_rows(c, np.ascontiguousarray(P.mass[:no][sel]))
+        return float(np.sum(m[np.argsort(ids, kind="stable")]))
 
     def _impose(self, P):
         _impose(P.position, P.velocity, P.kind, P.n_owned, P.dim, self.y0, self.dx, self.ncol,

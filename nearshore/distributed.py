@@ -345,10 +345,11 @@ def headroom(owned: int, sleeve: int) -> int:
     return max(16, int(1.05 * (owned + sleeve)) + 64)
 
 
-def sleeve_count(grid: SliceGrid, rank: int, pos) -> int:
+def sleeve_count(grid: SliceGrid, rank: int, pos, weights=None) -> int:
     """How many of the points ``pos`` (other ranks' particles) lie in the rank's piece
     grown by the grid's halo: the ghosts its first sleeve will hold (``halo_targets``'s
-    rule, the grid's outer edges at infinity)."""
+    rule, the grid's outer edges at infinity); ``weights``: each point stands for that
+    many (a plan column's particles: the rule reads x and y only)."""
     pos = np.asarray(pos)
     if pos.shape[0] == 0:
         return 0
@@ -365,7 +366,7 @@ def sleeve_count(grid: SliceGrid, rank: int, pos) -> int:
             ok &= pos[:, 1] >= yb[p] - h
         if p < grid.ny - 1:
             ok &= pos[:, 1] < yb[p + 1] + h
-    return int(ok.sum())
+    return int(ok.sum()) if weights is None else int(np.asarray(weights)[ok].sum())
 
 
 def global_counts(comm, P) -> dict:

@@ -157,6 +157,68 @@ class ExpandingWalls:
         return cls(lat.points[wall], lat.face[wall], lat.normals()[wall], spacing,
                    2.0 * h_factor * spacing, faces=lat.faces, **kw)
 
+    @classmethod
+    def from_pieces(cls, particles, comm, spacing, support, **kw):
+        """Collective: the candidates of a set built piece by piece
+        (``nearshore.setup.build_particles_on_ranks``): every rank's wall particles, gathered
+        and put in id order, which is the whole lattice's order of its wall points -- the
+        list :meth:`from_geometry` makes, bit for bit, with no rank building the whole
+        lattice. The candidates stay whole on every rank (a candidate's owner changes as
+        the balancer moves the pieces; ``done`` is the same on every rank). The caller
+        removes the wall particles from its piece."""
+        from .exchange import allgather_rows
+        P = particles
+        n = P.n
+        w = np.flatnonzero(P.kind[:n] == WALL)
+        ids = allgather_rows(comm, np.ascontiguousarray(P.id[:n][w]))
+        order = np.argsort(ids, kind="stable")
+        del ids
+        pos = allgather_rows(comm, np.ascontiguousarray(P.position[:n][w]))[order]
+        face = allgather_rows(comm, np.ascontiguousarray(P.face[:n][w]))[order]
+        normal = allgather_rows(comm, np.ascontiguousarray(P.normal[:n][w]))[order]
+        return cls(pos, face, normal, spacing, support, faces=P.faces, **kw)
+
+    def start_on_pieces(self, particles, names, comm, grid) -> int:
+        """Collective: :meth:`make_buildings` of ``names`` then :meth:`activate` at set-up,
+        on a set built piece by piece: the candidates made are the whole set's (the marks of
+        every rank's fluid, united), each rank adds those ``grid`` gives it, with the ids the
+        whole set gives them (``P.next_id`` the same on every rank: made in candidate order,
+        buildings first); ``created`` and ``history`` count all of them, as on the whole set
+        before it is scattered. Returns how many were made (all ranks)."""
+        from .exchange import allgather_rows
+        P = particles
+        base = int(P.next_id)
+        groups = []
+        want = {i for i, f in enumerate(self.faces) if f.get("building") in set(names)}
+        if want:
+            idx = np.flatnonzero(np.isin(self.face, list(want)) & ~self.done)
+            if idx.size:
+                self._mark_done(idx)
+                groups.append((idx, False))
+        m = self._marks
+        m[:] = 0
+        _mark_candidates(P.position, P.kind, P.n_owned, self.dim, self.origin, 1.0 / self.T,
+                         self.nt, self.margin, self.start, self.pos, self.done, self.active, m)
+        idx = np.unique(allgather_rows(comm, np.flatnonzero(m).astype(np.int64)))
+        if idx.size:
+            self._mark_done(idx)
+            groups.append((idx, True))
+        made = 0
+        for idx, activation in groups:
+            mine = np.flatnonzero(grid.owner(self.pos[idx]) == comm.rank)
+            if mine.size:
+                j = idx[mine]
+                s = P.add(self.pos[j], kind=WALL, mass=P.rho0 * self.dx ** self.dim,
+                          face=self.face[j], normal=self.normal[j])
+                P.id[s] = base + made + mine
+            made += int(idx.size)
+            self.created += int(idx.size)
+            if activation:
+                self.history.append((0.0, self.created))
+        P.next_id = base + made
+        self._tree = None
+        return made
+
     @property
     def candidates(self) -> int:
         return int(self.pos.shape[0])

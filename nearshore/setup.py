@@ -95,13 +95,18 @@ def build_particles_on_ranks(comm, decomposition, halo, dim, spacing, domain_min
        position, weighed fluid + ``wall_weight`` x walls: ``make_grid``'s count quantiles on
        the lattice's columns), decomposition (nx, ny), pieces at least ``halo`` wide; the same
        on every rank (the same counts, the same arithmetic).
-    3. The piece: each rank builds the lattice over the index box of the columns it owns,
-       grown by ``piece_margin(layers, dim)`` points in x and y (the normals' reach; z whole),
-       and keeps the points of its columns, fluid then walls, each in lattice order (the
-       whole set's order, which ``distribute``'s removal keeps). Ids: the whole set numbers
-       fluid then walls in lattice order (z fastest, then y, then x), so a point's id is the
-       wet (wall: all wet + the wall) points of the columns before its own, from the counts
-       of 1, plus its place in its column. Hydrostatic pressure reads only its own column.
+    3. The piece: each rank builds the lattice over its 1/N of the x indices again, in up
+       to 4 chunks (each >= 2 margins wide) grown by ``piece_margin(layers, dim)`` points
+       in x (the normals' reach; y and z whole),
+       makes the particles of its columns, fluid then walls, each in lattice order, with
+       their ids, and sends each to the rank that owns its column (one ``migrate``); a
+       rank keeps what it gets in id order, the whole set's order (which ``distribute``'s
+       removal keeps). Ids: the whole set numbers fluid then walls in lattice order (z
+       fastest, then y, then x), so a point's id is the wet (wall: all wet + the wall)
+       points of the columns before its own, from the counts of 1, plus its place in its
+       column. Hydrostatic pressure reads only its own column. The slab, not the owned
+       columns' box: the grid follows the run's cost, which can give one piece most of a
+       dry site (the plant at 0.30 m: rank 0's box held 0.8 of the lattice).
 
     Memory: a rank holds its share of the lattice, never the whole (the lattice box has
     ~100 bytes a point while its normals are made); its arrays are sized to its particles
@@ -150,57 +155,84 @@ def build_particles_on_ranks(comm, decomposition, halo, dim, spacing, domain_min
     grid = SliceGrid.initial(nxd, nyd, plan[has], halo, weights=load[has])
     owner_col = grid.owner(plan)                                   # (columns,)
 
-    # 3. this rank's piece: the index box of its columns, grown by the normals' margin
-    mine = np.flatnonzero(owner_col == comm.rank)
-    P = Particles(dim, capacity=16, rho0=rho0)
-    P.faces = []
+    # 3. this rank's slab of the x indices again (grown by the normals' margin), its
+    # particles with their ids, then each to the rank that owns its column (one migrate):
+    # a rank's lattice is its 1/N of the x indices whatever the grid gives it (the grid
+    # follows the run's cost, which may put most of a dry site's walls on one piece)
+    from .exchange import migrate
     n_fluid_all = int(counts[0].sum())
-    if mine.size:
-        ix, iy = np.divmod(mine, nyl)
-        m2 = max(piece_margin(layers, dim), int(math.ceil(halo / spacing)) + 1)
-        box = [(int(ix.min()) - m2, int(ix.max()) + 1 + m2)]
-        if dim == 3:
-            box.append((int(iy.min()) - m2, int(iy.max()) + 1 + m2))
-        box += [(0, shape[-1])]
-        lat = site_lattice(*geo, index_box=box)
+    mine = owner_col == comm.rank
+    nf_own = int(counts[0][mine].sum())
+    nw_own = int(counts[1][mine].sum())
+    sleeve = sleeve_count(grid, comm.rank, plan[~mine], weights=(counts[0] + counts[1])[~mine])
+    send = {"position": np.zeros((0, dim)), "pressure": np.zeros(0), "kind": np.zeros(0, np.int8),
+            "face": np.zeros(0, np.int32), "normal": np.zeros((0, dim)),
+            "id": np.zeros(0, np.int64)}
+    dest = np.zeros(0, np.int64)
+    faces = None
+    m2 = max(piece_margin(layers, dim), int(math.ceil(halo / spacing)) + 1)
+    # the slab in chunks of >= 2 margins' width (up to 4): the lattice's memory while its
+    # normals are made is the chunk's, not the slab's
+    width = max(2 * m2, -(-(b - a) // 4)) if b > a else 1
+    parts = []
+    for ca in range(a, b, width):
+        cb = min(b, ca + width)
+        lat = site_lattice(*geo, index_box=[(ca - m2, cb + m2)] + rest)
+        faces = lat.faces
         wet, wall = _site_masks(lat, dim, fluid, still_water_level)
-        # every point's plan column (global index) and owner
+        # every point's plan column (global index); the slab's own x indices
         gi = [np.arange(s, s + k) for s, k in zip(lat.start, lat.shape)]
         colx = gi[0][:, None] * nyl + (gi[1][None, :] if dim == 3 else 0)     # (lx, ly)
         col = np.broadcast_to(colx.reshape(colx.shape + (1,)) if dim == 3 else colx,
                               lat.shape).ravel()
-        own = owner_col[col] == comm.rank
-        fl = wet & own
-        wa = wall & own
-        # ghosts-to-be: the other ranks' points within the piece grown by the halo
-        sleeve = sleeve_count(grid, comm.rank, lat.points[(wet | wall) & ~own])
-        nf, nw = int(fl.sum()), int(wa.sum())
-        cap = headroom(nf + nw, sleeve)
-        P = Particles(dim, capacity=cap, rho0=rho0)
-        m = rho0 * spacing ** dim
+        inx = np.broadcast_to(((gi[0] >= ca) & (gi[0] < cb)).reshape((-1,) + (1,) * (dim - 1)),
+                              lat.shape).ravel()
+        fl = wet & inx
+        wa = wall & inx
         for mask, kind, before, total in ((fl, FLUID, 0, 0), (wa, WALL, 1, n_fluid_all)):
             c = col[mask]
             got = np.bincount(c, minlength=counts.shape[1])[c] if c.size else c
             if c.size and not np.array_equal(got, counts[before][c]):
-                raise RuntimeError("build_particles_on_ranks: a piece's column counts differ "
+                raise RuntimeError("build_particles_on_ranks: a slab's column counts differ "
                                    "from the first pass's (margin too small?)")
             offs = np.concatenate([[0], np.cumsum(counts[before])])[:-1]
             place = np.arange(c.size) - np.searchsorted(c, c, side="left")
-            ids = total + offs[c] + place
+            pts = lat.points[mask]
+            k = pts.shape[0]
             if kind == FLUID:
-                s = P.add(lat.points[mask], kind=FLUID, mass=m)
+                pr = hydrostatic_pressure(pts, spacing, rho0, g) if hydrostatic and k else \
+                    np.zeros(k)
+                face, nrm = np.full(k, -1, np.int32), np.zeros((k, dim))
             else:
-                s = P.add(lat.points[mask], kind=WALL, mass=m, face=lat.face[mask],
-                          normal=lat.normals()[mask])
-            P.id[s] = ids
-        P.faces = lat.faces
-        if hydrostatic and nf:
-            P.pressure[:nf] = hydrostatic_pressure(P.position[:nf], spacing, rho0, g)
-        del lat, wet, wall, col, own
-    else:
+                pr = np.zeros(k)
+                face, nrm = lat.face[mask].astype(np.int32), lat.normals()[mask]
+            parts.append({"position": pts, "pressure": pr, "kind": np.full(k, kind, np.int8),
+                          "face": face, "normal": nrm, "id": total + offs[c] + place,
+                          "dest": owner_col[c]})
+        del lat, wet, wall, col, inx, fl, wa
+    if parts:
+        send = {f: np.ascontiguousarray(np.concatenate([q[f] for q in parts]))
+                for f in send}
+        dest = np.concatenate([q["dest"] for q in parts]).astype(np.int64)
+    del parts
+    if faces is None:
         # the face table (buildings') is the same on every rank: build it on one point
-        lat = site_lattice(*geo, index_box=[(0, 1)] * dim)
-        P.faces = lat.faces
+        faces = site_lattice(*geo, index_box=[(0, 1)] * dim).faces
+    got = migrate(comm, send, dest) if comm.size > 1 else send
+    del send, dest
+    order = np.argsort(got["id"], kind="stable")      # the whole set's order: fluid, walls
+    n_own = order.size
+    if n_own != nf_own + nw_own:
+        raise RuntimeError(f"build_particles_on_ranks: rank {comm.rank} got {n_own} particles, "
+                           f"its columns hold {nf_own + nw_own}")
+    P = Particles(dim, capacity=headroom(n_own, sleeve), rho0=rho0)
+    if n_own:
+        s = P.add(got["position"][order], kind=got["kind"][order], mass=rho0 * spacing ** dim,
+                  face=got["face"][order], normal=got["normal"][order])
+        P.pressure[s] = got["pressure"][order]
+        P.id[s] = got["id"][order]
+    del got, order
+    P.faces = faces
     P.next_id = int(counts.sum())
     P.domain = copy_domain({"min": domain_min, "max": domain_max, "open": open})
     P.piece_grid = grid

@@ -7,7 +7,9 @@ set bit for bit -- every field and every id -- with no rank holding another's pa
 each rank's rows are the rows ``distribute`` keeps of the whole set on the same grid, in the
 same order. The arrays are sized to the piece: the owned particles plus the ghosts of the
 first sleeve with 5 % to spare (``distribute``'s compaction gives the same), not the whole
-set's capacity (what ``Particles.remove`` used to leave on every rank).
+set's capacity (what ``Particles.remove`` used to leave on every rank). With expanding
+walls and an inflow buffer (the plant's set-up) the candidates, the walls made, the rows
+and the buffer's set-up from the pieces are the whole set's bit for bit.
 """
 import json
 import os
@@ -72,6 +74,31 @@ def test_each_rank_holds_arrays_of_its_piece_only():
         assert own <= cap <= 2 * own + 64 < n, (own, cap, n)
         assert cap_d == cap     # distribute's compaction sizes the whole set's share alike
     assert sum(r["capacity"]) < 1.75 * n       # the whole set on every rank: 4 n
+
+
+@pytest.mark.mpi
+@needs_mpiexec
+@pytest.mark.parametrize("ranks, layout", [(1, ()), (2, ()), (4, ()), (4, (2, 2))])
+def test_expanding_walls_and_inflow_buffer_from_pieces_are_the_whole_sets(ranks, layout):
+    # the site with expanding walls (B1 made up front, then the walls the water comes near)
+    # and an inflow buffer at its +x face, set up on pieces: the candidates (gathered from
+    # the pieces' walls), the walls made and their ids, every rank's rows and the buffer's
+    # set-up (its strip's mass, depth and discharge sums in the whole set's order) are the
+    # whole-set route's bit for bit
+    r = _run(ranks, "expanding", *layout)
+    assert r["candidates"] > 3000 and 0 < r["made"] < r["candidates"] and r["n"] > r["made"]
+    assert r["walls_same"], "the candidates or the walls made differ from the whole set's"
+    assert r["rows_same"], "a piece's rows differ from what distribute keeps of the whole set"
+    assert r["buffer_same"] and r["usum_nonzero"] and r["buffer_mass_start"] > 0
+
+
+def test_every_scene_builds_pieces_on_several_ranks():
+    from cases.bundled import bundled_scenes
+    from cases.scene import load_scene
+    from cases.stage_nearshore import builds_pieces
+    for name in ("plant", "flood_building", "coupled_beach"):
+        scene = load_scene(bundled_scenes()[name])
+        assert builds_pieces(scene, 4) and not builds_pieces(scene, 1), name
 
 
 def test_compact_shrinks_to_the_count_and_keeps_the_rows():
