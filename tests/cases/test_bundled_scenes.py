@@ -21,8 +21,9 @@ from tests import cf_check
 COARSER = {
     "dam_break_3d": {"nearshore.spacing": 0.08, "scene.duration": 0.3},
     "coupled_beach": {"nearshore.spacing": 0.02},
-    # the SPH window 575-620 s: the crest reaches the main building at ~600 s and loads it
-    # (4.8 min on 2 cores; to 660 s it is 9 min)
+    # the SPH window ~562-620 s (the default starts at 1 m, ~557 s, and runs to 640 s): the
+    # default run floods the main building from ~585 s (README, the flagship; this window
+    # was not re-run with the 8 m wave)
     "plant": {"coupling.threshold": 1.5, "scene.duration": 620.0,
               "scene.outputs": ["gauges", "boundary", "particles", "probes", "inundation",
                                 "loads"]},
