@@ -15,7 +15,8 @@ first and then renamed, like the pipeline's other outputs.
 
 Quantities derived here (not in the files):
 - water inside a building: the fluid particles whose position lies inside the building's
-  inner box (min + wall, max - wall); volume V = N dp^dim (m^3 in 3D, m^2 per metre in 2D);
+  inner box (min + wall, max - wall in plan and below the roof, from its base up: the ground
+  is its floor); volume V = N dp^dim (m^3 in 3D, m^2 per metre in 2D);
 - growth exponent of the time per step: the slope b of the least-squares fit
   log t_step = a + b log N over the steps (b < 1: time grows more slowly than the count).
 """
@@ -657,7 +658,9 @@ def _fig_snapshots(scene, out, summary):
         for b in near.buildings:
             _draw_building(ax, b, dim)
             w = b.wall
+            # side walls and roof are w thick; the ground is the floor (nearshore.walls)
             inner_lo, inner_hi = np.array(b.min) + w, np.array(b.max) - w
+            inner_lo[-1] = b.min[-1]
             inside = np.all((pos[fluid] > inner_lo) & (pos[fluid] < inner_hi), axis=1)
             n_in = int(inside.sum()) * stride
             rows.append([b.name, _fmt(t), _fmt(n_in), _fmt(n_in * near.spacing ** dim)])

@@ -74,7 +74,10 @@ def _ds(vars_, coords, path):
 
 
 def inside_b1(pos):
+    # inside the side walls and under the roof, from the base up: a building has no floor
+    # of its own (the ground is its floor), so water at the ground inside it counts
     lo, hi = np.array(B1_MIN) + WALL, np.array(B1_MAX) - WALL
+    lo[-1] = B1_MIN[-1]
     return np.all((pos > lo) & (pos < hi), axis=1)
 
 
