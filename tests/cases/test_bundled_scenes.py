@@ -22,8 +22,8 @@ COARSER = {
     "dam_break_3d": {"nearshore.spacing": 0.08, "scene.duration": 0.3},
     "coupled_beach": {"nearshore.spacing": 0.02},
     # the SPH window ~562-620 s (the default starts at 1 m, ~557 s, and runs to 640 s): the
-    # default run floods the main building from ~585 s (README, the flagship; this window
-    # was not re-run with the 8 m wave)
+    # default run floods the main building from ~585 s (README, the flagship); with the 8 m
+    # wave this window passes in 142 s (pytest -m slow -k plant, 2026-12-23)
     "plant": {"coupling.threshold": 1.5, "scene.duration": 620.0,
               "scene.outputs": ["gauges", "boundary", "particles", "probes", "inundation",
                                 "loads"]},
