@@ -200,6 +200,19 @@ def arrival_estimate(scene: Scene) -> float:
     return float(np.trapezoid(1.0 / np.sqrt(G * h), xs)) if x_src > x_line else 0.0
 
 
+_FACES = {2: ("west", "east", "bottom", "top"),
+          3: ("west", "east", "south", "north", "bottom", "top")}
+
+
+def _face_area(ext, dim, face) -> float:
+    """The area of a face of the box of extents ``ext`` (a length in 2D, per unit width)."""
+    if dim == 2:
+        return ext[-1] if face in ("west", "east") else ext[0]
+    across = {"west": (1, 2), "east": (1, 2), "south": (0, 2), "north": (0, 2),
+              "bottom": (0, 1), "top": (0, 1)}[face]
+    return ext[across[0]] * ext[across[1]]
+
+
 def _plain_box(near) -> bool:
     """Water blocks in a bare box (no terrain, obstacles or buildings): counted from volumes
     and faces. Anything else is counted on the builder's particles (cases.scaling)."""
@@ -212,9 +225,9 @@ def nearshore_estimate(scene: Scene) -> dict:
     ext = [b - a for a, b in zip(near.domain_min, near.domain_max)]
     if _plain_box(near):
         n_fluid = sum(math.prod(b - a for a, b in zip(lo, hi)) for lo, hi in near.fluid) / dp ** dim
-        # wall: the domain's outline, WALL_LAYERS particles deep (open faces too: the
-        # xfail in tests/cases/test_costs.py)
-        area = 2 * (ext[0] + ext[-1]) if dim == 2 else 2 * (ext[0] * ext[1] + ext[0] * ext[2] + ext[1] * ext[2])
+        # wall: the domain's closed faces, WALL_LAYERS particles deep (an open face has
+        # none; counting the open top planned dam_break_2d at 1079 walls against 728 built)
+        area = sum(_face_area(ext, dim, f) for f in _FACES[dim] if f not in near.open)
         n_wall = costs.WALL_LAYERS * area / dp ** (dim - 1)
         counted_at = None
     else:

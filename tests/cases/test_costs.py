@@ -105,15 +105,12 @@ def test_nearshore_fluid_particles_and_first_time_step_are_the_solvers(name):
     assert est["dt"] == pytest.approx(dt, rel=0.05)
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param("dam_break_2d", marks=pytest.mark.xfail(
-        strict=True, reason="cases/planner.py nearshore_estimate counts the open top as a wall "
-                            "(2 (x + z) of the 2D domain): 1079 planned against 728 built")),
-    "dam_break_3d"])
+@pytest.mark.parametrize("name", ["dam_break_2d", "dam_break_3d"])
 def test_nearshore_wall_particles_are_the_solvers(name):
-    """The planned wall particles against those built, within 25 % (the planner's area
-    formula of the closed faces and buildings, WALL_LAYERS deep; 3D measured 6975 planned,
-    6481 built)."""
+    """The planned wall particles against those built, within 25 %: dam_break_2d by the
+    planner's area formula of the closed faces, WALL_LAYERS deep (719 planned, 728 built; it
+    planned 1079 while it counted the open top), dam_break_3d (a box in the tank) on the
+    builder (6481 and 6481)."""
     from nearshore.particles import WALL
     sc, P, _ = _built(name)
     assert nearshore_estimate(sc)["wall_particles"] == pytest.approx(P.count(WALL), rel=0.25)
