@@ -41,6 +41,6 @@ def test_a_rank_that_raises_ends_the_job_and_the_summary_names_it(tmp_path):
     assert f["rank"] == 1 and f["ranks"] == 2 and f["stage"] == "nearshore"
     assert f["error"] == "IsADirectoryError" and "step_000000_r0001.h5" in f["message"]
     assert "[rank 1/2] IsADirectoryError" in p.stderr
-    # rank 0 wrote its own first file: it was running when rank 1 failed
-    assert (out / "particles" / "step_000000_r0000.h5").is_file()
+    # (whether rank 0 has written its own first file when rank 1's abort lands is a race: with
+    # a cold numba cache rank 0 may still be compiling, so it is not asserted)
     print(f"job ended {ended - f['failed_at_unix_s']:.1f} s after rank 1 failed")
