@@ -73,7 +73,7 @@ def write_json(path: pathlib.Path, data: dict) -> None:
 
 
 def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
         return v.item()
     if isinstance(v, np.ndarray):
         return v.tolist()

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from .pipeline import _jsonable
 from .planner import make_plan, offshore_terms
 from .scene import Scene
 
@@ -278,16 +279,6 @@ def offshore_fingerprint(scene: Scene) -> dict:
         "[coupling]": raw.get("coupling")}, sort_keys=True, default=str))
 
 
-def _json_default(v):
-    if isinstance(v, (np.floating, np.integer, np.bool_)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, pathlib.Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
-
-
 class OffshoreRecord:
     """What a finished offshore stage hands to the stages after it, kept in the nearshore
     stage's checkpoint (its stateful part ``offshore_stage``) so that ``sojo run --restart``
@@ -306,7 +297,7 @@ class OffshoreRecord:
     def of_stage(cls, scene, stage: dict, checks: dict, effects: dict, files, grid: dict):
         text = json.dumps({"stage": stage, "checks": checks, "effects": effects,
                            "files": list(files), "fingerprint": offshore_fingerprint(scene)},
-                          default=_json_default)
+                          default=_jsonable)
         return cls(text, {k: np.asarray(v) for k, v in grid.items() if v is not None})
 
     @property

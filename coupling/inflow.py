@@ -228,21 +228,29 @@ def _measure(pos, vel, kind, mass, n, dim, y0, dx, ncol, x_c, rho0, depth, usum)
         depth[j] = 0.0
         usum[j] = 0.0
     for i in range(n):
-        if kind[i] != 0:
-            continue
-        w = _bspline2((pos[i, 0] - x_c) / dx)
-        if w == 0.0:
-            continue
-        j = 0
-        b = 1.0
-        if dim == 3:
-            j = int(math.floor((pos[i, 1] - y0) / dx))
-            if j < 0 or j >= ncol:
-                continue
-            b = dx
-        v = mass[i] / rho0 * w / (dx * b)
-        depth[j] += v
-        usum[j] += v * vel[i, 0]
+        j, v = _term(pos, kind, mass, i, dim, y0, dx, ncol, x_c, rho0)
+        if j >= 0:
+            depth[j] += v
+            usum[j] += v * vel[i, 0]
+
+
+@njit(cache=True, inline="always")
+def _term(pos, kind, mass, i, dim, y0, dx, ncol, x_c, rho0):
+    """Row i's share of ``_measure``'s sums: (column, v = V_i B / (dx b)), column -1 when
+    it adds nothing (not fluid, outside the spline's support or the columns)."""
+    if kind[i] != 0:
+        return -1, 0.0
+    w = _bspline2((pos[i, 0] - x_c) / dx)
+    if w == 0.0:
+        return -1, 0.0
+    j = 0
+    b = 1.0
+    if dim == 3:
+        j = int(math.floor((pos[i, 1] - y0) / dx))
+        if j < 0 or j >= ncol:
+            return -1, 0.0
+        b = dx
+    return j, mass[i] / rho0 * w / (dx * b)
 
 
 @njit(cache=True)
@@ -254,19 +262,9 @@ def _measure_terms(pos, vel, kind, mass, n, dim, y0, dx, ncol, x_c, rho0):
     vu = np.empty(n)
     k = 0
     for i in range(n):
-        if kind[i] != 0:
+        j, v = _term(pos, kind, mass, i, dim, y0, dx, ncol, x_c, rho0)
+        if j < 0:
             continue
-        w = _bspline2((pos[i, 0] - x_c) / dx)
-        if w == 0.0:
-            continue
-        j = 0
-        b = 1.0
-        if dim == 3:
-            j = int(math.floor((pos[i, 1] - y0) / dx))
-            if j < 0 or j >= ncol:
-                continue
-            b = dx
-        v = mass[i] / rho0 * w / (dx * b)
         rows[k] = i
         col[k] = j
         v_[k] = v
