@@ -10,6 +10,13 @@ under mpiexec). Columns: particles per rank, peak RSS per rank, RSS above the ti
 (the import baseline), the largest rank's figure over the one-rank figure (issue 16's target:
 <= 0.40 on 4 ranks), rank 0 over the largest other (<= 1.3). One thread per rank; N ranks may
 share fewer cores (memory is what this measures).
+
+    python benchmarks/rank_memory.py --scene dam_break_3d --set nearshore.spacing=0.02
+
+runs a scene (bundled name or file) for ``--steps`` of the planner's time steps instead
+(outputs probes only) and sets the planner's piece of each rank (``cases.scaling.rank_plan``:
+particles owned at the start, peak RSS) beside what each rank owned at the end and its peak
+RSS (issue 16: particles within 10 %, memory within 30 %).
 """
 from __future__ import annotations
 
@@ -74,10 +81,11 @@ def _mpiexec():
     return str(here) if here.exists() else "mpiexec"
 
 
-def _run(scene, ranks, out):
+def _run(scene, ranks, out, sets=()):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     cmd = [_mpiexec(), "-n", str(ranks), sys.executable, os.path.abspath(__file__), "--rss-child",
-           "run", str(scene), "--out", str(out), "--quiet", "--force"]
+           "run", str(scene), "--out", str(out), "--quiet", "--force",
+           *sum((["--set", v] for v in sets), [])]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     rows = sorted((int(r), float(m), int(o)) for r, m, o in
                   re.findall(r"RSS rank=(\d+) maxrss_mb=([\d.]+) owned=(-?\d+)", p.stderr))
@@ -93,7 +101,11 @@ def main(argv=None):
     ap.add_argument("--spacing", type=float, default=0.012)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--scene", help="a scene against the planner's pieces instead of the tank")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args(argv)
+    if a.scene:
+        return scene_against_plan(a.scene, a.set, a.ranks, a.steps)
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="rank_memory_"))
     # dt ~ 0.1 h / sqrt(g H): the duration of a few steps at each spacing
     dt = 0.1 * 1.4 * a.spacing / (9.81 * 0.6) ** 0.5
@@ -115,6 +127,29 @@ def main(argv=None):
         print(f"{n:5d} {str([o for *_, o in rows]):>34} {str([m for _, m, _ in rows]):>34} "
               f"{str([round(x, 1) for x in above]):>28} {ratio:12.2f} {r0:15.2f}  "
               f"(imports {base:.0f} MB)", flush=True)
+
+
+def scene_against_plan(name, sets, ranks, steps):
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+    from cases.cli import _scene
+    from cases.planner import nearshore_estimate
+    from cases.scaling import rank_plan
+    scene = _scene(name, sets)
+    dt = nearshore_estimate(scene)["dt"]
+    sets = [*sets, f"scene.duration={steps * dt!r}", 'scene.outputs=["probes"]']
+    scene = _scene(name, sets)
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="rank_memory_"))
+    print(f"{scene.name} {' '.join(sets)}: {steps} steps of {dt:.3g} s, one thread a rank")
+    print(f"{'ranks':>5} {'owned: plan (max)':>18} {'run (max)':>10} {'ratio':>6} "
+          f"{'RSS MB: plan (max)':>19} {'run (max)':>10} {'ratio':>6}  run per rank")
+    for n in ranks:
+        plan = rank_plan(scene, n)
+        rows = _run(name, n, tmp / f"run_{n}", sets)
+        owned = [o for *_, o in rows]
+        rss = [m for _, m, _ in rows]
+        po, pm = float(plan["owned"].max()), float(plan["memory_mb"].max())
+        print(f"{n:5d} {po:18,.0f} {max(owned):10,d} {max(owned) / po:6.2f} {pm:19,.0f} "
+              f"{max(rss):10,.0f} {max(rss) / pm:6.2f}  owned {owned}, RSS {rss}", flush=True)
 
 
 if __name__ == "__main__":

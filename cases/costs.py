@@ -30,6 +30,10 @@ OFFSHORE_BYTES_PER_CELL = 520
 NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 5.0e5}
 NEARSHORE_BYTES_PER_PARTICLE = 340        # the larger of 2D (252) and 3D (332), neighbour list on
 NEARSHORE_CFL = 0.25
+# peak RSS of a nearshore run with almost no particles: python, numpy, numba, h5py, mpi4py,
+# scipy and the loaded kernels (benchmarks/rank_memory.py's tiny tank: 200-204 MB a rank on
+# 1, 2 and 4 ranks, 2026-12-23); a rank's planned memory is this + its particles' bytes
+RUN_BASELINE_MB = 202.0
 # dt <= factor * dp / sqrt(g H): EISPH's C_PRESSURE h / sqrt(g H) = 0.1 x 1.4 dp (nearshore.eisph)
 NEARSHORE_DT_PRESSURE_FACTOR = 0.14
 NEARSHORE_PARALLEL_EFFICIENCY = 0.82     # bench_scaling.py, 3D 230 k particles, 1 -> 2 ranks
@@ -162,3 +166,7 @@ START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}
 # Since the loose active-set rounds (ppe.ROUND_RTOL): 3D 120 k unknowns 9.4-11.4 s, 572 k
 # 75 s (1.3e-4 s an unknown), 2 threads, load average 3.5 on the 2 cores (2026-12-23)
 START_SOLVE_S_PER_UNKNOWN = {2: 1.2e-4, 3: 1.5e-4}
+# and its peak memory above the run's own (the matrix, its AMG hierarchy or LU factors, the
+# Krylov basis), bytes an unknown: 3D 572 k unknowns peaked at 3.9 GB, (3.9 GB - the run's
+# 202 MB + 340 B a particle) / 572 k = 6.1 kB (same run as above); 2D taken as 3D's
+START_SOLVE_BYTES_PER_UNKNOWN = {2: 6.1e3, 3: 6.1e3}

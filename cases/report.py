@@ -17,6 +17,10 @@ Quantities derived here (not in the files):
 - water inside a building: the fluid particles whose position lies inside the building's
   inner box (min + wall, max - wall in plan and below the roof, from its base up: the ground
   is its floor); volume V = N dp^dim (m^3 in 3D, m^2 per metre in 2D);
+- resolution and convergence (cases.resolution): the fullest mean depth of water inside
+  each building and the flow depth in front of each loaded one, in particle spacings; with a
+  spacing study shipped beside the scene file (``<stem>_study.csv``) each quantity's change
+  from this run's spacing to the finest studied and between the two finest;
 - growth exponent of the time per step: the slope b of the least-squares fit
   log t_step = a + b log N over the steps (b < 1: time grows more slowly than the count).
 """
@@ -884,6 +888,72 @@ def _fig_other(scene, out, summary):
             if p.name not in skip and not p.name.startswith("structure_")]
 
 
+def _resolution(scene, out, summary):
+    """What this run says of its own resolution and, where the scene ships a spacing study
+    (cases.resolution), how far its figures are from the finest studied spacing."""
+    from . import resolution as R
+    near = scene.nearshore
+    if near is None:
+        return []
+    dp = near.spacing
+    inside = R.water_inside(scene, out)
+    rows = [["particle spacing dp (m)", _fmt(dp)]]
+    nst = (summary.get("stages") or {}).get("nearshore") or {}
+    if "dt_min" in nst:
+        rows.append(["time step (s)", f"{_fmt(nst['dt_min'])} – {_fmt(nst.get('dt_max'))}"])
+    for name, v in inside.items():
+        rows.append([f"water inside {name} at its fullest (t = {_fmt(v['t'])} s)",
+                     f"mean depth {_fmt(v['depth_m'])} m = {_fmt(v['depth_m'] / dp)} dp "
+                     f"({_fmt(v['volume'])} m³)" if near.dimension == 3 else
+                     f"mean depth {_fmt(v['depth_m'])} m = {_fmt(v['depth_m'] / dp)} dp"])
+    lb = ((summary.get("stages") or {}).get("loads") or {}).get("buildings") or {}
+    for name, b in lb.items():
+        h = b.get("h_max_front_m")
+        if h:
+            rows.append([f"flow depth in front of {name} at most", f"{_fmt(h)} m = "
+                         f"{_fmt(h / dp)} dp"])
+    items = [Table("This run's resolution", ["", ""], rows)]
+    path = R.study_file(scene)
+    if path is None:
+        items.append(Table("How far from converged", [""], [[
+            f"One run cannot measure its own error, and no study ships with this scene. "
+            f"`sojo study {scene.name} --vary {R.SPACING_KEY}={dp:g},{0.8 * dp:.3g},"
+            f"{0.65 * dp:.3g}` measures how its figures move with the spacing."]]))
+        return items
+    how, study = R.read_study(path)
+    conv = R.convergence(study, dp)
+    if not conv:
+        return items
+    here = next((r for r in study if abs(r.get(R.SPACING_KEY, -1.0) - dp) <= 1e-9 * dp), None)
+    finest = conv[0]["finest_spacing"]
+    qrows = []
+    for c in conv:
+        qrows.append([c["quantity"], _fmt(c["here"]), _fmt(c["finest"]),
+                      "–" if c["change_here"] is None else f"{100 * c['change_here']:.3g} %",
+                      "–" if c["change_last"] is None else f"{100 * c['change_last']:.3g} %",
+                      "converged" if c["converged"] else "not converged"])
+    spacings = ", ".join(_fmt(r[R.SPACING_KEY]) for r in study)
+    items.append(Table(f"How far from converged: the scene's spacing study ({path.name}: "
+                       f"{how or 'sojo study'}; spacings {spacings} m)",
+                       ["quantity", f"at dp = {_fmt(dp)}" + ("" if here else " (not studied)"),
+                        f"at the finest, {_fmt(finest)}", "change to the finest",
+                        "change between the two finest",
+                        f"within {100 * R.CONVERGED_WITHIN:g} %"], qrows))
+    ok = [c for c in conv if c["converged"]]
+    mine = {f"inside_{k}_m": v["depth_m"] for k, v in inside.items()}
+    same = [f"{k}: this run {_fmt(v)}, the study {_fmt(here[k])}" for k, v in mine.items()
+            if here is not None and k in here]
+    verdict = (f"{len(ok)} of {len(conv)} quantities are within "
+               f"{100 * R.CONVERGED_WITHIN:g} % both from this spacing to the finest and "
+               f"between the two finest studied; the others are not converged at "
+               f"dp = {_fmt(dp)} m.")
+    if same:
+        verdict += " The study's row at this spacing against this run (" + "; ".join(same) + \
+            "): a study made with other settings than this run's does not describe it."
+    items.append(Table("Verdict", [""], [[verdict]]))
+    return items
+
+
 _MAKERS = [
     ("Offshore: maximum water level", _fig_eta_max),
     ("Offshore: gauges", _fig_gauges),
@@ -893,6 +963,7 @@ _MAKERS = [
     ("Loads: force histories", _fig_forces),
     ("Nearshore probes", _fig_probes),
     ("Structure", _fig_structure),
+    ("Resolution and convergence", _resolution),
     ("Performance", _fig_time_per_step),
     ("Other figures", _fig_other),
 ]
@@ -902,7 +973,7 @@ _MAKERS = [
 def _md_table(t: Table) -> str:
     def cell(v):
         return str(v).replace("|", "\\|").replace("\n", " ")
-    head = t.columns if any(t.columns) else ["", ""]
+    head = t.columns if any(t.columns) else [""] * max(len(t.columns), 1)
     lines = ["| " + " | ".join(cell(c) for c in head) + " |",
              "|" + "|".join("---" for _ in head) + "|"]
     lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in t.rows]

@@ -112,11 +112,23 @@ def _classes(particles, spacing: float) -> np.ndarray:
     return k
 
 
-def predict_ranks(scene, ranks: int) -> list[str]:
-    from nearshore.balance_sim import CostModel, Scene, piece_times, run_balancer
+def rank_plan(scene, ranks: int) -> dict:
+    """Each rank's piece at the start of a run on ``ranks`` ranks, as the run decomposes it
+    (``default_layout``; the slice grid's equal-count start on the builder's particles,
+    built coarser and scaled back for a large site): particles owned, ghosts received (the
+    halo, 4 dp), and the planned peak RSS,
+
+        M_r = costs.RUN_BASELINE_MB + (owned_r + ghosts_r) B / 1e6  [+ the start solve],
+
+    B = costs.NEARSHORE_BYTES_PER_PARTICLE, and on one rank with a converged start the
+    linear solve's unknowns x costs.START_SOLVE_BYTES_PER_UNKNOWN (several ranks sweep
+    instead). Also the pieces' grid, simulated costs and the balance simulation's inputs
+    for :func:`predict_ranks`."""
+    from nearshore.balance_sim import CostModel, Scene, piece_times
     from nearshore.slicegrid import SliceGrid
 
-    from .planner import nearshore_estimate
+    from . import costs
+    from .planner import converged_start_estimate, nearshore_estimate
     from .stage_nearshore import default_layout
     from .validation import SceneError
 
@@ -143,6 +155,39 @@ def predict_ranks(scene, ranks: int) -> list[str]:
     base = SliceGrid.initial(nx, ny, points, halo, weights=sim.counts.sum(axis=1))
     cost = CostModel()
     start = piece_times(base, sim, cost)
+    owned = np.asarray(start["count"], float)
+    ghosts = _ghosts(base, sim, ranks)
+    memory = costs.RUN_BASELINE_MB + (owned + ghosts) * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6
+    solve = converged_start_estimate(scene, ranks)      # fluid blocks start converged
+    if solve["method"] == "linear solve":
+        memory = memory + solve["unknowns"] * \
+            costs.START_SOLVE_BYTES_PER_UNKNOWN[near.dimension] / 1e6
+    return {"layout": (nx, ny), "owned": owned, "ghosts": ghosts, "memory_mb": memory,
+            "start_solve": solve["method"], "built_at": dp, "factor": factor,
+            "scales": (s_fluid, s_wall), "grid": base, "sim": sim, "cost": cost,
+            "start": start}
+
+
+def _ghosts(grid, sim, ranks: int) -> np.ndarray:
+    """Particles each rank receives as ghosts (the halo of its neighbours' pieces)."""
+    size = grid.size
+    if size == 1:
+        return np.zeros(1)
+    offsets, targets = grid.halo_targets(sim.positions)
+    src = np.repeat(np.arange(sim.positions.shape[0]), np.diff(offsets))
+    return np.bincount(targets, weights=sim.counts.sum(axis=1)[src], minlength=size).astype(float)
+
+
+def predict_ranks(scene, ranks: int) -> list[str]:
+    from nearshore.balance_sim import run_balancer
+
+    from . import costs
+
+    r = rank_plan(scene, ranks)
+    nx, ny = r["layout"]
+    dp, factor = r["built_at"], r["factor"]
+    s_fluid, s_wall = r["scales"]
+    sim, cost, base, start = r["sim"], r["cost"], r["grid"], r["start"]
     lines = [f"slice grid on {ranks} ranks ({nx} x {ny}), {sim.particles:.3g} particles "
              f"(built at {dp:.4g} m{'' if factor == 1 else f', fluid x {s_fluid:.3g}, walls x {s_wall:.3g}'}); "
              "per-class costs: nearshore.balance_sim.CostModel"]
@@ -150,9 +195,14 @@ def predict_ranks(scene, ranks: int) -> list[str]:
                  f"time per step {start['time_per_step']:.3g} s")
     for name, label in (("count", "count balancer"), ("time", "time balancer (secant)"),
                         ("map", "time balancer (cost map, the default)")):
-        r = run_balancer(base.copy(), sim, cost, name, 20)
-        lines.append(f"  {label}, 20 rounds: imbalance {100 * r['imbalance'][-1]:.1f} %, "
-                     f"time per step {r['time_per_step'][-1]:.3g} s")
-    mem = est * 300 / 1e9
-    lines.append(f"  memory: {mem:.3g} GB in all, {mem / ranks:.3g} GB per rank (300 bytes/particle)")
+        b = run_balancer(base.copy(), sim, cost, name, 20)
+        lines.append(f"  {label}, 20 rounds: imbalance {100 * b['imbalance'][-1]:.1f} %, "
+                     f"time per step {b['time_per_step'][-1]:.3g} s")
+    owned, ghosts, mem = r["owned"], r["ghosts"], r["memory_mb"]
+    lines.append(f"  per rank at the start: {owned.max():,.0f} particles owned at most "
+                 f"(mean {owned.mean():,.0f}), {ghosts.max():,.0f} ghosts at most; peak RSS "
+                 f"{mem.max():,.0f} MB at most, rank 0 {mem[0]:,.0f} MB (imports and kernels "
+                 f"{costs.RUN_BASELINE_MB:.0f} MB + {costs.NEARSHORE_BYTES_PER_PARTICLE} bytes a "
+                 "particle" + (", + the start's linear solve" if r["start_solve"] == "linear solve"
+                               else "") + ")")
     return lines

@@ -32,24 +32,36 @@ from .scene import Scene
 
 
 class WallPressureRecorder:
-    """on_step callback: pressures of the named buildings' wall particles (by id), every k steps.
+    """on_step callback: pressures of the named buildings' wall particles (by id), every k
+    steps, streamed to an HDF5 file as the run goes (issue 16: memory does not grow with the
+    run's length; the plant at 0.30 m held 7.3 GB of them).
 
     Made from the full particle set (before a distributed run scatters it; or from every
-    rank's piece, ``comm``, its recorded walls gathered), so ``ids``,
-    ``position`` and ``face`` list every recorded wall particle on every rank. In a
-    distributed run (the solver has a ``halo``) each rank records only the wall particles it
-    owns, as (row in ``ids``, p) per step -- a wall particle's owner changes when the
-    balancer moves a boundary -- and :meth:`gather` assembles on rank 0 the (steps, walls)
-    table a single process records: every wall particle is owned by exactly one rank at
-    every step, so the sum over the ranks of the tables, zero where a rank does not own
-    the particle, is that table exactly (x + 0 = x)."""
+    rank's piece, ``comm``, its recorded walls gathered), so ``ids``, ``position`` and
+    ``face`` list every recorded wall particle on every rank. In a distributed run (the
+    solver has a ``halo``) each rank records only the wall particles it owns, as (row in
+    ``ids``, p) per step -- a wall particle's owner changes when the balancer moves a
+    boundary -- in its own file. :meth:`window_mean` reads back only the steps of one window
+    and sums over the ranks: every wall particle is owned by exactly one rank at every step,
+    so the ranks' sums are the single process's sum (checked: each particle counted once a
+    step).
 
-    GATHER_CHUNK = 1 << 22          # table entries per reduction (16 MiB of float32)
+    The file (``path``; a distributed rank's ``wall_pressures_rNNNN.h5``) holds ``t``
+    (steps), ``length`` (values a step), ``p`` (float32, the steps' values one after
+    another, ``length[k]`` of them for step k) and, distributed, ``rows`` (their rows of
+    ``ids``); attributes ``ids`` and ``distributed``. Buffered in memory up to ``FLUSH``
+    values, and flushed at every checkpoint, whose state says how much of the file is the
+    run's (a resumed run cuts the file back to it)."""
 
-    def __init__(self, particles, buildings: list[str], every: int = 1, comm=None):
+    FLUSH = 1 << 20                 # values buffered before a write (4 MiB of float32)
+    READ_CHUNK = 1 << 22            # values read back at once by window_mean
+
+    def __init__(self, particles, buildings: list[str], every: int = 1, comm=None,
+                 path=None):
         """``comm``: ``particles`` is this rank's piece of a set built piece by piece
         (``nearshore.setup.build_particles_on_ranks``; collective): the recorded walls of
-        every rank are gathered, so ``ids``, ``position`` and ``face`` are the whole set's."""
+        every rank are gathered, so ``ids``, ``position`` and ``face`` are the whole set's.
+        ``path``: the stream's file (default: a temporary file, removed with the object)."""
         self.every = max(int(every), 1)
         faces = particles.faces
         self.face_ids = np.array([i for i, f in enumerate(faces) if f["building"] in buildings],
@@ -68,10 +80,21 @@ class WallPressureRecorder:
         self.ids = ids[order].copy()
         self.position = position[order].copy()
         self.face = face[order].copy()
-        self.t: list[float] = []
-        self.p: list[np.ndarray] = []
-        self.rows: list[np.ndarray] | None = None    # distributed: rows of self.ids per step
         self.calls = 0
+        self.steps = 0                  # recorded steps, in the file and the buffer
+        self.distributed: bool | None = None    # decided at the first recorded step
+        if path is None:
+            import tempfile
+            self._tmp = tempfile.TemporaryDirectory(prefix="sojo_walls_")
+            path = pathlib.Path(self._tmp.name) / "wall_pressures.h5"
+        self.path = pathlib.Path(path)
+        self._file = None
+        self._written = (0, 0)          # (steps, values) in the file
+        self._clear_buffer()
+
+    def _clear_buffer(self):
+        self._bt, self._bl, self._bp, self._br = [], [], [], []
+        self._buffered = 0
 
     def __call__(self, t, particles, solver):
         self.calls += 1
@@ -82,82 +105,173 @@ class WallPressureRecorder:
         sel = np.isin(particles.face[:n], self.face_ids)
         ids = particles.id[:n][sel]
         order = np.argsort(ids)
-        self.t.append(t)
+        if self.distributed is None:
+            self.distributed = halo is not None and halo.comm.size > 1
         # the load pressure (Particles.load_pressure: the fluid's pressure carried to the wall
         # surface), not the wall particle's own p_w: p_w is the value the fluid's gradient
         # needs and carries up to 12x the fluid's pressure at an impact (issue 15)
         p = particles.load_pressure[:n][sel][order].astype(np.float32)
-        if halo is not None and halo.comm.size > 1:
-            if self.rows is None:
-                self.rows = []
+        if self.distributed:
             rows = np.searchsorted(self.ids, ids[order])
             if rows.size and (rows[-1] >= self.ids.size or
                               not np.array_equal(self.ids[rows], ids[order])):
                 raise RuntimeError("WallPressureRecorder: a wall particle of a loaded building "
                                    "that was not there at the start")
-            self.rows.append(rows.astype(np.int32))
-        self.p.append(p)
+            self._br.append(rows.astype(np.int32))
+        elif p.size != self.ids.size:
+            raise RuntimeError(f"WallPressureRecorder: {p.size} wall particles of the loaded "
+                               f"buildings at t = {t:g} s, {self.ids.size} at the start")
+        self._bt.append(float(t))
+        self._bl.append(p.size)
+        self._bp.append(p)
+        self._buffered += p.size
+        self.steps += 1
+        if self._buffered >= self.FLUSH:
+            self.flush()
 
-    def gather(self, comm) -> None:
-        """Distributed run: make rank 0's ``p`` the full (steps, walls) table (one ``Reduce``
-        per chunk of steps; a check that each wall particle was recorded once per step).
-        Collective: every rank calls it; the other ranks' tables are dropped."""
-        if comm is None or comm.size == 1 or self.rows is None:
+    # -- the file ---------------------------------------------------------------------------
+    def _open(self, mode):
+        import h5py
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = h5py.File(self.path, mode)
+        return self._file
+
+    def _datasets(self):
+        f = self._file if self._file is not None else self._open("w")
+        if "t" not in f:
+            f.attrs["ids"] = self.ids
+            f.attrs["distributed"] = bool(self.distributed)
+            for name, dtype in (("t", np.float64), ("length", np.int64), ("p", np.float32)) + \
+                    ((("rows", np.int32),) if self.distributed else ()):
+                f.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
+                                 chunks=(1 << 16,), compression="gzip", compression_opts=1,
+                                 shuffle=True)
+        return f
+
+    def flush(self) -> None:
+        """Write the buffered steps to the file (and the file to disk)."""
+        if not self._bt:
+            if self._file is not None:
+                self._file.flush()
             return
-        from mpi4py import MPI
-        nw, ns = self.ids.size, len(self.t)
-        per = max(1, self.GATHER_CHUNK // max(nw, 1))
-        table = np.zeros((ns, nw), dtype=np.float32) if comm.rank == 0 else None
-        seen = np.array([r.size for r in self.rows], dtype=np.int64)
-        total = np.zeros_like(seen) if comm.rank == 0 else None
-        comm.Reduce(seen, total, op=MPI.SUM, root=0)
-        for k0 in range(0, ns, per):
-            k1 = min(ns, k0 + per)
-            part = np.zeros((k1 - k0, nw), dtype=np.float32)
-            for k in range(k0, k1):
-                part[k - k0, self.rows[k]] = self.p[k]
-            comm.Reduce(part, table[k0:k1] if comm.rank == 0 else None, op=MPI.SUM, root=0)
-        if comm.rank == 0:
-            if not np.all(total == nw):
-                bad = int(np.flatnonzero(total != nw)[0])
-                raise RuntimeError(f"WallPressureRecorder.gather: step {bad} recorded "
-                                   f"{int(total[bad])} wall particles over the ranks, not {nw}")
-            self.p = list(table)
-        else:
-            self.p = []
-        self.rows = None
+        f = self._datasets()
+        ns, nv = self._written
+        add = {"t": np.asarray(self._bt, np.float64), "length": np.asarray(self._bl, np.int64),
+               "p": np.concatenate(self._bp)}
+        if self.distributed:
+            add["rows"] = np.concatenate(self._br)
+        for name, a in add.items():
+            at = ns if name in ("t", "length") else nv
+            f[name].resize((at + a.size,))
+            f[name][at:] = a
+        self._written = (ns + add["t"].size, nv + add["p"].size)
+        self._clear_buffer()
+        f.flush()
 
-    # checkpointed with the nearshore run, per rank: its times, its pressures per step (a
-    # distributed rank's steps hold only the walls it owned then, so they are stored flat
-    # with their lengths) and, distributed, the rows of ``ids`` they belong to
+    def close(self) -> None:
+        self.flush()
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def times(self) -> np.ndarray:
+        """The recorded steps' times."""
+        self.flush()
+        if self._file is None or "t" not in self._file:
+            return np.zeros(0)
+        return self._file["t"][...]
+
+    def window_mean(self, t_star: float, half: float, comm=None) -> np.ndarray:
+        """Per wall particle (rows of ``ids``): the mean of p+(t) over the recorded steps
+        with |t - t*| <= half (the filter window around t*; the nearest step where none is
+        within it), read back from the file step range by step range. The mean, not the
+        median: a particle wetted in only some of the window's samples has a zero median
+        though it carries load in them (issue 15: the plant's main building got [0, 0, 0]
+        that way); the face's median is then carried by the face force, and the particles'
+        means give only where on the face it acts. With ``comm`` of N > 1 ranks
+        (collective; every rank recorded the same times) the ranks' sums are reduced on
+        rank 0, which alone gets the mean (the others get None)."""
+        nw = self.ids.size
+        t = self.times()
+        if t.size == 0:
+            return np.zeros(nw)
+        m = np.abs(t - t_star) <= half * (1.0 + 1e-9)
+        if not m.any():
+            m[np.argmin(np.abs(t - t_star))] = True
+        ks = np.flatnonzero(m)           # t rises step by step: the window is one range
+        k0, k1 = int(ks[0]), int(ks[-1]) + 1
+        offsets = np.concatenate([[0], np.cumsum(self._file["length"][...])])
+        total = np.zeros(nw)
+        seen = np.zeros(nw, dtype=np.int64)
+        per = max(1, self.READ_CHUNK // max(nw, 1))
+        for a in range(k0, k1, per):
+            b = min(k1, a + per)
+            p = self._file["p"][offsets[a]:offsets[b]].astype(np.float64)
+            if self.distributed:
+                rows = self._file["rows"][offsets[a]:offsets[b]]
+                total += np.bincount(rows, weights=p, minlength=nw)
+                seen += np.bincount(rows, minlength=nw)
+            else:
+                total += p.reshape(b - a, nw).sum(axis=0)
+                seen += b - a
+        if comm is not None and comm.size > 1:
+            from mpi4py import MPI
+            both = np.concatenate([total, seen.astype(np.float64)])
+            got = np.zeros_like(both) if comm.rank == 0 else None
+            comm.Reduce(both, got, op=MPI.SUM, root=0)
+            if comm.rank != 0:
+                return None
+            total, seen = got[:nw], got[nw:]
+        if not np.all(seen == k1 - k0):
+            bad = int(np.flatnonzero(seen != k1 - k0)[0])
+            raise RuntimeError(f"WallPressureRecorder: wall particle {int(self.ids[bad])} "
+                               f"recorded {int(seen[bad])} times over the ranks in the "
+                               f"{k1 - k0} steps of the window around t* = {t_star:g} s")
+        return total / (k1 - k0)
+
+    # checkpointed with the nearshore run, per rank: how much of the file is the run's
+    # (written at the checkpoint; a resumed run cuts the file back to it)
     def state(self):
-        lengths = np.array([len(p) for p in self.p], dtype=np.int64)
-        d = {"t": np.asarray(self.t, dtype=np.float64), "p_lengths": lengths,
-             "p": np.concatenate(self.p).astype(np.float32) if self.p else np.zeros(0, np.float32),
-             "calls": int(self.calls), "distributed": self.rows is not None}
-        if self.rows is not None:
-            d["rows"] = np.concatenate(self.rows).astype(np.int32) if self.rows \
-                else np.zeros(0, np.int32)
-        return d
+        self.flush()
+        return {"calls": int(self.calls), "steps": int(self._written[0]),
+                "values": int(self._written[1]),
+                "distributed": -1 if self.distributed is None else int(self.distributed),
+                "file": self.path.name}
 
     def load_state(self, d):
-        self.t = [float(v) for v in np.asarray(d["t"], dtype=np.float64)]
+        if "steps" not in d:
+            raise ValueError("wall pressure record: this checkpoint keeps the pressures in "
+                             "itself (an older sojo); run the scene again without --restart")
+        steps, values = int(d["steps"]), int(d["values"])
         self.calls = int(d["calls"])
-        flat = np.asarray(d["p"])
-        if "p_lengths" not in d:            # the (steps, walls) table of one process
-            self.p = [np.asarray(r, np.float32).copy() for r in flat]
-            self.rows = None
+        dist = int(d["distributed"])
+        self.distributed = None if dist < 0 else bool(dist)
+        self._clear_buffer()
+        self._written = (0, 0)
+        self.steps = 0
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        if steps == 0:
             return
-        cut = np.cumsum(np.asarray(d["p_lengths"], dtype=np.int64))
-        if len(cut) != len(self.t) or (len(cut) and cut[-1] != flat.size):
-            raise ValueError(f"wall pressure record: {len(self.t)} times, {len(cut)} steps of "
-                             f"pressures and {flat.size} values do not fit together")
-        self.p = [a.astype(np.float32).copy() for a in np.split(flat, cut[:-1])] if len(cut) else []
-        if d.get("distributed"):
-            rows = np.asarray(d["rows"], dtype=np.int32)
-            self.rows = [a.copy() for a in np.split(rows, cut[:-1])] if len(cut) else []
-        else:
-            self.rows = None
+        if not self.path.is_file():
+            raise ValueError(f"wall pressure record: the checkpoint needs {steps} steps of "
+                             f"{self.path}, which is missing")
+        f = self._open("r+")
+        have = (f["t"].shape[0], f["p"].shape[0]) if "t" in f and "p" in f else (0, 0)
+        if have[0] < steps or have[1] < values or \
+                not np.array_equal(f.attrs.get("ids", np.zeros(0)), self.ids):
+            f.close()
+            self._file = None
+            raise ValueError(f"wall pressure record: {self.path} holds {have[0]} steps and "
+                             f"{have[1]} values of other walls or fewer than the checkpoint's "
+                             f"{steps} and {values}")
+        for name in ("t", "length"):
+            f[name].resize((steps,))
+        for name in ("p",) + (("rows",) if self.distributed else ()):
+            f[name].resize((values,))
+        self._written = (steps, values)
+        self.steps = steps
 
 
 class FrontFlowMonitor:
@@ -230,11 +344,12 @@ class FrontFlowMonitor:
             self.hu2_max[name] = max(self.hu2_max[name], h * u * u)
 
 
-def load_hooks(scene: Scene, particles, comm=None) -> tuple[list, list[dict]]:
+def load_hooks(scene: Scene, particles, comm=None, path=None) -> tuple[list, list[dict]]:
     """The callbacks and extra force probes the nearshore stage needs for the loads stage
-    (``comm``: ``particles`` is this rank's piece, ``WallPressureRecorder``)."""
+    (``comm``: ``particles`` is this rank's piece; ``path``: the wall pressures' stream,
+    ``WallPressureRecorder``)."""
     names = list(scene.loads.buildings)
-    rec = WallPressureRecorder(particles, names, every=1, comm=comm)
+    rec = WallPressureRecorder(particles, names, every=1, comm=comm, path=path)
     mon = FrontFlowMonitor(scene, names)
     probes = [{"name": f["name"], "kind": "force", "building": f["building"], "face": f["name"]}
               for f in particles.faces if f["building"] in names and f["side"] != "inner_wall"]
@@ -263,19 +378,6 @@ def face_normal(sph_face: str) -> np.ndarray:
     n = np.zeros(3)
     n[axis] = sign if half == "outer" else -sign
     return n
-
-
-def _window_mean(t, p, t_star, half):
-    """Per wall particle: the mean of p+(t) over |t - t*| <= half (the filter window around
-    t*). The mean, not the median: a particle wetted in only some of the window's samples
-    has a zero median though it carries load in them (issue 15: the plant's main building
-    got [0, 0, 0] that way); the face's median is then carried by the face force, and the
-    particles' means give only where on the face it acts."""
-    t = np.asarray(t)
-    m = np.abs(t - t_star) <= half * (1.0 + 1e-9)
-    if not m.any():
-        m[np.argmin(np.abs(t - t_star))] = True
-    return np.asarray(p)[m].mean(axis=0)
 
 
 def face_pressures(building, rec: WallPressureRecorder, shape, faces_table, targets: dict,
@@ -350,10 +452,11 @@ FACE_FORCES = {"wall": ("force", "the wall particles' pressures, sum p+ A over t
 
 def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
                     comm=None) -> dict:
-    """The loads stage. With ``comm`` of N > 1 ranks every rank calls it: the wall pressures
-    recorded per rank are gathered on rank 0 (:meth:`WallPressureRecorder.gather`), which
-    alone runs the FEM and writes loads.nc and structure.vtu; the force probes and the
-    front-flow maxima are global already (reduced every step). The others return a stub.
+    """The loads stage. With ``comm`` of N > 1 ranks every rank calls it: rank 0 finds each
+    building's t* from the force probes (global already: reduced every step), and the
+    wall pressures of the window around it are read back from every rank's stream and
+    summed on rank 0 (:meth:`WallPressureRecorder.window_mean`), which alone runs the FEM
+    and writes loads.nc and structure.vtu. The others return a stub.
 
     Per building: t* = argmax_t sum_faces |M[F_face](t)| (M the running median); the FEM
     is loaded on each face with M[F_face](t*) spread by the particles' window-mean pressure
@@ -361,18 +464,42 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
     summary's ``applied_error`` says how well). A building whose faces carry no
     quasi-static load gets no FEM solve: the summary says why (``loaded`` false,
     ``reason``), loads.nc holds NaN for its response."""
+    t0 = time.perf_counter()
+    near_ctx = context["nearshore"]
+    rec, mon = near_ctx["load_hooks"]
+    distributed = comm is not None and comm.size > 1
+    if distributed and comm.rank != 0:
+        for window in comm.bcast(None, root=0):
+            rec.window_mean(*window, comm=comm)
+        rec.close()
+        return {"ran": True, "rank": comm.rank, "note": "FEM on rank 0"}
+    try:
+        return _loads_on_rank0(scene, out, near_ctx, rec, mon, comm if distributed else None,
+                               t0)
+    finally:
+        rec.close()
+
+
+def _t_star(bname, faces, filtered, times, spike_duration) -> dict:
+    """A building's t* = argmax_t sum_faces |M[F_face](t)|, its faces' filtered forces
+    there, the filter's window and whether any face the FEM mesh has carries a load."""
+    idx = [k for k, f in enumerate(faces) if f.startswith(bname + ".")]
+    total = np.zeros_like(times)
+    for k in idx:
+        total += np.abs(filtered[faces[k]]["filtered"])
+    it = int(np.argmax(total)) if len(times) else 0
+    targets = {faces[k]: float(filtered[faces[k]]["filtered"][it]) for k in idx}
+    return {"idx": idx, "t_star": float(times[it]) if len(times) else 0.0, "targets": targets,
+            "window": filtered[faces[idx[0]]]["window_s"] if idx else spike_duration,
+            "loaded": any(F != 0.0 for f, F in targets.items() if mesh_face_of(f) is not None)}
+
+
+def _loads_on_rank0(scene, out, near_ctx, rec, mon, comm, t0):
     from coupling.loads import fema_p646_estimates, quasi_static_load, write_loads
     from coupling.structure import building_mesh_from_scene, building_response
 
-    t0 = time.perf_counter()
     loads = scene.loads
-    near_ctx = context["nearshore"]
     res = near_ctx["result"]
-    rec, mon = near_ctx["load_hooks"]
-    if comm is not None and comm.size > 1:
-        rec.gather(comm)
-        if comm.rank != 0:
-            return {"ran": True, "rank": comm.rank, "note": "FEM on rank 0"}
     probes = res.probes
     ds = probes.to_dataset()
     faces = [f for f in ds["face"].values.tolist()]
@@ -390,18 +517,21 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
         peak.append(r["raw_peak"])
         filtered[f] = r
     buildings = {b.name: b for b in scene.nearshore.buildings}
+    at = {bname: _t_star(bname, faces, filtered, times, loads.spike_duration)
+          for bname in loads.buildings}
+    # the loaded buildings' windows around t*: read back from the streams (every rank's,
+    # summed here) before any FEM is run
+    windows = [(v["t_star"], 0.5 * v["window"]) for v in at.values() if v["loaded"]]
+    if comm is not None:
+        comm.bcast(windows, root=0)
+    means = [rec.window_mean(t_star, half, comm=comm) for t_star, half in windows]
+    shapes = dict(zip([bname for bname, v in at.items() if v["loaded"]], means))
     disp_max, vm_max, reactions, per_building, areas = [], [], [], {}, {}
     at_t_star = np.full(len(faces), np.nan)
     for bname in loads.buildings:
         b = buildings[bname]
-        idx = [k for k, f in enumerate(faces) if f.startswith(bname + ".")]
-        total = np.zeros_like(times)
-        for k in idx:
-            total += np.abs(filtered[faces[k]]["filtered"])
-        it = int(np.argmax(total)) if len(times) else 0
-        t_star = float(times[it]) if len(times) else 0.0
-        window = filtered[faces[idx[0]]]["window_s"] if idx else loads.spike_duration
-        targets = {faces[k]: float(filtered[faces[k]]["filtered"][it]) for k in idx}
+        idx, t_star, targets, loaded = (at[bname][k] for k in ("idx", "t_star", "targets",
+                                                               "loaded"))
         for k in idx:
             at_t_star[k] = targets[faces[k]]
         expected = -sum((F * face_normal(f) for f, F in targets.items()
@@ -415,7 +545,6 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
         width = b.max[1] - b.min[1]
         entry["fema_p646"] = fema_p646_estimates(mon.h_max[bname], mon.hu2_max[bname], width,
                                                  Cd=loads.Cd)
-        loaded = any(F != 0.0 for f, F in targets.items() if mesh_face_of(f) is not None)
         mesh = building_mesh_from_scene(b.as_dict(), size=loads.mesh_size, order=loads.order)
         for k in idx:
             mf = mesh_face_of(faces[k])
@@ -433,9 +562,7 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
             vm_max.append(np.nan)
             reactions.append(np.full(3, np.nan))
             continue
-        half = 0.5 * window
-        shape = _window_mean(rec.t, rec.p, t_star, half) if rec.p else np.zeros(len(rec.ids))
-        fns, how = face_pressures(b, rec, np.asarray(shape, float), res.particles.faces,
+        fns, how = face_pressures(b, rec, np.asarray(shapes[bname], float), res.particles.faces,
                                   targets, mesh, loads.order)
         result, face_fem = building_response(
             b.as_dict(), {"E": loads.E, "nu": loads.nu}, fns, size=loads.mesh_size,

@@ -305,7 +305,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     load_hooks = None
     if scene.loads is not None and "loads" in scene.outputs:
         from .stage_loads import load_hooks as make_load_hooks
-        load_hooks, extra_probes = make_load_hooks(scene, particles, comm=piece_comm)
+        from nearshore.distributed import rank_path
+        stream = out / "wall_pressures.h5"      # streamed as the run goes (issue 16)
+        load_hooks, extra_probes = make_load_hooks(
+            scene, particles, comm=piece_comm,
+            path=stream if ranks == 1 else rank_path(stream, comm.rank))
         hooks += load_hooks
         stateful["loads_pressures"], stateful["loads_front_flow"] = load_hooks
         taken = {p["name"] for p in probes}

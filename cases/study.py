@@ -4,10 +4,11 @@ study.png. Users see what accuracy costs.
 A scene with a `[scene] reference` is studied by its check's error against that reference
 (log-log error against wall time). A scene without one (the plant: no exact answer exists) is
 studied by what an engineer reads off it: the inundation depth at each named water-level probe
-(maximum water level minus the ground there), the peak force on each force probe and the
-maximum water level at each offshore gauge. Each is compared with the most expensive run
-(`change_vs_finest` = the largest |q - q_finest| / |q_finest| over the quantities): the
-convergence a user sees as the knobs are refined.
+(maximum water level minus the ground there), the peak force on each force probe, the
+maximum water level at each offshore gauge and (cases.resolution.study_quantities) the mean
+depth of water inside each building at its fullest and the FEM's applied load. Each is
+compared with the most expensive run (`change_vs_finest` = the largest |q - q_finest| /
+|q_finest| over the quantities): the convergence a user sees as the knobs are refined.
 """
 from __future__ import annotations
 
@@ -95,7 +96,8 @@ def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
     """Named engineering quantities of one run: inundation depth (m) at each water-level probe
     = max over t of the water level - ground z there (0 when it stayed dry), peak pressure
     (Pa) at each pressure probe, peak force (N) on each force probe (probes.nc); maximum eta
-    (m) at each offshore gauge (gauges.nc)."""
+    (m) at each offshore gauge (gauges.nc); the mean depth (m) of water inside each building
+    at its fullest and the FEM's applied load (N) per loaded building (summary.json)."""
     import numpy as np
     import xarray as xr
     q: dict[str, float] = {}
@@ -123,6 +125,8 @@ def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
         with xr.open_dataset(gauges) as ds:
             for k, name in enumerate(ds["gauge"].values.tolist()):
                 q[f"eta_max_{name}_m"] = float(np.nanmax(ds["eta"].values[:, k]))
+    from .resolution import study_quantities
+    q.update(study_quantities(scene, run_dir))
     return q
 
 

@@ -613,7 +613,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                     decomposition=None, balance="time", balance_every=50, skin=None,
                     rebuild_every=None, domain=None, checkpoint_every=None, restart=None,
                     balance_clock="model", balancer_options=None, stateful=None, rng=None,
-                    checkpoint_interval=None):
+                    checkpoint_interval=None, keep_every=10):
     """``run_nearshore`` on ``comm.size`` > 1 ranks; returns the same NearshoreResult on every
     rank (global counts, mass and series), plus ``ranks`` and ``imbalance``.
 
@@ -658,14 +658,22 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     with ``"time"`` the bounds depend on measured times, as in any run. ``stateful`` (name ->
     object with ``state``/``load_state``, e.g. the inflow buffer or expanding walls) go into
     each rank's checkpoint as that rank's state and come back from it on restart; so does
-    ``rng`` (the rank's own numpy Generator used by its callbacks)."""
+    ``rng`` (the rank's own numpy Generator used by its callbacks).
+
+    An instability (the solver's InstabilityError on any rank, or a stable dt that is not a
+    positive number) is made known to every rank in the step it happens (one allreduce a
+    step); each rank then writes the last good state it kept (every ``keep_every`` steps,
+    as on one rank) to ``out_dir/checkpoint_last_good_rRRRR.h5``, and the lowest failing
+    rank raises the error with where and when and those files named, while the others
+    sleep until the job's abort (nearshore.mpi.abort_on_error) ends them: one rank writes
+    the run's summary."""
     import pathlib
 
     from . import checkpoint as ckpt
     from .balance import CountBalancer, TimeBalancer, imbalance
     from .eisph import EISPH
-    from .model import (CheckpointClock, NearshoreResult, _check, _escape_of, _mass_error, _next_dt,
-                        _smoothing_length)
+    from .model import (CheckpointClock, NearshoreResult, _check, _escape_of, _instability_error,
+                        _make_instability, _mass_error, _next_dt, _smoothing_length)
     from .output import DEFAULT_FIELDS, SnapshotWriter
     from .probes import Probes
 
@@ -684,6 +692,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
     for name, v in (("max_steps", max_steps), ("checkpoint_every", checkpoint_every)):
         _check(name, v, v is None or (isinstance(v, (int, np.integer)) and v > 0),
                "must be None or an integer > 0 (steps)")
+    _check("keep_every", keep_every, isinstance(keep_every, (int, np.integer)) and keep_every > 0,
+           "must be an integer > 0 (steps)")
     decomposition = (comm.size, 1) if decomposition is None else tuple(decomposition)
     _check("decomposition", decomposition, len(decomposition) == 2, "must be (nx, ny)")
     on_step = tuple(on_step) if not callable(on_step) else (on_step,)
@@ -766,8 +776,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 with owned_only(P):
                     probe_set.sample(P, tt, comm=comm, solver=solver, rows=rows)
 
-        def write_checkpoint(tt):
-            halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
+        def capture(tt):
+            """This rank's state: its owned particles, solver, grid, balancer and books."""
             books.rebuilds = halo.rebuilds
             books.wall_total = books.wall_before + (_time.perf_counter() - wall0)
             extra = {"run": books, "mpi": {"ranks": comm.size, "rank": comm.rank, "grid": grid.state()},
@@ -781,8 +791,34 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
             if probe_set is not None:
                 extra["probes"] = probe_set
             with owned_only(P):
-                state = ckpt.capture(P, solver, extra, time=tt, step=books.steps, rng=rng)
-            ckpt.write_snapshot(rank_path(out / "checkpoint.h5", comm.rank), state)
+                return ckpt.capture(P, solver, extra, time=tt, step=books.steps, rng=rng)
+
+        def write_checkpoint(tt):
+            halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
+            ckpt.write_snapshot(rank_path(out / "checkpoint.h5", comm.rank), capture(tt))
+
+        instability = _instability_error()
+
+        def stop_unstable(err, tt):
+            """Every rank: keep the last good state; the lowest failing rank raises."""
+            me = comm.rank if err is not None else comm.size
+            failing = -int(_mpi.allreduce_max(-float(me), comm))
+            where = ""
+            if out is not None:
+                mine = ckpt.write_snapshot(rank_path(out / "checkpoint_last_good.h5", comm.rank),
+                                           last_good)
+                where = (f"; last good state (t = {last_good['time']:.6g} s, step "
+                         f"{last_good['step']}) written to {mine} and each other rank's "
+                         f"checkpoint_last_good_rRRRR.h5 beside it")
+            comm.Barrier()          # every rank's state is on disk before the abort lands
+            if comm.rank != failing:
+                _mpi.idle_barrier(comm)     # the failing rank never joins: the abort ends it
+                raise RuntimeError("the run stopped on another rank's instability")
+            again = type(err)(f"{err} [run stopped at step {books.steps + 1}, t = {tt:.6g} s, "
+                              f"on rank {comm.rank} of {comm.size}{where}]")
+            again.__dict__.update(err.__dict__)     # step, time, particle id, position, quantity
+            again.last_good = where and rank_path(out / "checkpoint_last_good.h5", comm.rank)
+            raise again from err
 
         if snap is None:
             snapshot(t)
@@ -797,17 +833,26 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         tol = 1e-12 * max(1.0, abs(end_time))
         steps_here = 0
         wall0 = _time.perf_counter()
+        last_good = capture(t)
         while end_time - t > tol and (max_steps is None or steps_here < max_steps):
             tic = _time.perf_counter()
             c0, s0, sc0 = _time.process_time(), halo.sync_s, halo.sync_cpu
             halo.before_step()
             dt_stable, which = solver.stable_dt()
             if not (np.isfinite(dt_stable) and dt_stable > 0):
-                raise FloatingPointError(f"stable dt = {dt_stable} ({which}) at t = {t}")
+                # the same on every rank (a global minimum): rank 0 reports it
+                stop_unstable(_make_instability(instability, f"stable dt = {dt_stable} ({which}) "
+                                                f"at t = {t}") if comm.rank == 0 else None, t)
             target = min(start_time + books.k_next * every, end_time) if every is not None else end_time
             dt, lands = _next_dt(t, dt_stable, target)
             no = P.n_owned
-            solver.step(dt)
+            failed = None
+            try:
+                solver.step(dt)
+            except instability as err:      # raised after the step's last exchange
+                failed = err
+            if _mpi.allreduce_max(0.0 if failed is None else 1.0, comm) > 0.0:
+                stop_unstable(failed, t)
             # the load is the step kernels' own time: the rebuild and the halo's collectives
             # (waiting for slower ranks) and the callbacks after the step are left out
             load_wall = (_time.perf_counter() - tic) - (halo.sync_s - s0)
@@ -886,6 +931,8 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
                 books.t_load, books.n_load, books.win = 0.0, 0, []
             if out is not None and clock.due(books.steps, t):
                 write_checkpoint(t)
+            if books.steps % keep_every == 0:
+                last_good = capture(t)
             if bar is not None:
                 bar.update(dt)
         # the run's wall time over its parts (a restart's books hold the time before it)

@@ -295,7 +295,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                                balance_every=balance_every, skin=skin, balance_clock=balance_clock,
                                balancer_options=balancer_options, checkpoint_every=checkpoint_every,
                                restart=restart, stateful=stateful, rng=rng,
-                               checkpoint_interval=checkpoint_interval)
+                               checkpoint_interval=checkpoint_interval, keep_every=keep_every)
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
     _check("start_time", start_time, np.isfinite(start_time), "must be finite")
     _check("snapshot_every", snapshot_every,

@@ -30,3 +30,31 @@ def test_a_2d_scene_is_sliced_along_x_and_a_named_decomposition_is_kept():
     named = load_scene(bundled_path("dam_break_3d")).with_values(
         **{"nearshore.decomposition.nx": 1, "nearshore.decomposition.ny": 2})
     assert mpi_layout(named, 2) == (1, 2)
+
+
+def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_solve():
+    """cases.scaling.rank_plan: the pieces' owned particles add up to the planned set, a
+    piece of a 4 x 1 slice grid of dam_break_3d's tank receives ghosts from a 4 dp band on
+    each side it shares (an outer piece one side, an inner piece two), and the memory is
+    the import baseline + the particles' bytes (+ the start's linear solve on one rank)."""
+    from cases import costs
+    from cases.planner import converged_start_estimate, nearshore_estimate
+    from cases.scaling import rank_plan
+    scene = load_scene(bundled_path("dam_break_3d")).with_values(**{"nearshore.spacing": 0.06})
+    n = nearshore_estimate(scene)["particles"]
+    one, four = rank_plan(scene, 1), rank_plan(scene, 4)
+    assert one["owned"].sum() == pytest.approx(n, rel=1e-9)
+    assert four["owned"].sum() == pytest.approx(n, rel=1e-9)
+    assert four["owned"].max() <= 1.1 * n / 4           # the equal-count start
+    assert one["ghosts"].tolist() == [0.0]
+    outer, inner = four["ghosts"][[0, 3]], four["ghosts"][[1, 2]]
+    # an inner piece has two neighbours: about twice an outer piece's band
+    assert 1.6 < inner.mean() / outer.mean() < 2.4
+    B = costs.NEARSHORE_BYTES_PER_PARTICLE
+    assert four["memory_mb"] == pytest.approx(
+        costs.RUN_BASELINE_MB + (four["owned"] + four["ghosts"]) * B / 1e6, rel=1e-12)
+    solve = converged_start_estimate(scene, 1)
+    assert solve["method"] == "linear solve" and four["start_solve"] == "sweeps"
+    assert one["memory_mb"][0] == pytest.approx(
+        costs.RUN_BASELINE_MB + n * B / 1e6
+        + solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[3] / 1e6, rel=1e-9)

@@ -292,41 +292,82 @@ def _building_particles():
 
 
 @pytest.mark.parametrize("distributed", [False, True])
-def test_the_wall_pressure_record_goes_through_a_checkpoint_and_on_exactly(tmp_path, distributed):
+def test_the_wall_pressure_stream_cut_back_at_a_checkpoint_goes_on_as_the_unbroken_one(
+        tmp_path, distributed):
+    """A run killed after its checkpoint had streamed more steps to its file; the resumed
+    recorder cuts the file back to the checkpoint and goes on: file and window means equal
+    the unbroken run's bit for bit."""
+    import h5py
+
     from cases.stage_loads import WallPressureRecorder
     P = _building_particles()
-    rng = np.random.default_rng(3)
     solver = _Solver() if distributed else None
     walls = np.flatnonzero(P.face[:P.n] >= 0)
-
-    def step(rec, k):
-        if distributed:       # this rank owns another part of the walls at every step
-            owned = np.zeros(P.n, bool)
-            owned[rng.permutation(walls)[: walls.size // 2]] = True
-            P.face[:P.n] = np.where(owned | (P.face[:P.n] < 0), base_face, -1)
-        P.load_pressure[:P.n] = rng.normal(size=P.n)
-        rec(0.01 * k + 1e-3, P, solver)
-
     base_face = P.face[:P.n].copy()
-    a = WallPressureRecorder(P, ["B1"])
-    for k in range(7):
-        step(a, k)
-    P.face[:P.n] = base_face
-    b = WallPressureRecorder(P, ["B1"])
-    b.load_state(_through_file(tmp_path, a))
-    assert b.calls == a.calls and b.t == a.t and len(b.p) == len(a.p) == 7
-    assert all(x.dtype == np.float32 and np.array_equal(x, y) for x, y in zip(a.p, b.p))
-    assert (b.rows is None) == (not distributed)
-    if distributed:
-        assert [r.size for r in a.rows] == [p.size for p in a.p] and a.p[0].size < a.ids.size
-        assert all(np.array_equal(x, y) for x, y in zip(a.rows, b.rows))
-    state = np.random.default_rng(9).bit_generator.state
-    for rec in (a, b):                  # both go on alike from there
-        rng.bit_generator.state = state
-        for k in range(7, 10):
-            step(rec, k)
+
+    def steps(rec, ks):
+        for k in ks:            # the same pressures and owners at step k, whoever records it
+            rng = np.random.default_rng(100 + k)
+            if distributed:     # this rank owns another part of the walls at every step
+                owned = np.zeros(P.n, bool)
+                owned[rng.permutation(walls)[: walls.size // 2]] = True
+                P.face[:P.n] = np.where(owned | (base_face < 0), base_face, -1)
+            P.load_pressure[:P.n] = rng.normal(size=P.n)
+            rec(0.01 * k + 1e-3, P, solver)
         P.face[:P.n] = base_face
-    assert b.t == a.t and all(np.array_equal(x, y) for x, y in zip(a.p, b.p))
+
+    whole = WallPressureRecorder(P, ["B1"], path=tmp_path / "whole.h5")
+    whole.FLUSH = 500           # several writes, one of them inside the killed stretch
+    steps(whole, range(12))
+    killed = WallPressureRecorder(P, ["B1"], path=tmp_path / "split.h5")
+    killed.FLUSH = 500
+    steps(killed, range(7))
+    state = _through_file(tmp_path, killed)
+    steps(killed, range(7, 10))            # streamed after the checkpoint, then killed
+    killed.close()
+    with h5py.File(tmp_path / "split.h5") as f:
+        assert f["t"].shape[0] == 10
+    resumed = WallPressureRecorder(P, ["B1"], path=tmp_path / "split.h5")
+    resumed.FLUSH = 500
+    resumed.load_state(state)
+    assert resumed.calls == 7 and resumed.steps == 7
+    steps(resumed, range(7, 12))
+    for rec in (whole, resumed):
+        rec.flush()
+    with h5py.File(tmp_path / "whole.h5") as A, h5py.File(tmp_path / "split.h5") as B:
+        names = ["t", "length", "p"] + (["rows"] if distributed else [])
+        assert sorted(A) == sorted(B) == sorted(names)
+        for k in names:
+            assert np.array_equal(A[k][...], B[k][...]), k
+        if distributed:         # each step holds only this rank's half of the walls
+            assert A["length"][0] < whole.ids.size
+    if not distributed:         # (one rank's half of the walls fails window_mean's count)
+        for t_star in (0.031, 0.105):
+            assert np.array_equal(whole.window_mean(t_star, 0.02),
+                                  resumed.window_mean(t_star, 0.02))
+
+
+def test_the_wall_pressure_window_mean_is_the_mean_of_the_recorded_steps(tmp_path):
+    """window_mean read back from the stream, chunk by chunk, against the mean of the
+    pressures handed to it, kept here in memory."""
+    from cases.stage_loads import WallPressureRecorder
+    P = _building_particles()
+    rec = WallPressureRecorder(P, ["B1"], path=tmp_path / "w.h5")
+    rec.FLUSH, rec.READ_CHUNK = 300, 2 * rec.ids.size + 1    # two steps a read
+    rng = np.random.default_rng(5)
+    sel = np.isin(P.face[:P.n], rec.face_ids)
+    kept, times = [], 0.01 * np.arange(40)
+    for t in times:
+        P.load_pressure[:P.n] = rng.normal(size=P.n)
+        rec(t, P, None)
+        kept.append(P.load_pressure[:P.n][sel][np.argsort(P.id[:P.n][sel])].astype(np.float32))
+    kept = np.array(kept, dtype=np.float64)
+    assert np.array_equal(rec.times(), times)
+    m = np.abs(times - 0.2) <= 0.05 * (1 + 1e-9)
+    assert m.sum() == 11
+    assert np.allclose(rec.window_mean(0.2, 0.05), kept[m].mean(axis=0), rtol=0, atol=1e-12)
+    # no step within the window: the nearest one alone
+    assert np.allclose(rec.window_mean(5.0, 0.001), kept[-1], rtol=0, atol=0)
 
 
 def test_the_front_flow_and_site_inundation_maxima_go_through_a_checkpoint_exactly(tmp_path):

@@ -103,6 +103,44 @@ def test_a_nearshore_instability_exits_3_with_its_failed_block_and_the_last_good
     assert summary["stages"]["nearshore"]["ran"] is False
 
 
+def _mpiexec():
+    import shutil
+    from pathlib import Path
+    here = Path(sys.executable).parent / "mpiexec"
+    return str(here) if here.exists() else shutil.which("mpiexec")
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+def test_a_nearshore_instability_on_two_ranks_keeps_each_ranks_last_good_state(tmp_path):
+    """The same runaway inflow under `mpiexec -n 2`: the rank that owns the inflow face (the
+    +x piece, rank 1) fails, every rank writes its last good state, and the summary names
+    the failing rank, the quantity and the files."""
+    _boundary_series(tmp_path / "boundary.nc", -300.0)
+    out = tmp_path / "out"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, "-m", "cases.cli", "run",
+                        "coupled_beach", "--from", str(tmp_path / "boundary.nc"),
+                        "--set", "scene.duration=0.5", "--set", "nearshore.spacing=0.01",
+                        "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode != 0, p.stdout + p.stderr
+    assert "[rank 1/2] InstabilityError" in p.stderr
+    f = json.loads((out / "summary.json").read_text())["failed"]
+    assert f["stage"] == "nearshore" and f["error"] == "InstabilityError"
+    assert f["rank"] == 1 and f["ranks"] == 2
+    assert "runaway limit" in f["quantity"] and f["step"] >= 1
+    assert 2.0 - 5 * 0.01 <= f["position"][0] <= 2.0 + 5 * 0.01
+    assert f["last_good"].endswith("checkpoint_last_good_r0001.h5")
+    assert "on rank 1 of 2" in f["message"]
+    from nearshore.checkpoint import load_checkpoint
+    for r in (0, 1):
+        snap = load_checkpoint(out / f"checkpoint_last_good_r{r:04d}.h5")
+        assert snap["step"] < f["step"] and snap["particles"].n > 0
+        assert np.all(np.isfinite(snap["particles"].velocity[:snap["particles"].n]))
+        assert int(snap["extra"]["mpi"]["rank"]) == r
+
+
 @pytest.mark.parametrize("bad", ["truncated", "garbage", "empty", "nan", "time_backwards"])
 def test_a_damaged_boundary_series_is_refused_before_anything_runs(tmp_path, bad):
     good = tmp_path / "good.nc"

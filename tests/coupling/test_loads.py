@@ -158,8 +158,8 @@ def _synthetic_loads_stage(tmp_path, scene, set_forces):
     probes._alloc(t.size)
     probes.time[:] = t
     set_forces(probes, t)
-    rec = SimpleNamespace(t=list(t), p=[], ids=np.zeros(0), position=np.zeros((0, 3)),
-                          face=np.zeros(0, int))
+    rec = SimpleNamespace(ids=np.zeros(0), position=np.zeros((0, 3)), face=np.zeros(0, int),
+                          window_mean=lambda *a, **k: np.zeros(0), close=lambda: None)
     mon = FrontFlowMonitor(scene, ["B1"])
     res = SimpleNamespace(probes=probes, particles=SimpleNamespace(faces=faces))
     context = {"nearshore": {"result": res, "load_hooks": (rec, mon)}}
