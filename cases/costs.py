@@ -34,6 +34,17 @@ NEARSHORE_CFL = 0.25
 # scipy and the loaded kernels (benchmarks/rank_memory.py's tiny tank: 200-204 MB a rank on
 # 1, 2 and 4 ranks, 2026-12-23); a rank's planned memory is this + its particles' bytes
 RUN_BASELINE_MB = 202.0
+# what a run holds a particle, beyond the kernels' arrays above: the last good state it keeps
+# every keep_every steps (one copy of the particle state since checkpoint.capture shares it
+# with the solver's), the arrays' headroom, the halo's buffers: a 577 k tank (3D, list on)
+# peaked 589 bytes a particle above the baseline on 1 rank, 617 on 2
+# (benchmarks/rank_memory.py --scene TANK, 2026-12-23); memory plans use this
+RUN_BYTES_PER_PARTICLE = 600
+# and what a rank adds where it writes or reads netCDF (rank 0's probes.nc and loads.nc, every
+# rank's boundary.nc in a coupled run: xarray, pandas, netCDF4):
+# dam_break_3d at 0.08 m on 2 ranks, rank 0 263 MB against rank 1's 205 MB
+# (benchmarks/rank_memory.py --scene dam_break_3d --set nearshore.spacing=0.08, 2026-12-23)
+RANK0_NETCDF_MB = 58.0
 # dt <= factor * dp / sqrt(g H): EISPH's C_PRESSURE h / sqrt(g H) = 0.1 x 1.4 dp (nearshore.eisph)
 NEARSHORE_DT_PRESSURE_FACTOR = 0.14
 NEARSHORE_PARALLEL_EFFICIENCY = 0.82     # bench_scaling.py, 3D 230 k particles, 1 -> 2 ranks
@@ -167,6 +178,8 @@ START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}
 # 75 s (1.3e-4 s an unknown), 2 threads, load average 3.5 on the 2 cores (2026-12-23)
 START_SOLVE_S_PER_UNKNOWN = {2: 1.2e-4, 3: 1.5e-4}
 # and its peak memory above the run's own (the matrix, its AMG hierarchy or LU factors, the
-# Krylov basis), bytes an unknown: 3D 572 k unknowns peaked at 3.9 GB, (3.9 GB - the run's
-# 202 MB + 340 B a particle) / 572 k = 6.1 kB (same run as above); 2D taken as 3D's
-START_SOLVE_BYTES_PER_UNKNOWN = {2: 6.1e3, 3: 6.1e3}
+# Krylov basis), bytes an unknown, 3D: 3.3 kB at 80-102 k unknowns (flood_building at 0.02 m,
+# dam_break_3d at 0.025 m: benchmarks/rank_memory.py --scene ..., 1 rank, 2026-12-23), 4.2 kB
+# at 176 k (dam_break_3d at 0.02 m), 6.1 kB at 572 k (3.9 GB, start_solve.py above): it grows
+# with the system; 4.5 kB keeps the three within 30 %. 2D taken as 3D's (not measured)
+START_SOLVE_BYTES_PER_UNKNOWN = {2: 4.5e3, 3: 4.5e3}

@@ -259,9 +259,9 @@ def nearshore_estimate(scene: Scene) -> dict:
     ranks = max(1, math.ceil(wall / (costs.RANK_TARGET_WALL_S * costs.NEARSHORE_PARALLEL_EFFICIENCY)))
     return {"particles": int(n), "fluid_particles": int(n_fluid), "wall_particles": int(n_wall),
             "counted_at_spacing": counted_at, "window_s": window, "estimated_start_s": start,
-            "dt": dt, "steps": steps, "memory_mb": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6,
+            "dt": dt, "steps": steps, "memory_mb": n * costs.RUN_BYTES_PER_PARTICLE / 1e6,
             "estimated_wall_s": wall, "ranks_for_1h": ranks,
-            "memory_mb_per_rank": n * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6 / ranks}
+            "memory_mb_per_rank": n * costs.RUN_BYTES_PER_PARTICLE / 1e6 / ranks}
 
 
 _FIELD_BYTES = {"position": 4, "velocity": 4, "pressure": 4, "density": 4, "mass": 4,

@@ -4,8 +4,9 @@ study of its scene measured.
 One run cannot measure its own discretisation error. What it can say:
 - water inside a building at its fullest over every saved time (as the report counts it:
   the fluid particles in the building's inner box, min + wall .. max - wall in plan, from its
-  base up), as a volume V = N dp^dim and a mean depth d = V / A, A the inner box's plan area
-  (3D; inner walls not taken off) or its inner length (2D);
+  base up), as a volume V = N dp^dim and a mean depth d = V / A, A the floor the water can
+  stand on: the inner box's plan area less its inner walls' (3D), or its inner length less
+  theirs (2D);
 - the particle layers across a depth, d / dp: the flow a building feels is resolved by
   d / dp particles from the floor up.
 
@@ -35,6 +36,19 @@ def inner_box(b, dim: int) -> tuple[np.ndarray, np.ndarray]:
     return lo[:dim], hi[:dim]
 
 
+def floor_area(b, dim: int) -> float:
+    """The floor inside a building the water can stand on: the inner box's plan area (3D;
+    its length in 2D) less the plan area of its inner walls, clipped to the inner box."""
+    lo, hi = inner_box(b, dim)
+    lo, hi = lo[:dim - 1], hi[:dim - 1]
+    area = float(np.prod(hi - lo))
+    for w in b.inner_walls:
+        wl = np.maximum(np.array(w["min"], float)[:dim - 1], lo)
+        wh = np.minimum(np.array(w["max"], float)[:dim - 1], hi)
+        area -= float(np.prod(np.clip(wh - wl, 0.0, None)))
+    return area
+
+
 def water_inside(scene, out: pathlib.Path) -> dict[str, dict]:
     """Per building of the scene's nearshore site, the fullest water inside over every saved
     time: {name: {"t", "particles", "volume", "depth_m"}} (estimates where a saved time is
@@ -52,7 +66,7 @@ def water_inside(scene, out: pathlib.Path) -> dict[str, dict]:
         for b in near.buildings:
             lo, hi = inner_box(b, dim)
             n = int(np.all((pos > lo) & (pos < hi), axis=1).sum()) * frame.stride
-            area = float(np.prod(hi[:dim - 1] - lo[:dim - 1]))
+            area = floor_area(b, dim)
             volume = n * near.spacing ** dim
             if b.name not in best or n > best[b.name]["particles"]:
                 best[b.name] = {"t": frame.time, "particles": n, "volume": volume,

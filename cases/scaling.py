@@ -114,17 +114,21 @@ def _classes(particles, spacing: float) -> np.ndarray:
 
 def rank_plan(scene, ranks: int) -> dict:
     """Each rank's piece at the start of a run on ``ranks`` ranks, as the run decomposes it
-    (``default_layout``; the slice grid's equal-count start on the builder's particles,
-    built coarser and scaled back for a large site): particles owned, ghosts received (the
-    halo, 4 dp), and the planned peak RSS,
+    (``default_layout``; the run's first slice grid, count quantiles with walls weighed
+    ``WALL_COST_WEIGHT`` under the time balancer, on the builder's particles, built coarser
+    and scaled back for a large site): particles owned, ghosts received (the halo, 4 dp),
+    and the planned peak RSS,
 
-        M_r = costs.RUN_BASELINE_MB + (owned_r + ghosts_r) B / 1e6  [+ the start solve],
+        M_r = costs.RUN_BASELINE_MB + (owned_r + ghosts_r) B / 1e6  [+ the start solve]
+              [+ costs.RANK0_NETCDF_MB on rank 0 where it writes probes.nc or loads.nc,
+                 on every rank where they read boundary.nc],
 
-    B = costs.NEARSHORE_BYTES_PER_PARTICLE, and on one rank with a converged start the
+    B = costs.RUN_BYTES_PER_PARTICLE, and on one rank with a converged start the
     linear solve's unknowns x costs.START_SOLVE_BYTES_PER_UNKNOWN (several ranks sweep
     instead). Also the pieces' grid, simulated costs and the balance simulation's inputs
     for :func:`predict_ranks`."""
     from nearshore.balance_sim import CostModel, Scene, piece_times
+    from nearshore.distributed import WALL_COST_WEIGHT
     from nearshore.slicegrid import SliceGrid
 
     from . import costs
@@ -152,12 +156,21 @@ def rank_plan(scene, ranks: int) -> dict:
     halo = 4.0 * near.spacing
     points = np.column_stack([plan[:, 0], plan[:, 1] if plan.shape[1] > 1 else np.zeros(len(plan)),
                               np.zeros(len(plan))])
-    base = SliceGrid.initial(nx, ny, points, halo, weights=sim.counts.sum(axis=1))
+    # the run's first grid: count quantiles with walls weighed as the time balancer's prior
+    # (nearshore.distributed.make_grid, setup.build_particles_on_ranks' wall_weight)
+    wall_w = WALL_COST_WEIGHT if near.decomposition.balance == "time" else 1.0
+    weights = sim.counts[:, :3].sum(axis=1) + wall_w * sim.counts[:, 3:].sum(axis=1)
+    base = SliceGrid.initial(nx, ny, points, halo, weights=weights)
     cost = CostModel()
     start = piece_times(base, sim, cost)
     owned = np.asarray(start["count"], float)
     ghosts = _ghosts(base, sim, ranks)
-    memory = costs.RUN_BASELINE_MB + (owned + ghosts) * costs.NEARSHORE_BYTES_PER_PARTICLE / 1e6
+    memory = costs.RUN_BASELINE_MB + (owned + ghosts) * costs.RUN_BYTES_PER_PARTICLE / 1e6
+    if scene.coupling is not None:
+        memory += costs.RANK0_NETCDF_MB             # every rank reads boundary.nc
+    elif ("probes" in scene.outputs and near.probes) or \
+            (scene.loads is not None and "loads" in scene.outputs):
+        memory[0] += costs.RANK0_NETCDF_MB          # rank 0 writes probes.nc / loads.nc
     solve = converged_start_estimate(scene, ranks)      # fluid blocks start converged
     if solve["method"] == "linear solve":
         memory = memory + solve["unknowns"] * \
@@ -191,7 +204,14 @@ def predict_ranks(scene, ranks: int) -> list[str]:
     lines = [f"slice grid on {ranks} ranks ({nx} x {ny}), {sim.particles:.3g} particles "
              f"(built at {dp:.4g} m{'' if factor == 1 else f', fluid x {s_fluid:.3g}, walls x {s_wall:.3g}'}); "
              "per-class costs: nearshore.balance_sim.CostModel"]
-    lines.append(f"  equal particle counts: imbalance {100 * start['imbalance']:.1f} %, "
+    from nearshore.balance_sim import piece_times
+    from nearshore.slicegrid import SliceGrid
+    equal = piece_times(SliceGrid.initial(nx, ny, sim.positions, base.halo,
+                                          weights=sim.counts.sum(axis=1)), sim, cost)
+    lines.append(f"  equal particle counts: imbalance {100 * equal['imbalance']:.1f} %, "
+                 f"time per step {equal['time_per_step']:.3g} s")
+    lines.append(f"  the run's first grid (walls weighed as the time balancer's prior): "
+                 f"imbalance {100 * start['imbalance']:.1f} %, "
                  f"time per step {start['time_per_step']:.3g} s")
     for name, label in (("count", "count balancer"), ("time", "time balancer (secant)"),
                         ("map", "time balancer (cost map, the default)")):
@@ -202,7 +222,7 @@ def predict_ranks(scene, ranks: int) -> list[str]:
     lines.append(f"  per rank at the start: {owned.max():,.0f} particles owned at most "
                  f"(mean {owned.mean():,.0f}), {ghosts.max():,.0f} ghosts at most; peak RSS "
                  f"{mem.max():,.0f} MB at most, rank 0 {mem[0]:,.0f} MB (imports and kernels "
-                 f"{costs.RUN_BASELINE_MB:.0f} MB + {costs.NEARSHORE_BYTES_PER_PARTICLE} bytes a "
+                 f"{costs.RUN_BASELINE_MB:.0f} MB + {costs.RUN_BYTES_PER_PARTICLE} bytes a "
                  "particle" + (", + the start's linear solve" if r["start_solve"] == "linear solve"
                                else "") + ")")
     return lines

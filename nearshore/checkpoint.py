@@ -134,12 +134,24 @@ def _state_of(obj):
 
 
 def capture(particles, solver=None, extra=None, *, time=0.0, step=0, rng=None):
-    """An in-memory checkpoint: deep copies of every state, cheap enough every k steps."""
+    """An in-memory checkpoint: deep copies of every state, cheap enough every k steps.
+
+    A solver whose state embeds its particles' (``EISPH.state()``) shares the one copy of
+    them: a run keeps a last good state every few steps, and a second copy of every
+    particle cost ~140 bytes a particle for nothing."""
+    pstate = _particles_state(particles)        # copies already (Particles.state)
+    sstate = _state_of(solver)
+    if isinstance(sstate, dict) and getattr(solver, "p", None) is particles and \
+            "particles" in sstate:
+        sstate = {k: _copy(v) for k, v in sstate.items() if k != "particles"}
+        sstate["particles"] = pstate
+    else:
+        sstate = _copy(sstate)
     snap = {
         "time": float(time),
         "step": int(step),
-        "particles": _copy(_particles_state(particles)),
-        "solver": _copy(_state_of(solver)),
+        "particles": pstate,
+        "solver": sstate,
         "params": None,
         "extra": {str(k): _copy(_state_of(v)) for k, v in (extra or {}).items()},
         "rng": None if rng is None else _copy(rng.bit_generator.state),

@@ -1,6 +1,7 @@
 """The slice grid a run takes on N ranks when the scene names none is the one `sojo plan
 --ranks N` predicts: pieces of the domain's plan as close to square as N allows (the halo is
 the smallest for a piece's volume), slices along x in 2D."""
+import numpy as np
 import pytest
 
 from cases.bundled import resolve as bundled_path
@@ -45,16 +46,22 @@ def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_s
     one, four = rank_plan(scene, 1), rank_plan(scene, 4)
     assert one["owned"].sum() == pytest.approx(n, rel=1e-9)
     assert four["owned"].sum() == pytest.approx(n, rel=1e-9)
-    assert four["owned"].max() <= 1.1 * n / 4           # the equal-count start
+    # the count balancer's first grid has equal counts; the time balancer's weighs walls
+    # less than fluid, so the piece with the column of water holds more particles
+    counted = rank_plan(scene.with_values(**{"nearshore.decomposition.balance": "count"}), 4)
+    assert counted["owned"].max() <= 1.1 * n / 4 < four["owned"].max()
     assert one["ghosts"].tolist() == [0.0]
     outer, inner = four["ghosts"][[0, 3]], four["ghosts"][[1, 2]]
     # an inner piece has two neighbours: about twice an outer piece's band
     assert 1.6 < inner.mean() / outer.mean() < 2.4
-    B = costs.NEARSHORE_BYTES_PER_PARTICLE
+    B = costs.RUN_BYTES_PER_PARTICLE
+    # rank 0 also writes probes.nc (dam_break_3d has probes)
+    assert "probes" in scene.outputs
     assert four["memory_mb"] == pytest.approx(
-        costs.RUN_BASELINE_MB + (four["owned"] + four["ghosts"]) * B / 1e6, rel=1e-12)
+        costs.RUN_BASELINE_MB + (four["owned"] + four["ghosts"]) * B / 1e6
+        + costs.RANK0_NETCDF_MB * (np.arange(4) == 0), rel=1e-12)
     solve = converged_start_estimate(scene, 1)
     assert solve["method"] == "linear solve" and four["start_solve"] == "sweeps"
     assert one["memory_mb"][0] == pytest.approx(
-        costs.RUN_BASELINE_MB + n * B / 1e6
+        costs.RUN_BASELINE_MB + costs.RANK0_NETCDF_MB + n * B / 1e6
         + solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[3] / 1e6, rel=1e-9)

@@ -35,10 +35,11 @@ def test_water_inside_a_building_is_its_fluid_particles_volume_over_the_inner_fl
     _write_step(tmp_path / "particles", 10, 0.2, 480, 30, 50, rng)
     _write_step(tmp_path / "particles", 20, 0.3, 300, 200, 50, rng)
     got = R.water_inside(scene, tmp_path)["B1"]
-    # 480 particles of (0.025 m)^3 over the inner floor 0.30 x 0.25 m: 480 * 1.5625e-5 / 0.075
+    # 480 particles of (0.025 m)^3 over the floor: the inner box 0.30 x 0.25 m less the inner
+    # wall's 0.05 x 0.25 m, 480 * 1.5625e-5 / 0.0625
     assert got["particles"] == 480 and got["t"] == 0.2
-    assert got["depth_m"] == pytest.approx(0.1, rel=1e-12)
     assert got["volume"] == pytest.approx(7.5e-3, rel=1e-12)
+    assert got["depth_m"] == pytest.approx(0.12, rel=1e-12)
 
 
 def _study_rows():
@@ -88,7 +89,7 @@ def test_the_report_says_how_far_from_converged_by_the_scenes_shipped_study(tmp_
     items = _resolution(scene, out, summary)
     own = dict(items[0].rows)
     assert own["particle spacing dp (m)"] == "0.025"
-    assert own["water inside B1 at its fullest (t = 0.2 s)"].startswith("mean depth 0.1 m = 4 dp")
+    assert own["water inside B1 at its fullest (t = 0.2 s)"].startswith("mean depth 0.12 m = 4.8 dp")
     assert own["flow depth in front of B1 at most"] == "0.15 m = 6 dp"
     table = {r[0]: r for r in items[1].rows}
     assert "fb_study.csv" in items[1].title and "sojo study fb" in items[1].title
@@ -96,7 +97,7 @@ def test_the_report_says_how_far_from_converged_by_the_scenes_shipped_study(tmp_
     assert table["force_F_N"][5] == "converged"
     verdict = items[2].rows[0][0]
     assert verdict.startswith("1 of 2 quantities are within 5 %")
-    assert "inside_B1_m: this run 0.1, the study 1" in verdict      # a study of other settings
+    assert "inside_B1_m: this run 0.12, the study 1" in verdict     # a study of other settings
 
 
 def test_the_report_without_a_study_says_one_run_cannot_measure_its_own_error(tmp_path):
