@@ -931,7 +931,8 @@ def _resolution(scene, out, summary):
         qrows.append([c["quantity"], _fmt(c["here"]), _fmt(c["finest"]),
                       "–" if c["change_here"] is None else f"{100 * c['change_here']:.3g} %",
                       "–" if c["change_last"] is None else f"{100 * c['change_last']:.3g} %",
-                      "converged" if c["converged"] else "not converged"])
+                      "converged" if c["converged"] else
+                      "not converged" if c["affected"] else "the same at every spacing"])
     spacings = ", ".join(_fmt(r[R.SPACING_KEY]) for r in study)
     items.append(Table(f"How far from converged: the scene's spacing study ({path.name}: "
                        f"{how or 'sojo study'}; spacings {spacings} m)",
@@ -940,16 +941,20 @@ def _resolution(scene, out, summary):
                         "change between the two finest",
                         f"within {100 * R.CONVERGED_WITHIN:g} %"], qrows))
     ok = [c for c in conv if c["converged"]]
+    moved = [c for c in conv if c["affected"]]
     mine = {f"inside_{k}_m": v["depth_m"] for k, v in inside.items()}
-    same = [f"{k}: this run {_fmt(v)}, the study {_fmt(here[k])}" for k, v in mine.items()
-            if here is not None and k in here]
-    verdict = (f"{len(ok)} of {len(conv)} quantities are within "
+    pairs = [(k, v, here[k]) for k, v in mine.items() if here is not None and k in here]
+    same = [f"{k}: this run {_fmt(v)}, the study {_fmt(w)}" for k, v, w in pairs]
+    agree = all(abs(v - w) <= 1e-6 * max(abs(w), 1e-12) for _, v, w in pairs)
+    verdict = (f"{len(ok)} of the {len(moved)} quantities the spacing moves are within "
                f"{100 * R.CONVERGED_WITHIN:g} % both from this spacing to the finest and "
                f"between the two finest studied; the others are not converged at "
-               f"dp = {_fmt(dp)} m.")
+               f"dp = {_fmt(dp)} m" + (f" ({len(conv) - len(moved)} more are the same at every "
+                                        "spacing)." if len(moved) < len(conv) else "."))
     if same:
         verdict += " The study's row at this spacing against this run (" + "; ".join(same) + \
-            "): a study made with other settings than this run's does not describe it."
+            ("): the same run." if agree else "): they differ, so the study was made with other "
+             "settings than this run's and does not describe it.")
     items.append(Table("Verdict", [""], [[verdict]]))
     return items
 

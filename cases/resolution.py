@@ -116,7 +116,8 @@ def convergence(rows: list[dict], spacing: float) -> list[dict]:
     """Per quantity of a spacing study: its value at ``spacing`` (the row with that spacing;
     None where the study has none), at the finest spacing and at the next-finest, the change
     from this spacing to the finest and between the two finest, and whether both are within
-    CONVERGED_WITHIN."""
+    CONVERGED_WITHIN; ``affected`` False where every row has the same value (the knob does
+    not reach it; neither converged nor not)."""
     by = sorted((r for r in rows if isinstance(r.get(SPACING_KEY), float)),
                 key=lambda r: r[SPACING_KEY])
     if not by:
@@ -128,12 +129,15 @@ def convergence(rows: list[dict], spacing: float) -> list[dict]:
         c_here = None if here is None else change(here[q], finest[q])
         c_last = None if second is None else change(second[q], finest[q])
         known = [c for c in (c_here, c_last) if c is not None]
-        out.append({"quantity": q, "here": None if here is None else here[q],
+        # the same in every row: the knob does not reach it (an offshore gauge under a
+        # nearshore spacing), which says nothing of convergence
+        affected = len({r[q] for r in by}) > 1
+        out.append({"quantity": q, "affected": affected, "here": None if here is None else here[q],
                     "finest": finest[q], "finest_spacing": finest[SPACING_KEY],
                     "second": None if second is None else second[q],
                     "second_spacing": None if second is None else second[SPACING_KEY],
                     "change_here": c_here, "change_last": c_last,
-                    "converged": bool(known) and c_last is not None and
+                    "converged": affected and bool(known) and c_last is not None and
                     max(known) <= CONVERGED_WITHIN})
     return out
 

@@ -45,9 +45,13 @@ def test_water_inside_a_building_is_its_fluid_particles_volume_over_the_inner_fl
 def _study_rows():
     # inside_B1_m: 13.6 % from 1.5 to the finest, 2.3 % between the two finest: not converged
     # force: 1 % and 1 %: converged
-    return [{"nearshore.spacing": 1.5, "wall_s": 10.0, "inside_B1_m": 1.0, "force_F_N": 101.0},
-            {"nearshore.spacing": 1.25, "wall_s": 20.0, "inside_B1_m": 0.9, "force_F_N": 99.0},
-            {"nearshore.spacing": 1.0, "wall_s": 40.0, "inside_B1_m": 0.88, "force_F_N": 100.0}]
+    # eta_max_G_m: an offshore gauge, the same in every row: not reached by the knob
+    return [{"nearshore.spacing": 1.5, "wall_s": 10.0, "inside_B1_m": 1.0, "force_F_N": 101.0,
+             "eta_max_G_m": 3.4},
+            {"nearshore.spacing": 1.25, "wall_s": 20.0, "inside_B1_m": 0.9, "force_F_N": 99.0,
+             "eta_max_G_m": 3.4},
+            {"nearshore.spacing": 1.0, "wall_s": 40.0, "inside_B1_m": 0.88, "force_F_N": 100.0,
+             "eta_max_G_m": 3.4}]
 
 
 def test_convergence_is_the_change_to_the_finest_spacing_and_between_the_two_finest():
@@ -60,7 +64,9 @@ def test_convergence_is_the_change_to_the_finest_spacing_and_between_the_two_fin
     force = conv["force_F_N"]
     assert force["change_here"] == pytest.approx(0.01) and force["change_last"] == pytest.approx(0.01)
     assert force["converged"] is True
-    assert set(conv) == {"inside_B1_m", "force_F_N"}          # wall time is not a quantity
+    assert set(conv) == {"inside_B1_m", "force_F_N", "eta_max_G_m"}    # wall time is not one
+    gauge = conv["eta_max_G_m"]
+    assert gauge["affected"] is False and gauge["converged"] is False and gauge["change_here"] == 0
     # at the finest spacing itself: the change between the two finest still decides
     rows = _study_rows()
     rows[1]["force_F_N"] = 90.0
@@ -95,9 +101,11 @@ def test_the_report_says_how_far_from_converged_by_the_scenes_shipped_study(tmp_
     assert "fb_study.csv" in items[1].title and "sojo study fb" in items[1].title
     assert table["inside_B1_m"][3] == "13.6 %" and table["inside_B1_m"][5] == "not converged"
     assert table["force_F_N"][5] == "converged"
+    assert table["eta_max_G_m"][5] == "the same at every spacing"
     verdict = items[2].rows[0][0]
-    assert verdict.startswith("1 of 2 quantities are within 5 %")
-    assert "inside_B1_m: this run 0.12, the study 1" in verdict     # a study of other settings
+    assert verdict.startswith("1 of the 2 quantities the spacing moves are within 5 %")
+    assert "(1 more are the same at every spacing)" in verdict
+    assert "inside_B1_m: this run 0.12, the study 1): they differ" in verdict   # other settings
 
 
 def test_the_report_without_a_study_says_one_run_cannot_measure_its_own_error(tmp_path):
@@ -108,3 +116,17 @@ def test_the_report_without_a_study_says_one_run_cannot_measure_its_own_error(tm
     text = items[-1].rows[0][0]
     assert "cannot measure its own error" in text
     assert "sojo study flood_building --vary nearshore.spacing=0.025,0.02,0.0163" in text
+
+
+def test_the_plant_ships_a_spacing_study_at_its_default_spacing():
+    """cases/scenes/plant_study.csv (package data): the report of `sojo run plant` reads it;
+    its spacings include the default's, so the report sets this run against its own row."""
+    scene = load_scene(bundled_scenes()["plant"])
+    path = R.study_file(scene)
+    assert path is not None and path.name == "plant_study.csv"
+    how, rows = R.read_study(path)
+    assert how.startswith("sojo study plant --vary nearshore.spacing=")
+    spacings = sorted(r["nearshore.spacing"] for r in rows)
+    assert scene.nearshore.spacing in spacings and len(spacings) >= 3
+    conv = {c["quantity"]: c for c in R.convergence(rows, scene.nearshore.spacing)}
+    assert conv["inside_main_m"]["here"] > 0.3      # the default floods the main building
