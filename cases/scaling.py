@@ -166,16 +166,20 @@ def rank_plan(scene, ranks: int) -> dict:
     owned = np.asarray(start["count"], float)
     ghosts = _ghosts(base, sim, ranks)
     memory = costs.RUN_BASELINE_MB + (owned + ghosts) * costs.RUN_BYTES_PER_PARTICLE / 1e6
+    netcdf = None
     if scene.coupling is not None:
         memory += costs.RANK0_NETCDF_MB             # every rank reads boundary.nc
+        netcdf = "every rank: boundary.nc"
     elif ("probes" in scene.outputs and near.probes) or \
             (scene.loads is not None and "loads" in scene.outputs):
         memory[0] += costs.RANK0_NETCDF_MB          # rank 0 writes probes.nc / loads.nc
+        netcdf = "rank 0: its netCDF writers"
     solve = converged_start_estimate(scene, ranks)      # fluid blocks start converged
     if solve["method"] == "linear solve":
         memory = memory + solve["unknowns"] * \
             costs.START_SOLVE_BYTES_PER_UNKNOWN[near.dimension] / 1e6
     return {"layout": (nx, ny), "owned": owned, "ghosts": ghosts, "memory_mb": memory,
+            "netcdf": netcdf,
             "start_solve": solve["method"], "built_at": dp, "factor": factor,
             "scales": (s_fluid, s_wall), "grid": base, "sim": sim, "cost": cost,
             "start": start}
@@ -223,6 +227,8 @@ def predict_ranks(scene, ranks: int) -> list[str]:
                  f"(mean {owned.mean():,.0f}), {ghosts.max():,.0f} ghosts at most; peak RSS "
                  f"{mem.max():,.0f} MB at most, rank 0 {mem[0]:,.0f} MB (imports and kernels "
                  f"{costs.RUN_BASELINE_MB:.0f} MB + {costs.RUN_BYTES_PER_PARTICLE} bytes a "
-                 "particle" + (", + the start's linear solve" if r["start_solve"] == "linear solve"
-                               else "") + ")")
+                 "particle" + (f", + {costs.RANK0_NETCDF_MB:.0f} MB on {r['netcdf']}"
+                               if r["netcdf"] else "")
+                 + (", + the start's linear solve" if r["start_solve"] == "linear solve"
+                    else "") + ")")
     return lines
