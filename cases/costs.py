@@ -44,7 +44,7 @@ RUN_BYTES_PER_PARTICLE = 600
 # rank's boundary.nc in a coupled run: xarray, pandas, netCDF4):
 # dam_break_3d at 0.08 m on 2 ranks, rank 0 263 MB against rank 1's 205 MB
 # (benchmarks/rank_memory.py --scene dam_break_3d --set nearshore.spacing=0.08, 2026-12-23)
-RANK0_NETCDF_MB = 58.0
+NETCDF_MB = 58.0
 # dt <= factor * dp / sqrt(g H): EISPH's C_PRESSURE h / sqrt(g H) = 0.1 x 1.4 dp (nearshore.eisph)
 NEARSHORE_DT_PRESSURE_FACTOR = 0.14
 NEARSHORE_PARALLEL_EFFICIENCY = 0.82     # bench_scaling.py, 3D 230 k particles, 1 -> 2 ranks

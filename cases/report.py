@@ -596,6 +596,7 @@ def _draw_building(ax, b, dim: int) -> None:
 
 
 def _fig_snapshots(scene, out, summary):
+    from .resolution import inner_box
     groups = _particle_files(out)
     near = scene.nearshore
     if not groups or near is None:
@@ -661,10 +662,7 @@ def _fig_snapshots(scene, out, summary):
             ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k-", lw=0.8)
         for b in near.buildings:
             _draw_building(ax, b, dim)
-            w = b.wall
-            # side walls and roof are w thick; the ground is the floor (nearshore.walls)
-            inner_lo, inner_hi = np.array(b.min) + w, np.array(b.max) - w
-            inner_lo[-1] = b.min[-1]
+            inner_lo, inner_hi = inner_box(b, dim)
             inside = np.all((pos[fluid] > inner_lo) & (pos[fluid] < inner_hi), axis=1)
             n_in = int(inside.sum()) * stride
             rows.append([b.name, _fmt(t), _fmt(n_in), _fmt(n_in * near.spacing ** dim)])
@@ -924,7 +922,7 @@ def _resolution(scene, out, summary):
     conv = R.convergence(study, dp)
     if not conv:
         return items
-    here = next((r for r in study if abs(r.get(R.SPACING_KEY, -1.0) - dp) <= 1e-9 * dp), None)
+    studied = {c["quantity"]: c["here"] for c in conv if c["here"] is not None}
     finest = conv[0]["finest_spacing"]
     qrows = []
     for c in conv:
@@ -936,14 +934,14 @@ def _resolution(scene, out, summary):
     spacings = ", ".join(_fmt(r[R.SPACING_KEY]) for r in study)
     items.append(Table(f"How far from converged: the scene's spacing study ({path.name}: "
                        f"{how or 'sojo study'}; spacings {spacings} m)",
-                       ["quantity", f"at dp = {_fmt(dp)}" + ("" if here else " (not studied)"),
+                       ["quantity", f"at dp = {_fmt(dp)}" + ("" if studied else " (not studied)"),
                         f"at the finest, {_fmt(finest)}", "change to the finest",
                         "change between the two finest",
                         f"within {100 * R.CONVERGED_WITHIN:g} %"], qrows))
     ok = [c for c in conv if c["converged"]]
     moved = [c for c in conv if c["affected"]]
     mine = {f"inside_{k}_m": v["depth_m"] for k, v in inside.items()}
-    pairs = [(k, v, here[k]) for k, v in mine.items() if here is not None and k in here]
+    pairs = [(k, v, studied[k]) for k, v in mine.items() if k in studied]
     same = [f"{k}: this run {_fmt(v)}, the study {_fmt(w)}" for k, v, w in pairs]
     agree = all(abs(v - w) <= 1e-6 * max(abs(w), 1e-12) for _, v, w in pairs)
     verdict = (f"{len(ok)} of the {len(moved)} quantities the spacing moves are within "

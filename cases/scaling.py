@@ -120,7 +120,7 @@ def rank_plan(scene, ranks: int) -> dict:
     and the planned peak RSS,
 
         M_r = costs.RUN_BASELINE_MB + (owned_r + ghosts_r) B / 1e6  [+ the start solve]
-              [+ costs.RANK0_NETCDF_MB on rank 0 where it writes probes.nc or loads.nc,
+              [+ costs.NETCDF_MB on rank 0 where it writes probes.nc or loads.nc,
                  on every rank where they read boundary.nc],
 
     B = costs.RUN_BYTES_PER_PARTICLE, and on one rank with a converged start the
@@ -164,15 +164,15 @@ def rank_plan(scene, ranks: int) -> dict:
     cost = CostModel()
     start = piece_times(base, sim, cost)
     owned = np.asarray(start["count"], float)
-    ghosts = _ghosts(base, sim, ranks)
+    ghosts = np.asarray(start["ghosts"], float)
     memory = costs.RUN_BASELINE_MB + (owned + ghosts) * costs.RUN_BYTES_PER_PARTICLE / 1e6
     netcdf = None
     if scene.coupling is not None:
-        memory += costs.RANK0_NETCDF_MB             # every rank reads boundary.nc
+        memory += costs.NETCDF_MB             # every rank reads boundary.nc
         netcdf = "every rank: boundary.nc"
     elif ("probes" in scene.outputs and near.probes) or \
             (scene.loads is not None and "loads" in scene.outputs):
-        memory[0] += costs.RANK0_NETCDF_MB          # rank 0 writes probes.nc / loads.nc
+        memory[0] += costs.NETCDF_MB          # rank 0 writes probes.nc / loads.nc
         netcdf = "rank 0: its netCDF writers"
     solve = converged_start_estimate(scene, ranks)      # fluid blocks start converged
     if solve["method"] == "linear solve":
@@ -185,18 +185,9 @@ def rank_plan(scene, ranks: int) -> dict:
             "start": start}
 
 
-def _ghosts(grid, sim, ranks: int) -> np.ndarray:
-    """Particles each rank receives as ghosts (the halo of its neighbours' pieces)."""
-    size = grid.size
-    if size == 1:
-        return np.zeros(1)
-    offsets, targets = grid.halo_targets(sim.positions)
-    src = np.repeat(np.arange(sim.positions.shape[0]), np.diff(offsets))
-    return np.bincount(targets, weights=sim.counts.sum(axis=1)[src], minlength=size).astype(float)
-
-
 def predict_ranks(scene, ranks: int) -> list[str]:
-    from nearshore.balance_sim import run_balancer
+    from nearshore.balance_sim import piece_times, run_balancer
+    from nearshore.slicegrid import SliceGrid
 
     from . import costs
 
@@ -208,8 +199,6 @@ def predict_ranks(scene, ranks: int) -> list[str]:
     lines = [f"slice grid on {ranks} ranks ({nx} x {ny}), {sim.particles:.3g} particles "
              f"(built at {dp:.4g} m{'' if factor == 1 else f', fluid x {s_fluid:.3g}, walls x {s_wall:.3g}'}); "
              "per-class costs: nearshore.balance_sim.CostModel"]
-    from nearshore.balance_sim import piece_times
-    from nearshore.slicegrid import SliceGrid
     equal = piece_times(SliceGrid.initial(nx, ny, sim.positions, base.halo,
                                           weights=sim.counts.sum(axis=1)), sim, cost)
     lines.append(f"  equal particle counts: imbalance {100 * equal['imbalance']:.1f} %, "
@@ -227,7 +216,7 @@ def predict_ranks(scene, ranks: int) -> list[str]:
                  f"(mean {owned.mean():,.0f}), {ghosts.max():,.0f} ghosts at most; peak RSS "
                  f"{mem.max():,.0f} MB at most, rank 0 {mem[0]:,.0f} MB (imports and kernels "
                  f"{costs.RUN_BASELINE_MB:.0f} MB + {costs.RUN_BYTES_PER_PARTICLE} bytes a "
-                 "particle" + (f", + {costs.RANK0_NETCDF_MB:.0f} MB on {r['netcdf']}"
+                 "particle" + (f", + {costs.NETCDF_MB:.0f} MB on {r['netcdf']}"
                                if r["netcdf"] else "")
                  + (", + the start's linear solve" if r["start_solve"] == "linear solve"
                     else "") + ")")

@@ -81,7 +81,6 @@ class WallPressureRecorder:
         self.position = position[order].copy()
         self.face = face[order].copy()
         self.calls = 0
-        self.steps = 0                  # recorded steps, in the file and the buffer
         self.distributed: bool | None = None    # decided at the first recorded step
         if path is None:
             import tempfile
@@ -91,6 +90,11 @@ class WallPressureRecorder:
         self._file = None
         self._written = (0, 0)          # (steps, values) in the file
         self._clear_buffer()
+
+    @property
+    def steps(self) -> int:
+        """Recorded steps, in the file and the buffer."""
+        return self._written[0] + len(self._bt)
 
     def _clear_buffer(self):
         self._bt, self._bl, self._bp, self._br = [], [], [], []
@@ -125,7 +129,6 @@ class WallPressureRecorder:
         self._bl.append(p.size)
         self._bp.append(p)
         self._buffered += p.size
-        self.steps += 1
         if self._buffered >= self.FLUSH:
             self.flush()
 
@@ -248,7 +251,6 @@ class WallPressureRecorder:
         self.distributed = None if dist < 0 else bool(dist)
         self._clear_buffer()
         self._written = (0, 0)
-        self.steps = 0
         if self._file is not None:
             self._file.close()
             self._file = None
@@ -271,7 +273,6 @@ class WallPressureRecorder:
         for name in ("p",) + (("rows",) if self.distributed else ()):
             f[name].resize((values,))
         self._written = (steps, values)
-        self.steps = steps
 
 
 class FrontFlowMonitor:

@@ -168,12 +168,13 @@ def _raster_piece_times(grid: SliceGrid, scene: RasterScene, cost: CostModel) ->
     partners = meet.sum(axis=1) - 1
     comm = cost.ghost * (sent + recv) + cost.message * cost.exchanges_per_step * partners
     total = compute + comm
-    return {"compute": compute, "comm": comm, "total": total, "count": count,
+    return {"compute": compute, "comm": comm, "total": total, "count": count, "ghosts": recv,
             "imbalance": imbalance(total), "time_per_step": float(total.max())}
 
 
 def piece_times(grid: SliceGrid, scene: Scene, cost: CostModel) -> dict:
-    """Predicted compute, communication and total time per rank, and particles per rank."""
+    """Predicted compute, communication and total time per rank, and particles (``count``)
+    and ghosts received (``ghosts``) per rank."""
     if isinstance(scene, RasterScene):
         return _raster_piece_times(grid, scene, cost)
     size = grid.size
@@ -190,7 +191,7 @@ def piece_times(grid: SliceGrid, scene: Scene, cost: CostModel) -> dict:
     partners = np.bincount(pairs // size, minlength=size) + np.bincount(pairs % size, minlength=size)
     comm = cost.ghost * (sent + recv) + cost.message * cost.exchanges_per_step * 0.5 * partners
     total = compute + comm
-    return {"compute": compute, "comm": comm, "total": total, "count": count,
+    return {"compute": compute, "comm": comm, "total": total, "count": count, "ghosts": recv,
             "imbalance": imbalance(total), "time_per_step": float(total.max())}
 
 

@@ -802,7 +802,7 @@ def run_distributed(comm, particles, params, duration, *, out_dir=None, snapshot
         def stop_unstable(err, tt):
             """Every rank: keep the last good state; the lowest failing rank raises."""
             me = comm.rank if err is not None else comm.size
-            failing = -int(_mpi.allreduce_max(-float(me), comm))
+            failing = int(_mpi.allreduce_min(float(me), comm))
             where = ""
             if out is not None:
                 mine = ckpt.write_snapshot(rank_path(out / "checkpoint_last_good.h5", comm.rank),

@@ -9,28 +9,25 @@ job must end, not hang: the subprocess timeout is the bound (no wall-clock asser
 seconds from the failure to the job's end are printed, and the lead's note carries them)."""
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 pytestmark = pytest.mark.mpi
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+@needs_mpiexec
 def test_a_rank_that_raises_ends_the_job_and_the_summary_names_it(tmp_path):
     out = tmp_path / "out"
     (out / "particles" / "step_000000_r0001.h5").mkdir(parents=True)
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    cmd = [_mpiexec(), "-n", "2", sys.executable, "-m", "cases.cli", "run", "dam_break_2d",
+    cmd = [mpiexec(), "-n", "2", sys.executable, "-m", "cases.cli", "run", "dam_break_2d",
            "--set", "nearshore.spacing=0.01", "--set", "scene.duration=0.05", "--out", str(out),
            "--force", "--quiet"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)

@@ -59,9 +59,9 @@ def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_s
     assert "probes" in scene.outputs
     assert four["memory_mb"] == pytest.approx(
         costs.RUN_BASELINE_MB + (four["owned"] + four["ghosts"]) * B / 1e6
-        + costs.RANK0_NETCDF_MB * (np.arange(4) == 0), rel=1e-12)
+        + costs.NETCDF_MB * (np.arange(4) == 0), rel=1e-12)
     solve = converged_start_estimate(scene, 1)
     assert solve["method"] == "linear solve" and four["start_solve"] == "sweeps"
     assert one["memory_mb"][0] == pytest.approx(
-        costs.RUN_BASELINE_MB + costs.RANK0_NETCDF_MB + n * B / 1e6
+        costs.RUN_BASELINE_MB + costs.NETCDF_MB + n * B / 1e6
         + solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[3] / 1e6, rel=1e-9)

@@ -17,7 +17,6 @@ same FEM response (wall pressures gathered on rank 0).
 """
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 import pytest
 
 from cases.contract import problems as contract_problems
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 # every test here launches mpiexec
 pytestmark = pytest.mark.mpi
@@ -34,20 +34,15 @@ pytestmark = pytest.mark.mpi
 SETS = ["--set", "nearshore.spacing=0.01", "--set", "scene.duration=0.05"]
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-needs_mpiexec = pytest.mark.skipif(_mpiexec() is None,
-                                   reason="optional tool mpiexec not found next to python or on PATH")
 
 
 def _sojo(ranks, *args, timeout=300):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "cases.cli", *args]
     if ranks:
-        cmd = [_mpiexec(), "-n", str(ranks)] + cmd
+        cmd = [mpiexec(), "-n", str(ranks)] + cmd
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -284,7 +279,7 @@ def test_particles_made_on_several_ranks_get_unique_ids(ranks):
     the ids are 0 .. N-1 (none skipped) and every rank's counter is N."""
     script = Path(__file__).resolve().parents[1] / "nearshore" / "mpi_scripts" / "renumber_check.py"
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(script)],
+    p = subprocess.run([mpiexec(), "-n", str(ranks), sys.executable, str(script)],
                        capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     r = json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")][0][7:])

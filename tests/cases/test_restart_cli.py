@@ -4,7 +4,6 @@ what the unbroken 0.1 s run writes, bit for bit (particle files, index, probes, 
 check), on 1 and 2 ranks; what it cannot resume is refused before anything runs."""
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,19 +12,17 @@ import h5py
 import numpy as np
 import pytest
 import xarray as xr
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 COARSE = ["--set", "nearshore.spacing=0.01", "--set", "nearshore.checkpoint_every=0.05", "--quiet"]
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
 def sojo(*args, ranks=None, timeout=300):
     cmd = [sys.executable, "-m", "cases.cli", *args]
     if ranks:
-        cmd = [_mpiexec(), "-n", str(ranks)] + cmd
+        cmd = [mpiexec(), "-n", str(ranks)] + cmd
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
@@ -74,7 +71,7 @@ def test_a_run_resumed_from_its_checkpoint_writes_what_the_unbroken_run_writes(t
 
 
 @pytest.mark.mpi
-@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+@needs_mpiexec
 def test_a_run_on_two_ranks_resumed_from_its_checkpoints_equals_the_unbroken_one(tmp_path):
     whole, split = _split_and_unbroken(tmp_path, ranks=2)
     assert sorted(f.name for f in split.glob("checkpoint_r*.h5")) == \

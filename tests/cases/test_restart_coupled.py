@@ -26,6 +26,7 @@ import h5py
 import numpy as np
 import pytest
 import xarray as xr
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 # a 3D site 0.8 m x 0.2 m at 0.02 m (about 2900 particles at the end): the solitary wave of
 # the offshore channel enters at x = 1.6 m from t = 0.61 s, runs up the 1:5 site and loads
@@ -97,19 +98,14 @@ sys.exit(main())
 '''
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-needs_mpiexec = pytest.mark.skipif(_mpiexec() is None,
-                                   reason="mpiexec not found next to python or on PATH")
 
 
 def sojo(*args, ranks=None, script=None, env=None, timeout=600):
     cmd = [sys.executable, *(["-m", "cases.cli"] if script is None else [str(script)]), *args]
     if ranks:
-        cmd = [_mpiexec(), "-n", str(ranks)] + cmd
+        cmd = [mpiexec(), "-n", str(ranks)] + cmd
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", **(env or {}))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
@@ -339,8 +335,8 @@ def test_the_wall_pressure_stream_cut_back_at_a_checkpoint_goes_on_as_the_unbrok
         assert sorted(A) == sorted(B) == sorted(names)
         for k in names:
             assert np.array_equal(A[k][...], B[k][...]), k
-        if distributed:         # each step holds only this rank's half of the walls
-            assert A["length"][0] < whole.ids.size
+        if distributed:         # each step holds only this rank's half of the walls, a row each
+            assert A["rows"].shape == A["p"].shape and A["length"][0] < whole.ids.size
     if not distributed:         # (one rank's half of the walls fails window_mean's count)
         for t_star in (0.031, 0.105):
             assert np.array_equal(whole.window_mean(t_star, 0.02),

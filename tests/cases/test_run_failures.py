@@ -21,6 +21,7 @@ import sys
 import numpy as np
 import pytest
 import xarray as xr
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 OFFSHORE = """
 [scene]
@@ -103,15 +104,10 @@ def test_a_nearshore_instability_exits_3_with_its_failed_block_and_the_last_good
     assert summary["stages"]["nearshore"]["ran"] is False
 
 
-def _mpiexec():
-    import shutil
-    from pathlib import Path
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
 @pytest.mark.mpi
-@pytest.mark.skipif(_mpiexec() is None, reason="mpiexec not found next to python or on PATH")
+@needs_mpiexec
 def test_a_nearshore_instability_on_two_ranks_keeps_each_ranks_last_good_state(tmp_path):
     """The same runaway inflow under `mpiexec -n 2`: the rank that owns the inflow face (the
     +x piece, rank 1) fails, every rank writes its last good state, and the summary names
@@ -119,7 +115,7 @@ def test_a_nearshore_instability_on_two_ranks_keeps_each_ranks_last_good_state(t
     _boundary_series(tmp_path / "boundary.nc", -300.0)
     out = tmp_path / "out"
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, "-m", "cases.cli", "run",
+    p = subprocess.run([mpiexec(), "-n", "2", sys.executable, "-m", "cases.cli", "run",
                         "coupled_beach", "--from", str(tmp_path / "boundary.nc"),
                         "--set", "scene.duration=0.5", "--set", "nearshore.spacing=0.01",
                         "--out", str(out), "--quiet"],

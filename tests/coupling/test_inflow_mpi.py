@@ -1,29 +1,26 @@
 """The inflow buffer under MPI: a coupled run split by a restart equals the unbroken one."""
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 SCRIPTS = Path(__file__).parent / "mpi_scripts"
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
 @pytest.mark.mpi
-@pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
+@needs_mpiexec
 def test_restart_on_two_ranks_covers_the_inflow_buffer_bit_for_bit(tmp_path):
     """120 steps straight against 60 + per-rank checkpoints + 60 resumed with fresh particles
     and a fresh buffer, 2 ranks (a balancing round falls after the restart): every fluid and
     buffer particle and the buffer's books are the same."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "inflow_restart_ranks.py"),
+    p = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "inflow_restart_ranks.py"),
                         "60", str(tmp_path)], capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]

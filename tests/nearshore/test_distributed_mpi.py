@@ -17,7 +17,6 @@ fluid extent did (4e-7 s in dt, then 1e-5 m in the front).
 """
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -33,20 +32,17 @@ SCRIPTS = Path(__file__).parent / "mpi_scripts"
 SCRIPT = SCRIPTS / "dam_break_ranks.py"
 sys.path.insert(0, str(SCRIPTS))
 from dam_break_ranks import build  # noqa: E402
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-needs_mpiexec = pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
 
 
 def _run(ranks, *args, timeout=120):
     """mpiexec the script; a hang ends at ``timeout`` (subprocess.TimeoutExpired fails the test)."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    cmd = [_mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPT)] + [str(a) for a in args]
+    cmd = [mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPT)] + [str(a) for a in args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -123,7 +119,7 @@ def test_the_callbacks_generator_resumes_from_each_ranks_checkpoint(tmp_path):
     Generator (``rng``): 60 steps straight equal 30 + 30 resumed only if every rank's
     checkpoint carried its generator's state."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "restart_ranks.py"), "30",
+    p = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "restart_ranks.py"), "30",
                         str(tmp_path), "rng"], capture_output=True, text=True, timeout=60, env=env)
     r = _result(p)
     assert all(r["same"].values()), r["diff"]
@@ -136,7 +132,7 @@ def test_per_rank_checkpoints_resume_bit_for_bit(tmp_path):
     """60 steps straight against 30 + checkpoint (one file per rank) + 30 resumed, 2 ranks,
     count balancing every 20 steps (a round falls after the restart)."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "restart_ranks.py"), "30",
+    p = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(SCRIPTS / "restart_ranks.py"), "30",
                         str(tmp_path)], capture_output=True, text=True, timeout=60, env=env)
     r = _result(p)
     assert all(r["same"].values()), r["diff"]

@@ -19,6 +19,7 @@ from nearshore.escape import Escape, escape_margin
 from nearshore.model import run_nearshore
 from nearshore.particles import FLUID, WALL, Particles
 from nearshore.setup import build_particles
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 DX = 0.01
 M = 1000.0 * DX ** 2
@@ -145,17 +146,11 @@ def test_escape_books_survive_a_restart_bit_for_bit(tmp_path):
 SCRIPT = Path(__file__).parent / "mpi_scripts" / "escape_ranks.py"
 
 
-def _mpiexec():
-    import shutil
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
-
-
 @pytest.mark.mpi
-@pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
+@needs_mpiexec
 def test_fluid_leaving_the_domain_on_two_ranks_is_removed_and_booked_as_on_one():
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(SCRIPT), "80"],
+    p = subprocess.run([mpiexec(), "-n", "2", sys.executable, str(SCRIPT), "80"],
                        capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]

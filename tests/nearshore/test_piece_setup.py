@@ -13,7 +13,6 @@ and the buffer's set-up from the pieces are the whole set's bit for bit.
 """
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -23,21 +22,18 @@ import pytest
 
 from nearshore.particles import Particles
 from nearshore.walls import box3
+from tests.mpi_tools import mpiexec, needs_mpiexec
 
 SCRIPT = Path(__file__).parent / "mpi_scripts" / "piece_setup.py"
 
 
-def _mpiexec():
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
 
 
-needs_mpiexec = pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found")
 
 
 def _run(ranks, *args, timeout=240):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    cmd = [_mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPT)] + [str(a) for a in args]
+    cmd = [mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPT)] + [str(a) for a in args]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
