@@ -57,21 +57,15 @@ def _child(argv):
 
     _owned = {}
     atexit.register(report)
-    import nearshore.distributed as D
     import nearshore.model as M
-    run_d, run_n = D.run_distributed, M.run_nearshore
-
-    def run_distributed(*a, **k):
-        res = run_d(*a, **k)
-        _owned["n"] = int(res.particles.n_owned)
-        return res
+    run_n = M.run_nearshore
 
     def run_nearshore(*a, **k):
         res = run_n(*a, **k)
-        _owned.setdefault("n", int(res.particles.n))
+        _owned["n"] = int(res.particles.n_owned)
         return res
 
-    D.run_distributed, M.run_nearshore = run_distributed, run_nearshore
+    M.run_nearshore = run_nearshore
     from cases.cli import main
     sys.exit(main(argv))
 

@@ -142,7 +142,7 @@ def checkpoint_files(out: pathlib.Path, ranks: int) -> list[pathlib.Path]:
     """The checkpoint files a run on ``ranks`` ranks writes in ``out`` (rank 0's first)."""
     if ranks == 1:
         return [out / "checkpoint.h5"]
-    from nearshore.distributed import rank_path     # the names run_distributed writes
+    from nearshore.distributed import rank_path     # the names run_nearshore writes on N ranks
     return [rank_path(out / "checkpoint.h5", r) for r in range(ranks)]
 
 

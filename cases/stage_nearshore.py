@@ -92,7 +92,7 @@ def particle_setup(scene: Scene, comm=None, decomposition=None, balance="time"):
     With ``comm`` of N > 1 ranks (collective) each rank builds only its piece of the set
     (``nearshore.setup.build_particles_on_ranks``: the whole set's particles and ids where
     the first slice grid ``decomposition`` puts them, walls weighed as ``make_grid`` weighs
-    them for ``balance``), which ``run_distributed`` keeps as it is."""
+    them for ``balance``), which ``run_nearshore`` keeps as it is."""
     from nearshore.setup import build_particles, build_particles_on_ranks
 
     near = scene.nearshore
@@ -101,7 +101,7 @@ def particle_setup(scene: Scene, comm=None, decomposition=None, balance="time"):
     params = _params(near)
     if comm is not None and comm.size > 1:
         from nearshore.distributed import WALL_COST_WEIGHT
-        # the run's sleeve: kernel support + skin (run_distributed's default skin, one spacing)
+        # the run's sleeve: kernel support + skin (run_nearshore's default skin, one spacing)
         halo = 2.0 * params.h + float(params.spacing)
         particles, _ = build_particles_on_ranks(
             comm, decomposition, halo, **_geometry(near), fluid=blocks, still_water_level=level,

@@ -46,7 +46,7 @@ CHECKS = {
     "balance_moving_front": ("nearshore.balance_sim", "validate_moving_front", {},
                              "imbalance < 15% on a moving dam-break front"),
     "kajiura": ("offshore.kajiura", "validate_kajiura", {}, "exact 1/cosh(kH) spectrum, volume"),
-    "expanding_walls": ("nearshore.expanding", "validate_expanding", {},
+    "expanding_walls": ("cases.checks.expanding", "validate_expanding", {},
                         "the same run with every wall built up front; walls made <= 1.5x needed"),
     "steady_inflow": ("coupling.checks_coupling", "validate_steady_inflow", {},
                       "prescribed discharge h u through a cross-section, 2%"),

@@ -1,6 +1,10 @@
 """The nearshore run loop: EISPH stepped to a duration, with snapshots, probes and checkpoints.
 
-``run_nearshore`` advances the solver from ``start_time`` to ``start_time + duration``.
+``run_nearshore`` advances the solver from ``start_time`` to ``start_time + duration``, on one
+process or on the ranks of an MPI communicator: one loop, in which one rank leaves out the
+halo (``nearshore.distributed.Halo``), the balancer and the per-step collectives, so that the
+one-rank run is the EISPH step alone and every feature (escape, last good state, restart,
+stateful callbacks, the rng) is the same on one rank and many.
 Each step takes the solver's own stable dt (CFL, viscous and explicit-pressure limits,
 ``EISPH.stable_dt``); only where a snapshot time lies within the next step is dt cut, to
 land on it exactly (and where it lies within two steps, the remaining interval is split
@@ -26,7 +30,7 @@ Left in, it fell for ever and its height made the pressure step dt ~ 1/sqrt(g H)
 Restart: every ``checkpoint_every`` steps (and/or every ``checkpoint_interval`` seconds of
 simulated time: ``CheckpointClock``) the full state -- particles, solver, probe
 history, snapshot list, run counters and every object in ``stateful`` -- goes to
-``out_dir/checkpoint.h5``. ``restart=PATH`` (with the same other arguments) resumes from
+``out_dir/checkpoint.h5`` (``checkpoint_rRRRR.h5``, each rank's, on N ranks). ``restart=PATH`` (with the same other arguments) resumes from
 it and continues bit for bit. An in-memory copy is also kept every ``keep_every`` steps:
 when the solver raises ``InstabilityError`` that last good state is written to
 ``out_dir/checkpoint_last_good.h5`` and the error is raised again with its step and time.
@@ -41,8 +45,16 @@ import time as _time
 import numpy as np
 
 from . import checkpoint as ckpt
+from . import mpi as _mpi
+from .balance import CountBalancer, TimeBalancer, imbalance
+from .distributed import (BALANCE_CLOCKS, BALANCE_MODES, MAP_MIN_ROUNDS, MODEL_ROUNDS,
+                          PRIOR_STEP_COSTS, Halo, _cost_map_round, _fluid_work, distribute,
+                          fit_step_costs, global_counts, grow_outer_bounds, make_grid, owned_only,
+                          rank_path, renumber_new)
+from .eisph import EISPH, InstabilityError
 from .output import DEFAULT_FIELDS, SnapshotWriter
 from .probes import Probes
+from .slicegrid import SliceGrid
 
 
 @dataclasses.dataclass
@@ -113,61 +125,6 @@ def _series(wall, count, points=200):
     return {"time_per_step": w, "particles": c}
 
 
-class _RunBooks:
-    """Counters of the run; a stateful part like any other so a restart continues them."""
-
-    def __init__(self, mass_start):
-        self.steps = 0
-        self.particle_steps = 0
-        self.particles_max = 0
-        self.dt_min = math.inf
-        self.dt_max = 0.0
-        self.wall_s = 0.0
-        self.mass_start = float(mass_start)
-        self.limits = {}
-        self.snapshot_times = []
-        self._wall = np.zeros(256)
-        self._count = np.zeros(256, dtype=np.int64)
-        self._dt = np.zeros(256)
-
-    def record(self, dt, n, wall, which):
-        k = self.steps
-        if k == self._wall.shape[0]:
-            self._wall = np.concatenate([self._wall, np.zeros(k)])
-            self._count = np.concatenate([self._count, np.zeros(k, dtype=np.int64)])
-            self._dt = np.concatenate([self._dt, np.zeros(k)])
-        self._wall[k], self._count[k], self._dt[k] = wall, n, dt
-        self.steps += 1
-        self.particle_steps += n
-        self.particles_max = max(self.particles_max, n)
-        self.dt_min = min(self.dt_min, dt)
-        self.dt_max = max(self.dt_max, dt)
-        self.wall_s += wall
-        self.limits[which] = self.limits.get(which, 0) + 1
-
-    def state(self):
-        k = self.steps
-        return {"steps": k, "particle_steps": self.particle_steps,
-                "particles_max": self.particles_max, "dt_min": self.dt_min, "dt_max": self.dt_max,
-                "wall_s": self.wall_s, "mass_start": self.mass_start,
-                "limits": dict(self.limits), "snapshot_times": list(self.snapshot_times),
-                "wall": self._wall[:k].copy(), "count": self._count[:k].copy(), "dt": self._dt[:k].copy()}
-
-    def load_state(self, d):
-        k = int(d["steps"])
-        self.steps = k
-        self.particle_steps = int(d["particle_steps"])
-        self.particles_max = int(d["particles_max"])
-        self.dt_min, self.dt_max = float(d["dt_min"]), float(d["dt_max"])
-        self.wall_s = float(d["wall_s"])
-        self.mass_start = float(d["mass_start"])
-        self.limits = {str(a): int(b) for a, b in d["limits"].items()}
-        self.snapshot_times = [float(t) for t in d["snapshot_times"]]
-        cap = max(256, 2 * k)
-        self._wall, self._count, self._dt = np.zeros(cap), np.zeros(cap, dtype=np.int64), np.zeros(cap)
-        self._wall[:k], self._count[:k], self._dt[:k] = d["wall"], d["count"], d["dt"]
-
-
 def fluid_mass(particles):
     """Total mass of the fluid particles (kind 0; an inflow buffer's, kind 2, not counted)."""
     n = particles.n
@@ -227,19 +184,6 @@ class CheckpointClock:
         return hit
 
 
-def _make_solver(particles, params):
-    from .eisph import EISPH
-    return EISPH(particles, params)
-
-
-def _instability_error():
-    try:
-        from .eisph import InstabilityError
-    except ImportError:         # the solver module is not there: nothing to catch by name
-        return ()
-    return InstabilityError
-
-
 def _smoothing_length(solver, params):
     for obj in (solver, params):
         h = getattr(obj, "h", None)
@@ -258,44 +202,165 @@ def _next_dt(t, dt_stable, target):
     return dt_stable, False
 
 
+class RunBooks:
+    """The run loop's counters and series (this rank's); stateful so a restart continues them."""
+
+    def __init__(self, mass_start):
+        self.mass_start = float(mass_start)
+        self.steps = 0
+        self.owned_steps = 0      # sum of this rank's owned particles over the steps
+        self.wall, self.count, self.dts, self.loads = [], [], [], []
+        self.imbalance, self.limits = [], {}
+        self.round_times, self.round_counts, self.round_wall, self.round_cpu = [], [], [], []
+        self.win = []             # per step of the window: load, wall, cpu, fluid, wall, ghosts
+        self.round_feats, self.round_model, self.costs = [], [], []
+        self.snapshot_times, self.snapshot_files = [], []
+        self.k_next = 1
+        self.t_load, self.n_load = 0.0, 0
+        self.rebuilds = None      # the halo's sleeve rebuilds at the checkpoint (None: unknown)
+        self.wall_before = 0.0    # wall time of the loop before a restart (s, this rank)
+        self.wall_total = 0.0     # ... and up to the checkpoint, as written
+
+    def record(self, dt, n, wall, load, which):
+        """One step: its dt, owned particles n, wall time and measured load."""
+        self.steps += 1
+        self.owned_steps += n
+        self.t_load += load
+        self.n_load += 1
+        self.wall.append(wall)
+        self.loads.append(load)
+        self.count.append(n)
+        self.dts.append(dt)
+        self.limits[which] = self.limits.get(which, 0) + 1
+
+    def state(self):
+        return {"mass_start": self.mass_start, "steps": self.steps, "wall": np.array(self.wall),
+                "count": np.array(self.count, dtype=np.int64), "dts": np.array(self.dts),
+                "loads": np.array(self.loads), "imbalance": np.array(self.imbalance),
+                "limits": dict(self.limits), "snapshot_times": np.array(self.snapshot_times),
+                "snapshot_files": [str(f) for f in self.snapshot_files], "k_next": self.k_next,
+                "t_load": self.t_load, "n_load": self.n_load,
+                "round_times": np.array(self.round_times), "round_counts": np.array(self.round_counts),
+                "win": np.array(self.win, dtype=np.float64).reshape(-1, 6),
+                "round_feats": np.array(self.round_feats, dtype=np.float64).reshape(-1, 3),
+                "round_cpu": np.array(self.round_cpu, dtype=np.float64),
+                "costs": np.array(self.costs),
+                **({} if self.rebuilds is None else {"rebuilds": int(self.rebuilds)}),
+                "wall_total": float(self.wall_total)}
+
+    def load_state(self, d):
+        self.mass_start, self.steps = float(d["mass_start"]), int(d["steps"])
+        self.wall = [float(v) for v in np.atleast_1d(d["wall"])]
+        self.count = [int(v) for v in np.atleast_1d(d["count"])]
+        self.dts = [float(v) for v in np.atleast_1d(d["dts"])]
+        self.loads = [float(v) for v in np.atleast_1d(d["loads"])]
+        self.imbalance = [float(v) for v in np.atleast_1d(d["imbalance"])]
+        self.limits = {str(k): int(v) for k, v in d["limits"].items()}
+        self.snapshot_times = [float(v) for v in np.atleast_1d(d["snapshot_times"])]
+        self.snapshot_files = list(d["snapshot_files"])
+        self.k_next, self.t_load, self.n_load = int(d["k_next"]), float(d["t_load"]), int(d["n_load"])
+        self.round_times = np.asarray(d.get("round_times", []), dtype=np.float64).tolist()
+        self.round_counts = np.asarray(d.get("round_counts", []), dtype=np.int64).tolist()
+        win = np.asarray(d.get("win", np.zeros((0, 6))), dtype=np.float64).reshape(-1, 6)
+        self.win = [tuple(r) for r in win]
+        nr = len(self.round_times)
+        feats = np.asarray(d.get("round_feats", np.zeros((0, 3))), dtype=np.float64)
+        self.round_feats = feats.reshape(nr, -1, 3).tolist() if nr else []
+        self.round_cpu = np.asarray(d.get("round_cpu", []), dtype=np.float64).tolist()
+        self.costs = np.asarray(d.get("costs", []), dtype=np.float64).tolist()
+        self.rebuilds = None if d.get("rebuilds") is None else int(d["rebuilds"])
+        self.wall_before = self.wall_total = float(d.get("wall_total", 0.0))
+        self.owned_steps = int(sum(self.count))
+
+
+class _OneRank:
+    """The halo of a run on one rank: no ghosts, nothing to exchange or wait for. The solver
+    keeps its own cell reorder (a ``Halo`` switches it off for its send plan)."""
+
+    sync_s = 0.0
+    sync_cpu = 0.0
+    rebuilds = 0
+
+    def before_step(self):
+        pass
+
+    def rebuild(self):
+        pass
+
+    def settle(self, changed, fields=()):
+        return False
+
+
+LOOP_PARTS = ("run", "mpi", "balancer", "probes", "snapshots", "escape")
+
+
 def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None, probes=(),
                   fields=DEFAULT_FIELDS, progress=True, checkpoint_every=None, on_step=(),
                   start_time=0.0, restart=None, *, solver=None, stateful=None, probe_every=1,
                   keep_every=10, max_steps=None, dtype="float32", rng=None, comm=None,
                   decomposition=None, balance="time", balance_every=50, skin=None,
-                  balance_clock="model", balancer_options=None, checkpoint_interval=None):
-    """Run EISPH from ``start_time`` to ``start_time + duration``; returns NearshoreResult.
+                  balance_clock="model", balancer_options=None, checkpoint_interval=None,
+                  rebuild_every=None, domain=None):
+    """Run EISPH from ``start_time`` to ``start_time + duration`` on the ranks of ``comm``
+    (None: one process); returns a NearshoreResult, the same on every rank (global counts,
+    mass and series), with ``ranks`` and ``imbalance``. One loop for one rank and many: on
+    one rank the halo, the balancer and the step's collectives are left out.
 
-    ``params`` is an ``EISPHParams`` (a solver ``EISPH(particles, params)`` is built) unless
-    ``solver`` is given. ``probes`` is a list of probe specs (see :mod:`nearshore.probes`)
-    or a :class:`Probes`. ``on_step`` callbacks ``f(t, particles, solver)`` run after each
-    step (inflow buffers act there); give the stateful ones in ``stateful`` (name ->
-    object with ``state``/``load_state``) so checkpoints hold them. ``max_steps`` stops
-    after that many steps in this call (before the end time). ``rng`` (a numpy
-    Generator used by the callbacks) is checkpointed too.
+    ``params`` is an ``EISPHParams``; a solver ``EISPH(particles, params)`` is built unless
+    ``solver`` is given (one rank only). ``probes`` is a list of probe specs (see
+    :mod:`nearshore.probes`) or a :class:`Probes`. ``on_step`` callbacks ``f(t, particles,
+    solver)`` run after each step (inflow buffers, expanding walls, load recorders act
+    there); give the stateful ones in ``stateful`` (name -> object with
+    ``state``/``load_state``) so checkpoints hold them. ``max_steps`` stops after that many
+    steps in this call (before the end time). ``rng`` (a numpy Generator used by the
+    callbacks; each rank its own) is checkpointed too.
 
-    MPI: with ``comm`` of more than one rank the run goes over the slice grid
-    (:func:`nearshore.distributed.run_distributed`): ``decomposition = (nx, ny)`` pieces
-    (default (ranks, 1)), ``balance`` = "time" | "count" | "off" every ``balance_every``
-    steps on the step kernels' time by ``balance_clock`` = "model" (default: per-particle
-    costs fitted to the measured CPU times; see ``run_distributed``), "cpu" or "wall", ``balancer_options`` (``damping``,
-    ``lead``) for the balancer, sleeve ``skin`` (m, default one spacing); ``particles`` the full set on rank 0
-    (others None) or on every rank; checkpoints are per rank (``checkpoint_rRRRR.h5``) and
-    ``restart=out_dir/checkpoint.h5`` resumes on the same number of ranks (each rank's
-    ``stateful`` parts, e.g. its inflow buffer, in its own file). With ``comm``
-    None or of one rank nothing changes.
+    Checkpoints: every ``checkpoint_every`` steps and/or ``checkpoint_interval`` s of
+    simulated time (``CheckpointClock``) the full state -- particles, solver, probe history,
+    snapshot list, the loop's books, every ``stateful`` part and ``rng`` -- goes to
+    ``out_dir/checkpoint.h5`` (one rank) or ``out_dir/checkpoint_rRRRR.h5`` (each rank its
+    owned particles, grid and balancer, right after a sleeve rebuild). ``restart =
+    out_dir/checkpoint.h5`` (or, on one rank, a loaded checkpoint dict) resumes on the same
+    number of ranks. A rebuild of the same owned particles is deterministic, so on one
+    rank, and on N with ``balance="count"`` or ``"off"``, the resumed run is bit-identical
+    to the straight one; with ``"time"`` the bounds depend on measured times.
+
+    An instability (the solver's ``InstabilityError``, or a stable dt that is not a positive
+    number) on any rank is made known to every rank in the step it happens (one allreduce a
+    step on N ranks); each rank writes the last good state it kept (every ``keep_every``
+    steps) to ``out_dir/checkpoint_last_good.h5`` (``_rRRRR`` on N ranks), and the lowest
+    failing rank raises the error with where and when and the files named, while the
+    others sleep until the job's abort (``nearshore.mpi.abort_on_error``) ends them.
+
+    N ranks (the slice grid, DESIGN.md §1.3): ``particles`` the full set on rank 0 (others
+    None), on every rank, or each rank's piece (``nearshore.setup.build_particles_on_ranks``;
+    see :func:`nearshore.distributed.distribute`). ``decomposition = (nx, ny)`` (default
+    (ranks, 1)); ``balance``: ``"time"`` (TimeBalancer), ``"count"`` (CountBalancer on the
+    owned count) or ``"off"`` (bounds stay; the imbalance is still measured), every
+    ``balance_every`` steps; ``skin`` (m, default one spacing) widens the sleeve beyond the
+    support, rebuilt every ``rebuild_every`` steps or by displacement. The measured time of
+    a rank is that of its step kernels: from the sleeve rebuild check to the end of
+    ``solver.step``, less the time inside the halo's collectives and rebuilds (mostly
+    waiting) and without the callbacks. ``balance_clock="cpu"`` takes it as process CPU
+    time, ``"wall"`` as wall time; per window the balancer gets the *median* step of the
+    ``balance_every`` steps. ``balance_clock="model"`` (default) balances T_r = f_r . c, the
+    counts f_r (owned fluid weighted by its support's fill rho_i / rho0, the other owned
+    particles, ghosts) times per-particle costs c fitted to the last ``MODEL_ROUNDS``
+    rounds' measured CPU times (:func:`nearshore.distributed.fit_step_costs`), and places
+    the bounds on the cost map of the particles predicted half a window ahead
+    (``placement="map"``, :func:`nearshore.balance.cost_map_bounds`; the prior
+    ``PRIOR_STEP_COSTS`` before ``MAP_MIN_ROUNDS``). Why: on a shared core a rank's CPU time
+    is inflated by 20-30 % in single windows (SMT, cache contention), and a balancer fed
+    those times moves the bounds of a balanced load (benchmarks/bench_scaling.py --front
+    --still). The recorded ``imbalance`` is always the measured one (CPU clock, or wall for
+    ``"wall"``). ``balancer_options`` go to the balancer (``damping``, ``lead``,
+    ``min_width``, ``placement``, ``map_lead``). The result then carries ``halo``, ``grid``,
+    ``balancer``, ``round_times`` (what the balancer got, rounds x ranks), ``round_cpu``,
+    ``round_wall``, ``round_counts``, ``round_feats``, ``round_model`` and ``step_costs``.
     """
-    if comm is not None and comm.size > 1:
-        from .distributed import run_distributed
-        return run_distributed(comm, particles, params, duration, out_dir=out_dir,
-                               snapshot_every=snapshot_every, probes=probes, fields=fields,
-                               progress=progress, on_step=on_step, start_time=start_time,
-                               solver=solver, probe_every=probe_every, max_steps=max_steps,
-                               dtype=dtype, decomposition=decomposition, balance=balance,
-                               balance_every=balance_every, skin=skin, balance_clock=balance_clock,
-                               balancer_options=balancer_options, checkpoint_every=checkpoint_every,
-                               restart=restart, stateful=stateful, rng=rng,
-                               checkpoint_interval=checkpoint_interval, keep_every=keep_every)
+    comm = _mpi.SerialComm() if comm is None else comm
+    ranks = comm.size
+    many = ranks > 1
     _check("duration", duration, np.isfinite(duration) and duration > 0, "must be a finite number > 0")
     _check("start_time", start_time, np.isfinite(start_time), "must be finite")
     _check("snapshot_every", snapshot_every,
@@ -304,172 +369,322 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     for name, v in (("checkpoint_every", checkpoint_every), ("max_steps", max_steps)):
         _check(name, v, v is None or (isinstance(v, (int, np.integer)) and v > 0),
                "must be None or an integer > 0 (steps)")
-    for name, v in (("probe_every", probe_every), ("keep_every", keep_every)):
+    for name, v in (("probe_every", probe_every), ("keep_every", keep_every),
+                    ("balance_every", balance_every)):
         _check(name, v, isinstance(v, (int, np.integer)) and v > 0, "must be an integer > 0 (steps)")
+    _check("balance", balance, balance in BALANCE_MODES, f"allowed are {BALANCE_MODES}")
+    _check("balance_clock", balance_clock, balance_clock in BALANCE_CLOCKS,
+           f"allowed are {BALANCE_CLOCKS}")
+    decomposition = (ranks, 1) if decomposition is None else tuple(decomposition)
+    _check("decomposition", decomposition, len(decomposition) == 2, "must be (nx, ny)")
     on_step = tuple(on_step) if not callable(on_step) else (on_step,)
     stateful = dict(stateful or {})
     for name in stateful:
-        _check("stateful", name, name not in ("run", "probes", "snapshots", "escape"),
-               "names 'run', 'probes', 'snapshots' and 'escape' are the loop's own")
-
-    snap = None
-    if restart is not None:
-        snap = restart if isinstance(restart, dict) else ckpt.load_checkpoint(restart)
-        particles = snap["particles"]
-        solver = None       # the old solver belongs to the old particles
-    escape = _escape_of(particles, params, solver)
-    mass_start = fluid_mass(particles)
-    if escape is not None and snap is None:
-        # a particle already outside goes before the solver sizes its runaway speed on it
-        escape(particles)
-    if solver is None:
-        solver = _make_solver(particles, params)
-    dim = particles.dim
-    end_time = float(start_time) + float(duration)
-
+        _check("stateful", name, name not in LOOP_PARTS,
+               f"the names {LOOP_PARTS} are the run loop's own")
+    if solver is not None and many:
+        raise ValueError("solver: give params on several ranks; each rank builds its own solver")
     out = pathlib.Path(out_dir) if out_dir is not None else None
-    writer = SnapshotWriter(out, dim, fields, dtype) if out is not None else None
-    if isinstance(probes, Probes):
-        probe_set = probes
-    elif probes:
-        probe_set = Probes(list(probes), particles, params.spacing, _smoothing_length(solver, params))
-    else:
+
+    def own_file(name):
+        """This rank's file in out_dir: ``name`` on one rank, ``stem_rRRRR.h5`` on N."""
+        return rank_path(out / name, comm.rank) if many else out / name
+
+    with _mpi.abort_on_error(comm if many else None):
+        snap = None
+        if restart is not None:
+            if isinstance(restart, dict):
+                snap = restart
+            else:
+                path = rank_path(restart, comm.rank) if many else restart
+                snap = ckpt.load_checkpoint(path)
+            meta = snap["extra"].get("mpi")
+            if meta is None:
+                raise ValueError(f"restart={restart}: a checkpoint of an older run loop (before "
+                                 "one loop served one rank and many); run again from the start")
+            if int(meta["ranks"]) != ranks:
+                raise ValueError(f"restart={restart}: written on {meta['ranks']} ranks, this run "
+                                 f"has {ranks}")
+            P = snap["particles"]
+            solver = None       # the old solver belongs to the old particles
+            grid = SliceGrid.from_state(meta["grid"]) if many else None
+        elif many:
+            skin = float(params.spacing) if skin is None else float(skin)
+            grid = make_grid(comm, particles, decomposition, 2.0 * params.h + skin, domain,
+                             weigh_walls=balance == "time")
+            P = distribute(comm, particles, grid)
+        else:
+            P, grid = particles, None
+        # fluid that left the box (nearshore.escape): removed from the owned rows, booked
+        # per rank, summed at the end. One already outside goes now (no ghosts yet), before
+        # the solver sizes its runaway speed on it; the start mass holds it, its book too
+        escape = _escape_of(P, params, solver)
+        mass_start = global_counts(comm, P)["fluid_mass"]
+        if escape is not None and snap is None:
+            escape(P)
+        if solver is None:
+            solver = EISPH(P, params)
+        if snap is not None:
+            ckpt.restore(snap, solver)
+            P = solver.p
+            if escape is not None:
+                if "escape" in snap["extra"]:
+                    escape.load_state(snap["extra"]["escape"])
+                escape(P)           # a checkpoint written before the escape existed
+        prm = getattr(solver, "prm", params)
+        if many:
+            skin = float(params.spacing) if skin is None else float(skin)
+            support = 2.0 * params.h
+            halo = Halo(comm, grid, P, solver, skin, rebuild_every)
+            opts = dict(balancer_options or {})
+            balancer = {"time": TimeBalancer, "count": CountBalancer}.get(balance)
+            balancer = None if balancer is None else balancer(grid, balance_every=balance_every, **opts)
+        else:
+            halo, balancer = _OneRank(), None
+        end_time = float(start_time) + float(duration)
+        writer = SnapshotWriter(out, P.dim, fields, dtype, comm=comm if many else None) \
+            if out is not None else None
         probe_set = None
-    books = _RunBooks(mass_start)
+        if isinstance(probes, Probes):
+            probe_set = probes
+        elif probes:
+            with owned_only(P):
+                probe_set = Probes(list(probes), P, prm.spacing, _smoothing_length(solver, params))
+        books = RunBooks(mass_start)
+        t = float(start_time)
+        if snap is not None:
+            missing = [k for k in stateful if k not in snap["extra"]]
+            _check("restart", restart, not missing, f"the checkpoint lacks the state of {missing}")
+            parts = {"run": books, **stateful}
+            for name, obj in (("balancer", balancer), ("snapshots", writer), ("probes", probe_set)):
+                if obj is not None and name in snap["extra"]:
+                    parts[name] = obj
+            t, _ = ckpt.restore(snap, None, parts, rng)
+            if books.rebuilds is not None:
+                # the count goes on from the checkpoint's (its sleeve is the one rebuilt here)
+                halo.rebuilds = books.rebuilds
 
-    parts = dict(stateful)
-    parts["run"] = books
-    if escape is not None:
-        parts["escape"] = escape
-    if probe_set is not None:
-        parts["probes"] = probe_set
-    if writer is not None:
-        parts["snapshots"] = writer
+        def snapshot(tt):
+            if writer is not None:
+                with owned_only(P):
+                    books.snapshot_files.append(str(writer.write(P, tt)))
+            books.snapshot_times.append(tt)
 
-    t = float(start_time)
-    if snap is not None:
-        # probes, snapshots and the escape books (a checkpoint older than them) not in the
-        # checkpoint start afresh; the rest must be there
-        missing = [k for k in parts if k not in snap["extra"]
-                   and k not in ("probes", "snapshots", "escape")]
-        _check("restart", "checkpoint", not missing, f"the checkpoint lacks the state of {missing}")
-        t, _ = ckpt.restore(snap, solver, {k: v for k, v in parts.items() if k in snap["extra"]}, rng)
-        # EISPH.load_state rebuilds its own particle store: follow it, or the loop would
-        # write snapshots of a set the solver no longer moves
-        particles = getattr(solver, "p", particles)
-        if escape is not None:
-            escape(particles)       # a checkpoint written before the escape existed
+        def sample(tt):
+            if probe_set is not None:
+                rows = P.n          # with the ghosts: the fluid-side face force reads them
+                with owned_only(P):
+                    probe_set.sample(P, tt, comm=comm if many else None, solver=solver,
+                                     rows=rows if many else None)
 
-    clock = CheckpointClock(checkpoint_every, checkpoint_interval, start_time, t)
+        def capture(tt):
+            """This rank's state: its owned particles, solver, grid, balancer and books."""
+            books.rebuilds = halo.rebuilds
+            books.wall_total = books.wall_before + (_time.perf_counter() - wall0)
+            meta = {"ranks": ranks, "rank": comm.rank}
+            if grid is not None:
+                meta["grid"] = grid.state()
+            extra = {"run": books, "mpi": meta, **stateful}
+            for name, obj in (("escape", escape), ("balancer", balancer), ("snapshots", writer),
+                              ("probes", probe_set)):
+                if obj is not None:
+                    extra[name] = obj
+            with owned_only(P):
+                return ckpt.capture(P, solver, extra, time=tt, step=books.steps, rng=rng)
 
-    def grab(step_t):
-        return ckpt.capture(particles, solver, parts, time=step_t, step=books.steps, rng=rng)
+        def write_checkpoint(tt):
+            halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
+            ckpt.write_snapshot(own_file("checkpoint.h5"), capture(tt))
 
-    def write_snapshot(step_t):
-        if writer is not None:
-            writer.write(particles, step_t)
-        books.snapshot_times.append(step_t)
+        def stop_unstable(err, tt):
+            """Every rank: keep the last good state; the lowest failing rank raises."""
+            failing = int(_mpi.allreduce_min(float(comm.rank if err is not None else ranks), comm)) \
+                if many else 0
+            where = ""
+            if out is not None:
+                mine = ckpt.write_snapshot(own_file("checkpoint_last_good.h5"), last_good)
+                where = (f"; last good state (t = {last_good['time']:.6g} s, step "
+                         f"{last_good['step']}) written to {mine}")
+                if many:
+                    where += " and each other rank's checkpoint_last_good_rRRRR.h5 beside it"
+            if many:
+                comm.Barrier()          # every rank's state is on disk before the abort lands
+                if comm.rank != failing:
+                    _mpi.idle_barrier(comm)     # the failing rank never joins: the abort ends it
+                    raise RuntimeError("the run stopped on another rank's instability")
+            on = f", on rank {comm.rank} of {ranks}" if many else ""
+            again = type(err)(f"{err} [run stopped at step {books.steps + 1}, t = {tt:.6g} s"
+                              f"{on}{where}]")
+            again.__dict__.update(err.__dict__)     # step, time, particle id, position, quantity
+            again.last_good = where and own_file("checkpoint_last_good.h5")
+            raise again from err
 
-    if snap is None:
-        write_snapshot(t)
-        if probe_set is not None:
-            probe_set.sample(particles, t, solver=solver)
-
-    every = snapshot_every
-    if every is not None:
-        k_next = math.floor((t - start_time) / every + 1e-9) + 1
-        target_snap = lambda: min(start_time + k_next * every, end_time)
-    else:
-        target_snap = lambda: end_time
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=float(end_time - start_time), initial=float(t - start_time), unit="s",
-                   desc="nearshore", dynamic_ncols=True,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.4g}/{total:.4g} s "
-                              "[{elapsed}<{remaining}{postfix}]")
-
-    last_good = grab(t)
-    instability = _instability_error()
-    steps_here = 0
-    wall0 = _time.perf_counter()
-    tol = 1e-12 * max(1.0, abs(end_time))
-    try:
+        wall0 = _time.perf_counter()
+        if snap is None:
+            snapshot(t)
+            sample(t)
+        clock = CheckpointClock(checkpoint_every, checkpoint_interval, start_time, t)
+        every = snapshot_every
+        bar = None
+        if progress and comm.rank == 0:
+            from tqdm import tqdm
+            bar = tqdm(total=float(duration), initial=float(t - start_time), unit="s",
+                       desc="nearshore" + (f" x{ranks}" if many else ""), dynamic_ncols=True,
+                       bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.4g}/{total:.4g} s "
+                                  "[{elapsed}<{remaining}{postfix}]")
+        tol = 1e-12 * max(1.0, abs(end_time))
+        steps_here = 0
+        owned0 = books.owned_steps
+        last_good = capture(t)
         while end_time - t > tol and (max_steps is None or steps_here < max_steps):
             tic = _time.perf_counter()
+            c0, s0, sc0 = _time.process_time(), halo.sync_s, halo.sync_cpu
+            halo.before_step()
             dt_stable, which = solver.stable_dt()
             if not (np.isfinite(dt_stable) and dt_stable > 0):
-                raise _make_instability(instability, f"stable dt = {dt_stable} ({which}) at t = {t}")
-            target = target_snap()
+                # the same on every rank (a global minimum): rank 0 reports it
+                stop_unstable(InstabilityError(f"stable dt = {dt_stable} ({which}) at t = {t}")
+                              if comm.rank == 0 else None, t)
+            target = min(start_time + books.k_next * every, end_time) if every is not None else end_time
             dt, lands = _next_dt(t, dt_stable, target)
-            n = int(particles.n)
-            taken = solver.step(dt)
+            no = P.n_owned
+            failed = None
+            try:
+                taken = solver.step(dt)
+            except InstabilityError as err:      # raised after the step's last exchange
+                failed, taken = err, None
+            # every rank takes part in the flag's allreduce, the failing one too
+            flag = 0.0 if failed is None else 1.0
+            if (_mpi.allreduce_max(flag, comm) if many else flag) > 0.0:
+                stop_unstable(failed, t)
             if taken is not None and taken != dt:
                 # the solver may only shorten the step; then the target was not reached
                 dt, lands = float(taken), False
+            # the load is the step kernels' own time: the rebuild and the halo's collectives
+            # (waiting for slower ranks) and the callbacks after the step are left out
+            load_wall = (_time.perf_counter() - tic) - (halo.sync_s - s0)
+            load_cpu = (_time.process_time() - c0) - (halo.sync_cpu - sc0)
+            load = load_wall if balance_clock == "wall" else load_cpu   # "model" fits to CPU
+            if many:
+                nf, wf = _fluid_work(P.kind, P.density, no, 1.0 / P.rho0)
+                books.win.append((load, load_wall, load_cpu, wf, no - nf, P.n - no))
             t = target if lands else t + dt
+            id0 = P.next_id
             for cb in on_step:
-                cb(t, particles, solver)
+                cb(t, P, solver)
+            if many:
+                # particles the callbacks made (inflow rows, expanding walls) took ids from
+                # this rank's counter: one Allgather makes them unique over the ranks
+                renumber_new(comm, P, id0)
             if escape is not None:
-                escape(particles)
+                # after the callbacks; a rank that removed dropped its ghosts, so the sleeve
+                # is rebuilt on every rank where any did (one allreduce_max when none did)
+                halo.settle(escape(P) > 0, ())
             steps_here += 1
-            books.record(dt, n, _time.perf_counter() - tic, str(which) if dt == dt_stable else "clip")
-            if probe_set is not None and books.steps % probe_every == 0:
-                probe_set.sample(particles, t, solver=solver)
+            books.record(dt, no, _time.perf_counter() - tic, load,
+                         str(which) if dt == dt_stable else "clip")
+            if books.steps % probe_every == 0:
+                sample(t)
             if lands and (every is not None or end_time - t <= tol):
-                write_snapshot(t)
-                if every is not None:
-                    k_next += 1
+                snapshot(t)
+                books.k_next += 1
+            if many and books.steps % balance_every == 0:
+                _balance_round(books, grid, P, halo, balancer, balance, balance_clock,
+                               balance_every * dt, support + skin, comm)
             if out is not None and clock.due(books.steps, t):
-                ckpt.write_snapshot(out / "checkpoint.h5", grab(t))
+                write_checkpoint(t)
             if books.steps % keep_every == 0:
-                last_good = grab(t)
+                last_good = capture(t)
             if bar is not None:
                 bar.update(dt)
                 wall = _time.perf_counter() - wall0
-                bar.set_postfix_str(f"{books.particle_steps / max(wall, 1e-9):.3g} particle-steps/s, "
-                                    f"n={particles.n}, dt={dt:.3g}", refresh=False)
-    except instability as err:
-        where = ""
-        if out is not None:
-            path = ckpt.write_snapshot(out / "checkpoint_last_good.h5", last_good)
-            where = f"; last good state (t = {last_good['time']:.6g} s, step {last_good['step']}) " \
-                    f"written to {path}"
-        again = type(err)(f"{err} [run stopped at step {books.steps + 1}, t = {t:.6g} s{where}]")
-        again.__dict__.update(err.__dict__)      # keep step, time, particle id, position, quantity
-        again.last_good = where and out / "checkpoint_last_good.h5"
-        raise again from err
-    finally:
+                rate = (books.owned_steps - owned0) / max(_time.perf_counter() - wall0, 1e-9)
+                bar.set_postfix_str(f"{rate:.3g} particle-steps/s{' on rank 0' if many else ''}, "
+                                    f"n={P.n_owned}, dt={dt:.3g}", refresh=False)
+        # the run's wall time over its parts (a restart's books hold the time before it)
+        total_wall = books.wall_before + (_time.perf_counter() - wall0)
         if bar is not None:
             bar.close()
+        if probe_set is not None and out is not None and comm.rank == 0:
+            probe_set.write(out / "probes.nc")
+        end = global_counts(comm, P)
+        k = books.steps
+        count_g = np.asarray(books.count, dtype=np.int64)
+        wall_g = np.asarray(books.wall, dtype=np.float64)
+        if many and k:
+            count_g = np.asarray(_mpi.allreduce_sum(count_g.astype(np.float64), comm)).round().astype(np.int64)
+            wall_g = np.asarray(_mpi.allreduce_max(wall_g, comm))
+        m0 = books.mass_start
+        escaped = None if escape is None else escape.books(comm if many else None)
+        res = NearshoreResult(
+            particles=P, solver=solver, time=t, start_time=float(start_time), steps=k,
+            particle_steps=int(count_g.sum()), particles_max=int(max(count_g.max(initial=0), end["n"])),
+            dt_min=min(books.dts) if k else math.nan, dt_max=max(books.dts) if k else math.nan,
+            wall_s=_mpi.allreduce_max(total_wall, comm) if many else total_wall,
+            mass_start=m0, mass_end=end["fluid_mass"],
+            mass_error=_mass_error(end["fluid_mass"], 0.0 if escaped is None else escaped["mass"], m0),
+            escaped=escaped,
+            time_per_step=wall_g, particles_per_step=count_g, dt_per_step=np.asarray(books.dts),
+            dt_limit_counts=dict(books.limits), snapshot_times=list(books.snapshot_times),
+            snapshot_files=list(books.snapshot_files), probes=probe_set, out_dir=out,
+            checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
+            ranks=ranks, imbalance=list(books.imbalance))
+        if many:
+            res.halo, res.grid, res.balancer = halo, grid, balancer
+            res.load_per_step = np.asarray(books.loads)
+            res.round_times = np.asarray(books.round_times)     # (rounds, ranks): the balancer's input
+            res.round_counts = np.asarray(books.round_counts)   # (rounds, ranks): owned particles
+            res.round_wall = np.asarray(books.round_wall)       # (rounds, ranks): wall-clock kernel time
+            res.round_cpu = np.asarray(books.round_cpu)         # (rounds, ranks): CPU kernel time
+            res.round_feats = np.asarray(books.round_feats)     # (rounds, ranks, 3): fluid, wall, ghosts
+            res.round_model = np.asarray(books.round_model)     # (rounds, ranks): modelled (clock "model")
+            res.step_costs = list(books.costs)                  # last fitted s/particle: fluid, wall, ghost
+        return res
 
-    if probe_set is not None and out is not None:
-        probe_set.write(out / "probes.nc")
-    mass_end = fluid_mass(particles)
-    m0 = books.mass_start
-    k = books.steps
-    escaped = None if escape is None else escape.books()
-    return NearshoreResult(
-        particles=particles, solver=solver, time=t, start_time=float(start_time), steps=k,
-        particle_steps=books.particle_steps, particles_max=max(books.particles_max, int(particles.n)),
-        dt_min=books.dt_min if k else math.nan, dt_max=books.dt_max if k else math.nan,
-        wall_s=books.wall_s, mass_start=m0, mass_end=mass_end,
-        mass_error=_mass_error(mass_end, 0.0 if escaped is None else escaped["mass"], m0),
-        escaped=escaped,
-        time_per_step=books._wall[:k].copy(), particles_per_step=books._count[:k].copy(),
-        dt_per_step=books._dt[:k].copy(), dt_limit_counts=dict(books.limits),
-        snapshot_times=list(books.snapshot_times),
-        snapshot_files=[] if writer is None else [p for _, p in writer.xdmf.steps],
-        probes=probe_set, out_dir=out,
-        checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
-    )
 
-
-def _make_instability(cls, message):
-    if isinstance(cls, type):
-        return cls(message)
-    return FloatingPointError(message)
+def _balance_round(books, grid, P, halo, balancer, balance, balance_clock, window_s, margin, comm):
+    """Every ``balance_every`` steps on N ranks: one Allgather of the window's median times and
+    mean counts, the cost fit of the model clock, new bounds and a sleeve rebuild, and the
+    measured imbalance booked."""
+    grow_outer_bounds(grid, P, margin, comm)
+    # the median step of the window: one step's compile, rebuild spike or a descheduled
+    # slice of a shared core would shift the mean, not the median; the counts are means
+    # over the window (the times were measured on them)
+    win = np.asarray(books.win).reshape(-1, 6) if books.win else np.zeros((1, 6))
+    mine = np.r_[np.median(win[:, :3], axis=0), win[:, 3:].mean(axis=0), P.n_owned]
+    got = np.empty(7 * comm.size)
+    comm.Allgather(np.ascontiguousarray(mine), got)       # one collective per round
+    got = got.reshape(comm.size, 7)
+    times = np.ascontiguousarray(got[:, 0])
+    books.round_times.append(times.tolist())
+    books.round_wall.append(got[:, 1].tolist())
+    books.round_cpu.append(got[:, 2].tolist())
+    books.round_feats.append(got[:, 3:6].tolist())
+    books.round_counts.append(got[:, 6].round().astype(np.int64).tolist())
+    model = None
+    if balance_clock == "model":
+        # the balancer gets T_r = f_r . c, with the per-particle costs c fitted to the
+        # measured CPU times of the last rounds (the same data on every rank, so the same c
+        # and the same bounds); a rank's noise (a shared core, a cache-thrashing neighbour)
+        # then moves c for all ranks alike, and not the boundaries
+        books.costs = fit_step_costs(books.round_feats[-MODEL_ROUNDS:],
+                                     books.round_cpu[-MODEL_ROUNDS:]).tolist()
+        model = got[:, 3:6] @ np.asarray(books.costs)
+        books.round_model.append(model.tolist())
+    if balancer is not None:
+        if balance == "count":
+            balancer.update(got[:, 6].copy())
+        elif balance_clock == "model" and balancer.placement == "map":
+            # two ranks give one ratio per round: three costs need a few rounds
+            use = books.costs if len(books.round_feats) >= MAP_MIN_ROUNDS else PRIOR_STEP_COSTS
+            xb, yb = _cost_map_round(grid, P, use, balancer, window_s, comm)
+            balancer.place(xb, yb, model)
+        else:
+            balancer.update(model if balance_clock == "model" else times)
+        halo.rebuild()
+    # the measured time imbalance is the measure that matters, whatever is balanced
+    books.imbalance.append(imbalance(times))
+    books.t_load, books.n_load, books.win = 0.0, 0, []
 
 
 def validate_restart(spacing=0.01, steps=200, a=0.1):

@@ -78,6 +78,15 @@ class SerialComm:
     def allreduce(self, value, op=None):
         return value
 
+    def allgather(self, value):
+        return [value]
+
+    def gather(self, value, root=0):
+        return [value]
+
+    def bcast(self, value, root=0):
+        return value
+
     def Barrier(self):
         pass
 

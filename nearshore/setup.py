@@ -84,7 +84,7 @@ def build_particles_on_ranks(comm, decomposition, halo, dim, spacing, domain_min
     (position, velocity, pressure, density, mass, kind, face, normal, id: bit for bit) as
     the whole set has, where ``distribute`` would keep them, on any number of ranks.
     Collective; returns (this rank's Particles, the SliceGrid), the grid also as
-    ``P.piece_grid`` (``run_distributed`` then takes it for its first grid and keeps every
+    ``P.piece_grid`` (``run_nearshore`` then takes it for its first grid and keeps every
     particle).
 
     1. Column counts: each rank builds the lattice over its 1/N of the lattice's x indices,

@@ -65,8 +65,7 @@ def test_one_rank_comm_is_bit_identical_to_the_serial_run():
 
 def test_bad_balance_mode_is_refused():
     with pytest.raises(ValueError, match="balance"):
-        from nearshore.distributed import run_distributed
-        run_distributed(mpi.comm(), None, EISPHParams(dim=2, spacing=0.01), 1.0, balance="fast")
+        run_nearshore(None, EISPHParams(dim=2, spacing=0.01), 1.0, comm=mpi.comm(), balance="fast")
 
 
 @pytest.mark.mpi
