@@ -3,7 +3,7 @@ the seed's size"): benchmarks/seed_site.toml, 537 m x 326 m at 0.30 m particles,
 seed's 53 M particles (28.5 M water + 23.7 M wall), ~100 M with inflow, on 100 domains.
 
     python benchmarks/seed_site.py [--dir DIR] [--ranks 100] [--pieces 0,33,66,99] [--jobs 2]
-                                   [--frame-spacing 1.2] [--no-offshore] [--no-front]
+                                   [--frame-spacing 1.2] [--no-offshore] [--no-front] [--front-only]
     python benchmarks/seed_site.py --dem-only DIR     # DIR/seed_site.nc + DIR/seed_site.toml only
 
 DIR (default a new temporary folder) receives the site DEM (seed_site.nc, written on first
@@ -59,11 +59,14 @@ D. The balancer on the scene's moving front, RANKS pieces, nearshore.balance_sim
    seawall), -89 (1/3 of the site), -150 (the platform's end) and -200 (the flood's
    limit, where the bed reaches +3 m). Per round: the modelled time imbalance
    max(T)/mean(T) - 1 of the pieces on that round's frame, with the bounds the balancer
-   placed on the previous round's (the run's default placement, the cost map); "map+lead"
-   places on the frame half a window ahead, as the run's map predicts its particles;
-   "off" keeps the first grid (walls weighed as the run's first grid weighs them). The
-   model is both the truth and the balancer's input here, so this measures the placement,
-   the ghosts it leaves out and its lag behind the front, not the clocks' noise.
+   placed on the previous round's: "map" on the compute's cost map alone; "map+ghosts"
+   with each particle's cost as a ghost within the halo beyond a cut (the run loop's
+   cost map since issue 16's ghost item); "...+lead" places on the frame half a window
+   ahead, as the run's map predicts its particles (map_lead = 0.5), so "map+ghosts+lead"
+   is what the run loop does; "off" keeps the first grid (walls weighed as the run's first
+   grid weighs them). The model is both the truth and the balancer's input here, so this
+   measures the placement, the ghosts and its lag behind the front, not the clocks'
+   noise. --front-only runs this section alone (a minute).
 
 Every figure is labelled: planned (the planner's), measured (timed or counted here),
 exact (counted on the scene's lattice), stand-in or estimated.
@@ -695,7 +698,13 @@ def section_front(scene, ranks, layout, frame_dp, halo):
           f"message {1e6 * cost.message:.0f} us per partner and exchange (a placeholder, not "
           "measured)")
     out = {}
-    for mode in ("map", "map+lead", "off"):
+    # the map with the ghosts each piece receives (what the run loop's map places): every
+    # particle of a point costs c_g on the piece it is a ghost on
+    def ghosts_of(sc):
+        return c_g * sc.counts.sum(axis=1)
+
+    modes = ("map+ghosts+lead", "map+ghosts", "map", "map+lead", "off")
+    for mode in modes:
         grid = first.copy()
         b = TimeBalancer(grid)
         hist, tps, comp, share = [], [], [], []
@@ -703,10 +712,11 @@ def section_front(scene, ranks, layout, frame_dp, halo):
             start = k % WINDOW_ROUNDS == 0
             if start and mode != "off" and k > 0:
                 # the round before the window: the balancer placed on the frame one step back
-                prev = get(xf + step - (0.5 * step if mode == "map+lead" else 0.0))
+                prev = get(xf + step - (0.5 * step if mode.endswith("lead") else 0.0))
                 w = prev.counts @ cost.per_class()
+                gh = ghosts_of(prev) if "ghosts" in mode else None
                 b.place(*cost_map_bounds(grid, prev.positions[:, 0], prev.positions[:, 1], w,
-                                         lambda a: a, b.min_width), np.ones(grid.size))
+                                         lambda a: a, b.min_width, ghost=gh), np.ones(grid.size))
             sc = get(xf)
             tt = piece_times(grid, sc, cost)
             hist.append(tt["imbalance"])
@@ -714,10 +724,11 @@ def section_front(scene, ranks, layout, frame_dp, halo):
             comp.append(imbalance(tt["compute"]))
             share.append(float((tt["comm"] / tt["total"]).mean()))
             if mode != "off":
-                nxt = get(xf - 0.5 * step) if mode == "map+lead" else sc
+                nxt = get(xf - 0.5 * step) if mode.endswith("lead") else sc
                 w = nxt.counts @ cost.per_class()
+                gh = ghosts_of(nxt) if "ghosts" in mode else None
                 b.place(*cost_map_bounds(grid, nxt.positions[:, 0], nxt.positions[:, 1], w,
-                                         lambda a: a, b.min_width), tt["total"])
+                                         lambda a: a, b.min_width, ghost=gh), tt["total"])
         out[mode] = (np.array(hist), np.array(tps), np.array(comp), np.array(share))
     rows = []
     for j, xf in enumerate(WINDOW_FRONTS):
@@ -725,7 +736,7 @@ def section_front(scene, ranks, layout, frame_dp, halo):
         sc = get(fronts[j * WINDOW_ROUNDS + WINDOW_ROUNDS - 1])
         fl = sc.counts[:, :3].sum()
         row = [f"x_f = {xf:g} .. {fronts[sl][-1]:.1f}", _m(fl), _m(sc.counts[:, 3:].sum())]
-        for mode in ("map", "map+lead", "off"):
+        for mode in modes:
             h = out[mode][0][sl]
             rest = h[1:] if (j == 0 and mode != "off") else h
             row.append(f"{100 * rest.mean():.1f} / {100 * rest.max():.1f}")
@@ -735,8 +746,8 @@ def section_front(scene, ranks, layout, frame_dp, halo):
         row.append(f"{100 * out['map'][3][sl].mean():.0f} %")
         row.append(f"{out['map'][1][sl].mean():.3g}")
         rows.append(row)
-    _table(["window (10 rounds)", "fluid at its end", "walls", "map: mean / max %",
-            "map+lead %", "off %", "map, compute only %", "map: comm share",
+    _table(["window (10 rounds)", "fluid at its end", "walls", "run's: map+ghosts+lead: mean / max %",
+            "map+ghosts %", "map %", "map+lead %", "off %", "map, compute only %", "map: comm share",
             "map: modelled s per step"], rows)
     h = out["map"][0]
     print(f"  first round (the run's first grid on the still water): {100 * h[0]:.1f} %; every "
@@ -746,6 +757,12 @@ def section_front(scene, ranks, layout, frame_dp, halo):
     over = [i for i, v in enumerate(h[1:], 1) if v > 0.05]
     print(f"  rounds over 5 % (map, after the first): {len(over)} of {len(h) - 1}"
           + (f" (rounds {over})" if over else ""))
+    for mode in ("map+ghosts", "map+ghosts+lead"):
+        hg = out[mode][0]
+        over = [i for i, v in enumerate(hg[1:], 1) if v > 0.05]
+        print(f"  {mode}{' (the run loop default)' if mode.endswith('lead') else ''}: "
+              f"{' '.join(f'{100 * v:.1f}' for v in hg[1:])}; rounds over 5 %: {len(over)} of "
+              f"{len(hg) - 1}" + (f" (rounds {over})" if over else ""))
     print("  compute only = the imbalance of the pieces' compute alone, what the cost map "
           "places (it leaves the ghosts' and messages' cost out); comm share = the ghosts' and "
           "messages' part of a piece's modelled time, mean over the pieces")
@@ -773,6 +790,7 @@ def main(argv=None):
     ap.add_argument("--frame-spacing", type=float, default=1.2)
     ap.add_argument("--no-offshore", action="store_true", help="skip the inflow estimate")
     ap.add_argument("--no-front", action="store_true", help="skip D, the moving front")
+    ap.add_argument("--front-only", action="store_true", help="run D, the moving front, alone")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a scene override, as `sojo plan` takes it (for trial runs)")
     a = ap.parse_args(argv)
@@ -784,6 +802,12 @@ def main(argv=None):
     print(f"seed_site: {scene_file(folder)} (work folder {folder}); {a.ranks} ranks as "
           f"{layout[0]} x {layout[1]}; machine: {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.1f}")
+    if a.front_only:
+        from cases.stage_nearshore import _params
+        params = _params(scene.nearshore)
+        section_front(scene, a.ranks, layout, a.frame_spacing, 2.0 * params.h + float(params.spacing))
+        print(f"\ntotal {time.perf_counter() - t0:.0f} s; load average {os.getloadavg()[0]:.1f}")
+        return
     planned = section_planner(scene, folder, offshore=not a.no_offshore)
     planned["rank_plan"] = section_rank_plan(scene, a.ranks)
     pieces = [int(v) for v in a.pieces.split(",")] if a.pieces else None

@@ -110,8 +110,75 @@ def secant_bounds(bounds, loads, prev, damping: float, min_width: float, lead: f
     return (new, F, star) if return_star else (new, F)
 
 
-def cost_map_bounds(grid: SliceGrid, x, y, w, reduce_sum, min_width: float, bins: int = 2048):
-    """Bounds that give every piece the same modelled cost sum_i w_i (x first, then y).
+
+def balanced_cuts(cost, ghost, lo, hi, m, halo, iterations=60):
+    """Bounds lo = b_0 < b_1 < ... < b_m = hi that give the m pieces the same modelled time
+
+        T_k = W(b_k) - W(b_k-1) + [k > 1] (G(b_k-1) - G(b_k-1 - H)) + [k < m] (G(b_k + H) - G(b_k)),
+
+    W and G the cumulative sums of the binned costs ``cost`` (the owned particles') and
+    ``ghost`` (each particle's cost as a ghost), H = ``halo``: a piece also pays for the
+    ghosts it receives from the strip of width H beyond each of its interior cuts, so the
+    end pieces (one cut) come out wider than the inner ones (two). For a trial T the cuts are
+    shot left to right (each b_k the first point where T_k reaches T, linear between bin
+    edges); the T at which the last piece also gets T is found by bisection (the last
+    piece's time falls as T grows). With ``ghost`` zero this is F(b_k) = k/m."""
+    cost = np.asarray(cost, dtype=np.float64)
+    ghost = np.asarray(ghost, dtype=np.float64)
+    nb = cost.shape[0]
+    e = np.linspace(lo, hi, nb + 1)
+    W = np.concatenate([[0.0], np.cumsum(cost)])
+    G = np.concatenate([[0.0], np.cumsum(ghost)])
+    out = np.linspace(lo, hi, m + 1)
+    if m == 1 or W[-1] <= 0.0:
+        return out
+    # a tiny floor keeps W strictly increasing (empty bins)
+    W = W + 1e-12 * W[-1] * np.arange(nb + 1)
+
+    def Wf(x):
+        return np.interp(x, e, W)
+
+    def Gf(x):
+        return np.interp(x, e, G)
+
+    right = Gf(e + halo) - G        # ghosts received over a cut at each edge
+
+    def shoot(T):
+        b = out.copy()
+        a, left = lo, 0.0
+        for k in range(1, m):
+            base = left - Wf(a)
+            f = W + right + base            # T_k with its cut at each edge
+            j0 = int(np.searchsorted(e, a, side="right"))
+            hit = np.flatnonzero(f[j0:] >= T)
+            if hit.size == 0:               # T too large: the pieces left get nothing
+                b[k:m] = hi
+                return b, -T
+            j = j0 + int(hit[0])
+            p = a if j == j0 else e[j - 1]
+            fp = Wf(p) + Gf(p + halo) - Gf(p) + base
+            a = p if fp >= T else p + (T - fp) / (f[j] - fp) * (e[j] - p)
+            b[k] = a
+            left = Gf(a) - Gf(a - halo)
+        return b, W[-1] - Wf(a) + left - T
+
+    t_lo, t_hi = 0.0, W[-1] + G[-1]
+    best = (np.inf, out)
+    for _ in range(iterations):
+        T = 0.5 * (t_lo + t_hi)
+        b, r = shoot(T)
+        if abs(r) < best[0]:
+            best = (abs(r), b)
+        if r > 0.0:
+            t_lo = T
+        else:
+            t_hi = T
+    return best[1]
+
+
+def cost_map_bounds(grid: SliceGrid, x, y, w, reduce_sum, min_width: float, bins: int = 2048,
+                    ghost=None):
+    """Bounds that give every piece the same modelled time (x first, then y).
 
     ``x``, ``y``, ``w``: this rank's particles' (predicted) positions and modelled costs;
     ``reduce_sum(a)`` sums an array over the ranks (``Allreduce``). With a cost per particle
@@ -122,12 +189,24 @@ def cost_map_bounds(grid: SliceGrid, x, y, w, reduce_sum, min_width: float, bins
     column is found and the same is done for y within every column (one ``Allreduce`` of an
     (nx, bins) map). No damping is needed: nothing measured is noisy here (the costs were
     fitted over several rounds). Guarded like the secant update (pieces >= ``min_width``).
-    Returns (x_bounds, y_bounds)."""
+
+    ``ghost`` (a cost per particle, or one for all; None: left out): what each particle
+    costs the piece it is a ghost on (the fitted cost per ghost received). A piece then
+    also pays for the particles within the grid's halo H beyond each of its cuts
+    (:func:`balanced_cuts`): in x the strips beside the column's cuts, plus its own y cuts
+    estimated as (ny - 1) cuts x 2H of the column's particles per unit of its y extent; in
+    y the strips beside the piece's y cuts (corners too), plus the neighbouring columns'
+    particles within H of the column (binned by their y). Returns (x_bounds, y_bounds)."""
     x = np.asarray(x, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     xb0 = grid.x_bounds
+    H = float(grid.halo)
+    with_ghosts = ghost is not None
+    g = np.broadcast_to(np.asarray(ghost if with_ghosts else 0.0, dtype=np.float64), x.shape)
 
-    def _cut(hist, lo, hi, m):
+    def _cut(hist, ghosts, lo, hi, m):
+        if with_ghosts:
+            return enforce_min_width(balanced_cuts(hist, ghosts, lo, hi, m, H), min_width)
         cw = np.concatenate([[0.0], np.cumsum(hist)])
         edges = np.linspace(lo, hi, hist.shape[0] + 1)
         out = np.linspace(lo, hi, m + 1)
@@ -141,18 +220,52 @@ def cost_map_bounds(grid: SliceGrid, x, y, w, reduce_sum, min_width: float, bins
         k = np.floor((v - lo) / (hi - lo) * bins).astype(np.int64)
         return np.clip(k, 0, bins - 1)
 
-    hx = np.bincount(_bin(x, xb0[0], xb0[-1]), weights=w, minlength=bins).astype(np.float64)
-    xb = _cut(np.asarray(reduce_sum(hx), dtype=np.float64), xb0[0], xb0[-1], grid.nx)
     yb = grid.y_bounds.copy()
+    kx = _bin(x, xb0[0], xb0[-1])
+    if with_ghosts:
+        # the column's own y cuts: (ny - 1) cuts, 2H of its particles per unit y at each
+        span = float(np.mean(yb[:, -1] - yb[:, 0])) if grid.ny > 1 else np.inf
+        fy = 2.0 * H * (grid.ny - 1) / span if grid.ny > 1 else 0.0
+        hx = np.bincount(kx, weights=w + fy * g, minlength=bins).astype(np.float64)
+        gx = np.bincount(kx, weights=g, minlength=bins).astype(np.float64)
+        both = np.asarray(reduce_sum(np.concatenate([hx, gx])), dtype=np.float64)
+        hx, gx = both[:bins], both[bins:]
+    else:
+        hx = np.asarray(reduce_sum(np.bincount(kx, weights=w, minlength=bins).astype(np.float64)),
+                        dtype=np.float64)
+        gx = None
+    xb = _cut(hx, gx, xb0[0], xb0[-1], grid.nx)
     if grid.ny > 1:
         y = np.asarray(y, dtype=np.float64)
-        col = np.clip(np.searchsorted(xb, x, side="right") - 1, 0, grid.nx - 1)
+        nx = grid.nx
+        col = np.clip(np.searchsorted(xb, x, side="right") - 1, 0, nx - 1)
         lo, hi = yb[:, 0], yb[:, -1]
-        k = np.clip(np.floor((y - lo[col]) / (hi[col] - lo[col]) * bins).astype(np.int64), 0, bins - 1)
-        hy = np.bincount(col * bins + k, weights=w, minlength=grid.nx * bins).astype(np.float64)
-        hy = np.asarray(reduce_sum(hy), dtype=np.float64).reshape(grid.nx, bins)
-        for c in range(grid.nx):
-            yb[c] = _cut(hy[c], lo[c], hi[c], grid.ny)
+
+        def cell(c, yy):
+            """The (column, y bin) index of points at yy binned in columns c."""
+            k = np.floor((yy - lo[c]) / (hi[c] - lo[c]) * bins).astype(np.int64)
+            return c * bins + np.clip(k, 0, bins - 1)
+
+        own = cell(col, y)
+        hy = np.bincount(own, weights=w, minlength=nx * bins).astype(np.float64)
+        if with_ghosts:
+            gy = np.bincount(own, weights=g, minlength=nx * bins).astype(np.float64)
+            # ghosts from the columns beside: a particle within H of a neighbour column's edge
+            for side, near in ((1, x >= xb[np.minimum(col + 1, nx)] - H),
+                               (-1, x < xb[col] + H)):
+                c2 = col + side
+                s = near & (c2 >= 0) & (c2 < nx)
+                # ... and, beyond the piece's y cuts, the corners of the piece above or below
+                side_g = np.bincount(cell(c2[s], y[s]), weights=g[s], minlength=nx * bins)
+                hy += side_g
+                gy += side_g
+            both = np.asarray(reduce_sum(np.concatenate([hy, gy])), dtype=np.float64)
+            hy, gy = both[:nx * bins].reshape(nx, bins), both[nx * bins:].reshape(nx, bins)
+        else:
+            hy = np.asarray(reduce_sum(hy), dtype=np.float64).reshape(nx, bins)
+            gy = [None] * nx
+        for c in range(nx):
+            yb[c] = _cut(hy[c], gy[c], lo[c], hi[c], grid.ny)
     return xb, yb
 
 

@@ -531,9 +531,15 @@ def fit_step_costs(features, times):
 def _cost_map_round(grid, P, costs, balancer, window_s, comm):
     """The model clock's round: bounds from the cost map of the owned particles (fluid at
     the fitted fluid cost times its support's fill rho_i / rho0, other kinds at the wall
-    cost; ghosts, a per-boundary overhead alike on both sides of a cut, left out), at the
+    cost, and every particle at the fitted ghost cost on the piece it is a ghost on, within
+    the halo beyond a cut: :func:`nearshore.balance.cost_map_bounds` with ``ghost``), at the
     positions predicted ``balancer.map_lead`` of the next window ahead, x + u tau (the
     window's mean load, for a front that moves across pieces within a window).
+
+    The ghosts were first left out as a per-boundary overhead alike on both sides of a cut;
+    but an end piece has one cut and an inner piece two, and at 100 domains on the seed-size
+    site they are 14-25 % of a piece's modelled time: the map alone left 8-26 % imbalance
+    (benchmarks/seed_site.py, section D).
 
     Measured per-piece corrections (each piece's costs times its median measured/modelled
     ratio of the last rounds) were tried and dropped: on this project's shared 2-core
@@ -550,4 +556,5 @@ def _cost_map_round(grid, P, costs, balancer, window_s, comm):
     pos, vel = P.position[:no], P.velocity[:no]
     x = pos[:, 0] + tau * vel[:, 0]
     y = pos[:, 1] + tau * vel[:, 1] if P.dim == 3 else np.zeros(no)
-    return cost_map_bounds(grid, x, y, w, lambda a: _mpi.allreduce_sum(a, comm), balancer.min_width)
+    return cost_map_bounds(grid, x, y, w, lambda a: _mpi.allreduce_sum(a, comm), balancer.min_width,
+                           ghost=float(costs[2]) if len(costs) > 2 else None)

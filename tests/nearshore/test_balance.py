@@ -211,3 +211,50 @@ def test_cost_map_balances_an_uneven_static_field_in_one_round(nx, ny):
     r = run_balancer(grid, scene, COST, "map", rounds=1)
     print(f"{nx}x{ny}: {r['imbalance']}")
     assert r["imbalance"][0] > 0.3 and r["imbalance"][1] < 0.05
+
+
+def test_balanced_cuts_widen_the_end_pieces_by_the_ghosts_they_do_not_receive():
+    """Uniform cost density rho and ghost density gamma on [0, L], m pieces, halo H: an end
+    piece has one cut and an inner piece two, so equal times w_e rho + gamma H = w_i rho +
+    2 gamma H give w_e = w_i + gamma H / rho, with 2 w_e + (m - 2) w_i = L. For L = 100,
+    m = 4, gamma / rho = 1/2, H = 5: w_e = 26.25, w_i = 23.75; without ghosts 25 each."""
+    from nearshore.balance import balanced_cuts
+    rho, gamma = np.ones(2048), np.full(2048, 0.5)
+    b = balanced_cuts(rho, gamma, 0.0, 100.0, 4, 5.0)
+    assert np.allclose(b, [0.0, 26.25, 50.0, 73.75, 100.0], atol=1e-6)
+    assert np.allclose(balanced_cuts(rho, 0 * gamma, 0.0, 100.0, 4, 5.0),
+                       [0.0, 25.0, 50.0, 75.0, 100.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("nx, ny", [(8, 1), (4, 2)])
+def test_cost_map_with_the_ghosts_equalises_compute_plus_ghost_exchange(nx, ny):
+    """Issue 16's "computation + communication": on a beach (water depth, so cost, falling
+    with x) whose ghosts are 17-20 % of a piece's time (the seed-size site's were 14-25 %),
+    the map of the compute alone leaves the pieces 9.1 % (8 x 1) and 4.9 % (4 x 2) apart
+    (end pieces have one cut, inner ones two, and the cuts lie in water of different
+    depth); weighing what each particle costs as a ghost within the halo beyond a cut
+    brings them to 0.8 % and 0.5 % (balance_sim's piece times: sent and received ghosts at
+    half the per-ghost cost each, no message latency)."""
+    from nearshore.balance import cost_map_bounds
+    from nearshore.balance_sim import CostModel, Scene
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(0, 100, 60000), rng.uniform(0, 40, 60000)])
+    counts = np.zeros((60000, 5))
+    counts[:, 0] = 20 * np.clip(1.0 - pts[:, 0] / 120, 0.05, None)
+    counts[:, 4] = 2
+    scene = Scene(pts, counts)
+    c_g = 0.5e-6        # per ghost received (the run's fitted cost); CostModel: sent + received
+    cost = CostModel(fluid=1e-6, surface=1e-6, near_wall=1e-6, wall_wet=0.6e-6, wall_dry=0.6e-6,
+                     ghost=0.5 * c_g, message=0.0)
+    w = scene.counts @ cost.per_class()
+    got = {}
+    for name, ghost in (("compute", None), ("ghosts", c_g * scene.counts.sum(axis=1))):
+        grid = SliceGrid.initial(nx, ny, scene.positions, 3.0)
+        grid.set_bounds(*cost_map_bounds(grid, scene.positions[:, 0], scene.positions[:, 1], w,
+                                         lambda a: a, grid.halo, ghost=ghost))
+        t = piece_times(grid, scene, cost)
+        got[name] = (t["imbalance"], float((t["comm"] / t["total"]).mean()))
+    print(f"{nx}x{ny}: {got}")
+    assert got["compute"][1] > 0.15                # the ghosts matter here
+    assert got["compute"][0] > 0.04
+    assert got["ghosts"][0] < 0.01 and got["ghosts"][0] < got["compute"][0] / 5
