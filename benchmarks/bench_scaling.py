@@ -14,8 +14,8 @@
    the count grow linearly. Inflow is emulated at the west face: a lattice plane of fluid
    particles moving at u_in enters whenever the last plane has moved one spacing (constant
    rate u_in / dx planes per second); each rank adds the particles of the plane it owns
-   (the ghosts are dropped first and the halo rebuilds). Run on 2 ranks with
-   ``balance="time"`` and ``balance="off"``; the plot goes to DIR/scaling_inflow.png and the
+   (the ghosts are dropped first and the halo rebuilds). Run on 2 and 4 ranks (4 share
+   the machine's 2 cores) with ``balance="time"`` and ``balance="off"``; the plot goes to DIR/scaling_inflow.png and the
    numbers to DIR/scaling.json.
 
 3. ``--front [--still] [--dim 3 --ratio 10 --steps 300 --every 20 --ranks 2 --modes M,...]``:
@@ -286,14 +286,15 @@ def _plot(runs, path):
         ax.plot(n[:m].reshape(-1, k).mean(1), 1e3 * t[:m].reshape(-1, k).mean(1), "o-", ms=3,
                 label=f"{r['ranks']} ranks, balance={r['balance']}")
         bx.plot(np.arange(1, len(r["imbalance"]) + 1), r["imbalance"], "o-", ms=3,
-                label=f"balance={r['balance']}")
+                label=f"{r['ranks']} ranks, balance={r['balance']}")
     bx.set_xlabel("balancing round (every 20 steps)")
     bx.set_ylabel("imbalance max(T)/mean(T) - 1")
     bx.grid(True, alpha=0.3)
     bx.legend()
     ax.set_xlabel("total particles")
     ax.set_ylabel("wall time per step (ms)")
-    ax.set_title("EISPH on the slice grid, inflow at the west face")
+    ax.set_title("EISPH on the slice grid, inflow at the west face\n(4 ranks share 2 cores)",
+                 fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -353,11 +354,12 @@ def _strong(ratio, steps):
 
 def _inflow(quick, out, strong):
     iratio, isteps = (10, 300) if quick else (12, 600)
-    runs = [_launch(2, "--worker-inflow", iratio, isteps, b) for b in ("time", "off")]
+    # 4 ranks share this machine's 2 cores: their times show the balance, not a speed-up
+    runs = [_launch(k, "--worker-inflow", iratio, isteps, b) for k in (2, 4) for b in ("time", "off")]
     for r in runs:
         t = np.asarray(r["time_per_step"])[WARMUP:]
         n = np.asarray(r["particles"])[WARMUP:]
-        print(f"inflow, 2 ranks, balance={r['balance']}: n {n[0]} -> {n[-1]}, time/step "
+        print(f"inflow, {r['ranks']} ranks, balance={r['balance']}: n {n[0]} -> {n[-1]}, time/step "
               f"{1e3 * t[:20].mean():.1f} -> {1e3 * t[-20:].mean():.1f} ms, imbalance last "
               f"{r['imbalance'][-3:] if r['imbalance'] else []}", flush=True)
         print("  imbalance per round (measured CPU) " + " ".join(f"{100 * v:.0f}" for v in r["imbalance"]))
