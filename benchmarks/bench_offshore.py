@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from offshore.bathymetry import make_grid
-from offshore.checks import run_dam_break
+from cases.checks.offshore import run_dam_break
 from offshore.shallow_water import SCHEMES, ShallowWater
 
 

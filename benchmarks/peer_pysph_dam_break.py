@@ -10,7 +10,7 @@ asks whether an independent code with another method does the same on the same c
 install it into its own environment (``python -m venv /tmp/pysphenv && /tmp/pysphenv/bin/pip
 install pysph matplotlib``; it compiles its kernels, a few minutes) and name that python.
 
-The front is read as sojo reads it (``nearshore.checks.dam_break_2d``): the largest fluid x
+The front is read as sojo reads it (``cases.checks.nearshore.dam_break_2d``): the largest fluid x
 plus half a spacing, from the inner face of the west wall (half a spacing before PySPH's
 first fluid column), Z = x_front / L against T = t sqrt(2 g / L). PySPH's block is
 L + dx wide (its columns at dx, 2 dx, ..., L + dx): 3 % wider at dx = 0.03, which moves Z
@@ -58,7 +58,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     import numpy as np
     sys.path.insert(0, str(ROOT))
-    from nearshore.checks import _read_csv, dam_break_2d
+    from cases.checks.nearshore import _read_csv, dam_break_2d
     out = pathlib.Path(a.out or tempfile.mkdtemp(prefix="pysph_db_"))
     L, g = 1.0, 9.81
     t_end = 3.35 / math.sqrt(2 * g / L)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from .jsonio import jsonable as _jsonable
 from .planner import make_plan
 from .scene import Scene
 
@@ -70,16 +71,6 @@ def write_json(path: pathlib.Path, data: dict) -> None:
     part = path.with_name(f"{path.name}.{os.getpid()}.part")
     part.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
     os.replace(part, path)
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer, np.bool_)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, pathlib.Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
 def mpi_refusal(scene: Scene, plan, from_boundary, ranks: int) -> str | None:

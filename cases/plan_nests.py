@@ -42,7 +42,6 @@ def nest_estimates(scene, base: dict, amplitude: float, seconds_per_update: floa
     (cells, memory, wall time over all levels), and ``warnings`` (see the module docstring).
     ``base``: the planner's single-grid estimate (cells, steps, dt); ``seconds_per_update``: its
     wall seconds per cell update (default: the fv2 rate of ``cases.costs``)."""
-    from .stage_offshore import level_beds
 
     off = scene.offshore
     _, beds = level_beds(scene)
@@ -127,3 +126,15 @@ def _where(pg, g, side, k):
         j = g.j0 - 1 if side == "south" else g.j1 + 1
         i = g.i0 + k
     return f"x = {pg.x0 + i * pg.dx:.6g}, y = {pg.y0 + j * pg.dx:.6g} m"
+
+
+def level_beds(scene):
+    """The base grid and each level's own bed (offshore.nesting.level_beds) of the scene."""
+    from offshore.nest_layout import base_geometry
+    from offshore.nesting import level_beds as beds_of
+
+    off = scene.offshore
+    levels = off.levels or (base_geometry(off.extent, off.dx, off.boundaries),)
+    return beds_of(levels, off.bathymetry.as_dict(),
+                   {n.name: (n.bathymetry.as_dict() if n.bathymetry is not None else None)
+                    for n in off.nests}, base_dir=str(scene.base_dir))

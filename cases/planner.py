@@ -215,7 +215,7 @@ def _face_area(ext, dim, face) -> float:
 
 def _plain_box(near) -> bool:
     """Water blocks in a bare box (no terrain, obstacles or buildings): counted from volumes
-    and faces. Anything else is counted on the builder's particles (cases.scaling)."""
+    and faces. Anything else is counted on the builder's particles (cases.counts)."""
     return bool(near.fluid) and not (near.terrain or near.obstacles or near.buildings)
 
 
@@ -240,7 +240,7 @@ def nearshore_estimate(scene: Scene) -> dict:
         # water is not added (one count serves time, memory and disk): coupled_beach's run
         # held 5,216 at the start, made 3,019 of the 3,020 walls, 7,807 on the mean step and
         # 9,053 at most
-        from .scaling import built_counts
+        from .counts import built_counts
         c = built_counts(scene)
         n_fluid, n_wall, counted_at = c["fluid"], c["wall"], c["spacing"]
     height = max((hi[-1] - lo[-1]) for lo, hi in near.fluid) if near.fluid else ext[-1] / 2

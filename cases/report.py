@@ -41,7 +41,8 @@ import numpy as np
 DPI = 90                    # small figures keep the HTML a few MB at most
 MAX_POINTS = 50_000         # particles drawn per panel
 SNAPSHOTS = 4               # time slices of the particle snapshots
-READ_CAP = 200_000          # particles read per time slice: a 100 M snapshot is never read whole
+from . import snapshots as _snapshots
+from .snapshots import _Frame, _particle_files, _read_particles, _read_stride  # noqa: F401
 MAX_EMBED_WIDTH = 1000      # px: larger stage PNGs are scaled down before embedding
 FIGURE_DIR = "report_figures"
 
@@ -505,67 +506,13 @@ def _fig_site_inundation(scene, x, y, d, z):
                    _png(fig))]
 
 
-def _particle_files(out: pathlib.Path) -> list[list[pathlib.Path]]:
-    """particles/step_NNNNNN(_rRRRR).h5 grouped by step (one group per saved time)."""
-    groups: dict[int, list[pathlib.Path]] = {}
-    for f in sorted((out / "particles").glob("step_*.h5")):
-        m = re.fullmatch(r"step_(\d+)(?:_r\d+)?\.h5", f.name)
-        if m:
-            groups.setdefault(int(m.group(1)), []).append(f)
-    return [groups[k] for k in sorted(groups)]
-
-
-@dataclass
-class _Frame:
-    """The particles read of one saved time: every ``stride``-th of ``total`` in each piece."""
-    time: float
-    position: np.ndarray
-    kind: np.ndarray
-    velocity: np.ndarray
-    total: int
-    stride: int
-
-
-def _read_stride(sizes, cap: int) -> int:
-    """The smallest k for which every k-th particle of each piece adds up to at most cap."""
-    k = max(1, -(-sum(sizes) // cap))
-    # each piece rounds its share up, so a frame of many pieces may need a little more
-    while sum(-(-n // k) for n in sizes) > cap:
-        k += 1
-    return k
-
-
-def _read_particles(paths, cap: int | None = None) -> _Frame:
-    """One saved time, read with h5py stride slicing so that a snapshot of any size costs at
-    most ``cap`` (default READ_CAP) particles: the position, the kind (which picks the
-    fluid) and the velocity (which colours it), nothing else."""
-    import h5py
-    cap = READ_CAP if cap is None else cap
-    files = [h5py.File(p, "r") for p in paths]
-    try:
-        sizes = [h["position"].shape[0] for h in files]
-        k = _read_stride(sizes, cap)
-        pos, kind, vel = [], [], []
-        for h in files:
-            P = h["position"][::k].astype(float)
-            pos.append(P)
-            kind.append(h["kind"][::k] if "kind" in h else np.zeros(len(P), np.int8))
-            vel.append(h["velocity"][::k].astype(float) if "velocity" in h else np.zeros_like(P))
-        t = float(files[-1].attrs["time"])
-    finally:
-        for h in files:
-            h.close()
-    return _Frame(t, np.concatenate(pos), np.concatenate(kind), np.concatenate(vel),
-                  sum(sizes), k)
-
-
 def _subsample_note(frames) -> str:
     """Caption sentence naming the frames read subsampled, empty when all were read whole."""
     cut = [f for f in frames if f.stride > 1]
     if not cut:
         return ""
     each = ", ".join(f"1 in {f.stride} of {f.total:,} at t = {f.time:.4g} s" for f in cut)
-    return (f" Subsampled on reading (at most {READ_CAP:,} particles per saved time): {each}; "
+    return (f" Subsampled on reading (at most {_snapshots.READ_CAP:,} particles per saved time): {each}; "
             "particle counts and volumes there are estimates (count read × stride).")
 
 

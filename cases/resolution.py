@@ -53,7 +53,7 @@ def water_inside(scene, out: pathlib.Path) -> dict[str, dict]:
     """Per building of the scene's nearshore site, the fullest water inside over every saved
     time: {name: {"t", "particles", "volume", "depth_m"}} (estimates where a saved time is
     read subsampled: count read x stride). Empty without particle files."""
-    from .report import _particle_files, _read_particles
+    from .snapshots import _particle_files, _read_particles
     near = scene.nearshore
     if near is None or not near.buildings:
         return {}

@@ -805,7 +805,7 @@ def _nearshore(t: Table, base: pathlib.Path = pathlib.Path(".")) -> Nearshore:
                      sps_cs=sps_cs, walls=walls, terrain_walls=terrain_walls, wall_function=wall_function, decomposition=decomp, probes=tuple(probes), snapshot_every=snap,
                      fields=tuple(fields), checkpoint_every=ck)
     # a pressure probe inside a solid reads no water, or the far side of a wall: refused
-    from .stage_nearshore import check_probe_sites
+    from .site import check_probe_sites
     check_probe_sites(near, t)
     return near
 

@@ -23,7 +23,7 @@ class SiteInundation:
     def __init__(self, near, every: int = 5, comm=None):
         from nearshore.walls import terrain_height
 
-        from .stage_nearshore import site_terrain
+        from .site import site_terrain
         dx = float(near.spacing)
         self.half = 0.5 * dx
         self.cell = CELL_SPACINGS * dx

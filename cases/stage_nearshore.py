@@ -13,49 +13,8 @@ from .scene import Scene
 G = 9.81
 
 
-def site_terrain(near) -> dict | None:
-    """The [nearshore] terrain as nearshore.walls reads it: {slope, shore_x} or DEM arrays."""
-    terrain = dict(near.terrain) if near.terrain else None
-    if terrain and "file" in terrain:
-        import xarray as xr
-        with xr.open_dataset(terrain["file"]) as ds:
-            terrain = {"x": ds["x"].values, "z": ds[terrain["variable"]].values}
-            if near.dimension == 3:
-                terrain["y"] = ds["y"].values
-    return terrain
-
-
-def _geometry(near) -> dict:
-    return dict(dim=near.dimension, spacing=near.spacing, domain_min=near.domain_min,
-                domain_max=near.domain_max,
-                obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
-                buildings=[b.as_dict() for b in near.buildings], terrain=site_terrain(near),
-                open=near.open, terrain_walls=near.terrain_walls)
-
-
-def _site_solids(near):
-    """The scene's solids as nearshore.probes reads them, and its terrain as z_t(xy)."""
-    from nearshore.walls import terrain_height
-    terrain = site_terrain(near)
-    return dict(dim=near.dimension, domain_min=near.domain_min, domain_max=near.domain_max,
-                obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
-                buildings=[b.as_dict() for b in near.buildings],
-                terrain=terrain_height(terrain, near.dimension) if terrain else None)
-
-
-def check_probe_sites(near, table=None) -> None:
-    """Scene check: a pressure probe outside the domain or inside a solid is refused, with
-    its name, before anything runs (nearshore.probes.check_probe_sites)."""
-    from nearshore.probes import check_probe_sites as check
-    from .validation import SceneError
-    specs = [p.as_dict() for p in near.probes]
-    if not any(p["kind"] == "pressure" for p in specs):
-        return          # the domain check of the others is the scene parser's own
-    try:
-        check(specs, **_site_solids(near), within=near.spacing)
-    except ValueError as err:
-        where = f"[{table.path}.probes]" if table is not None else "[nearshore.probes]"
-        raise SceneError(f"{where} {err}") from None
+from .site import check_probe_sites, site_solids as _site_solids, site_terrain  # noqa: F401
+from .site import site_geometry as _geometry
 
 
 def probe_specs(near) -> list[dict]:
@@ -390,10 +349,10 @@ def coupled_mass_error(res, books: dict) -> float:
 
 def martin_moyce_error(t, x_front, a: float, height: float) -> dict:
     """Front Z(T) against Martin & Moyce (1952), a = 2.25 in series, up to T = 3.345
-    (nearshore.checks.front_against_martin_moyce: the error, the lag, the best time shift and
+    (cases.checks.nearshore.front_against_martin_moyce: the error, the lag, the best time shift and
     the front speed once released), and `ahead_of_ritter_m`, the largest lead of the front over
     Ritter's dry-bed front a + 2 sqrt(g H) t (<= 0 when it never leads)."""
-    from nearshore.checks import front_against_martin_moyce
+    from cases.checks.nearshore import front_against_martin_moyce
     t, xf = np.asarray(t), np.asarray(x_front)
     m = front_against_martin_moyce(t, xf, a, G)
     ritter = a + 2 * math.sqrt(G * height) * t
@@ -429,9 +388,9 @@ def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path,
         m = martin_moyce_error(t, x, a, height)
         if plot:
             plot_front(out / "front.png", t, x, a, scene.name)
-        # what the data decide (nearshore.checks.dam_break_2d): the surge's speed, and every
+        # what the data decide (cases.checks.nearshore.dam_break_2d): the surge's speed, and every
         # point after one time shift (the experiment's release); the unshifted error reported
-        from nearshore.checks import MAX_SHIFT_T, MM_SHIFTED_TOLERANCE, meets_martin_moyce
+        from cases.checks.nearshore import MAX_SHIFT_T, MM_SHIFTED_TOLERANCE, meets_martin_moyce
         ok = meets_martin_moyce(m) and m["ahead_of_ritter_m"] <= 0.5 * near.spacing
         return {"name": "martin_moyce_front",
                 "quantity": "max relative error of Z(T), T <= 3.345, after one time shift "
@@ -453,7 +412,7 @@ def plot_front(path: pathlib.Path, t, x, a: float, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from nearshore.checks import front_series
+    from cases.checks.nearshore import front_series
     fig, ax = plt.subplots(figsize=(6, 4.2))
     T = np.asarray(t) * math.sqrt(2 * G / a)
     ax.plot(T, np.asarray(x) / a, "-", label="sojo EISPH")

@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from .pipeline import _jsonable
+from .jsonio import jsonable as _jsonable
+from .plan_nests import level_beds
 from .planner import make_plan, offshore_terms
 from .scene import Scene
 
@@ -21,18 +22,6 @@ RUNUP_WET = 1e-3
 # (an Okada dislocation behind the Kajiura filter, a file, a solitary wave whose crest may lie
 # outside the nest) are carried onto a nest from its parent (offshore.nesting.prolong_surface)
 LOCAL_SOURCES = ("gaussian", "dam_break", "none")
-
-
-def level_beds(scene: Scene):
-    """The base grid and each level's own bed (offshore.nesting.level_beds) of the scene."""
-    from offshore.nest_layout import base_geometry
-    from offshore.nesting import level_beds as beds_of
-
-    off = scene.offshore
-    levels = off.levels or (base_geometry(off.extent, off.dx, off.boundaries),)
-    return beds_of(levels, off.bathymetry.as_dict(),
-                   {n.name: (n.bathymetry.as_dict() if n.bathymetry is not None else None)
-                    for n in off.nests}, base_dir=str(scene.base_dir))
 
 
 def _build_nested(scene: Scene, grid, beds, x, y, init, kw):

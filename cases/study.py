@@ -133,7 +133,7 @@ def scene_quantities(scene: Scene, run_dir: pathlib.Path) -> dict[str, float]:
 def ground_height(scene: Scene):
     """z_ground(xy) of the nearshore site: its terrain, else the domain's floor."""
     from nearshore.walls import terrain_height
-    from .stage_nearshore import site_terrain
+    from .site import site_terrain
     near = scene.nearshore
     terrain = site_terrain(near)
     if terrain is None:
@@ -218,7 +218,7 @@ def run_fem_study(varies: list[str], out: pathlib.Path, force: bool = False) -> 
     """`sojo study fem --vary order=1,2 --vary size=0.25,0.125,...`: the scikit-fem building
     model's cantilever strip against beam theory q L^4 / (8 E I), error against wall time
     over element order and mesh size (size as a fraction of the strip's height)."""
-    from coupling.checks_fem import fem_study, plot_fem_study
+    from cases.checks.fem import fem_study, plot_fem_study
     knobs = {"order": [1, 2], "size": [1 / 4, 1 / 8, 1 / 16]}
     for v in varies:
         key, _, values = v.partition("=")

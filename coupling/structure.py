@@ -14,7 +14,7 @@ LinearForm on a ``FacetBasis`` over the loaded facets; the base is removed by ``
 
 Elements: second order by default (ElementHex2, the 27-node triquadratic hexahedron, or
 ElementTetP2 on a tetrahedral mesh). First-order hexahedra lock in bending (their linear
-fields carry parasitic shear when the wall bends): ``coupling.checks_fem.fem_study`` shows it.
+fields carry parasitic shear when the wall bends): ``cases.checks.fem.fem_study`` shows it.
 
 Outputs: displacement at the mesh vertices, von Mises stress
     sigma_vm = sqrt(1/2 [(s11-s22)^2 + (s22-s33)^2 + (s33-s11)^2] + 3 (s12^2 + s23^2 + s13^2))

@@ -241,6 +241,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
+from .forms import FREE_SURFACE_FORMS, GRADIENT_FORMS, WALL_PRESSURE_FORMS
 from .kernels import SUPPORT, kernel_id
 from .neighbours import CellList, NeighbourList, cell_order
 from .particles import FLUID, WALL, Particles
@@ -413,8 +414,7 @@ ALPHA_MAX = 1.0e-3
 GRID_REACH = 2
 C_PRESSURE = 0.1
 # free-surface treatment -> (flag in density, mode in the sweep, gradient form in corrector)
-_FREE = {"mirror": (1, 2, 4), "virtual": (1, 1, 3), "dirichlet": (2, 0, 1),
-         "surface_mirror": (1, 3, 7)}
+_FREE = FREE_SURFACE_FORMS
 #: start_pressure = "converged": the first step's sweep (a Jacobi iteration of the pressure
 #: equation, walls extrapolated between sweeps) repeats until no fluid pressure changes by
 #: more than START_TOL rho0 g dx, at most START_SWEEPS_MAX times (Jacobi needs ~(layers)^2)
@@ -428,8 +428,8 @@ START_SWEEPS_MAX = 20000
 #: without a solve (cuts of 1/2: tests/nearshore/test_dt_sequence.py) -- while a step of 0.1 dt or 1e-6 s is solved.
 #: At 1.5 the run loop's landings on output times each set off 3D solves (seen in the plant)
 DT_JUMP = 4.0
-_WALLP = {"kinematic": 0, "adami": 1, "adami_div": 2, "projection": 3}
-_GRAD_FORMS = {"corrected": 0, "symmetric": 1, "difference": 2, "virtual": 3, "symmetric_rho0": 4}
+_WALLP = WALL_PRESSURE_FORMS
+_GRAD_FORMS = GRADIENT_FORMS
 
 
 def lattice_moments(dim, dx, h, kid, eta2):

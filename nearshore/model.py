@@ -86,6 +86,18 @@ class NearshoreResult:
     ranks: int = 1
     imbalance: list = dataclasses.field(default_factory=list)
     escaped: dict | None = None         # Escape.books(): fluid that left the box, by face
+    # N ranks only (None on one): the slice grid's parts and the balancer's rounds
+    halo: object = None
+    grid: object = None
+    balancer: object = None
+    load_per_step: np.ndarray | None = None     # this rank's measured kernel time per step
+    round_times: np.ndarray | None = None       # (rounds, ranks): what the balancer got
+    round_counts: np.ndarray | None = None      # (rounds, ranks): owned particles
+    round_wall: np.ndarray | None = None        # (rounds, ranks): wall-clock kernel time
+    round_cpu: np.ndarray | None = None         # (rounds, ranks): CPU kernel time
+    round_feats: np.ndarray | None = None       # (rounds, ranks, 3): fluid, wall, ghosts
+    round_model: np.ndarray | None = None       # (rounds, ranks): modelled (clock "model")
+    step_costs: list | None = None              # last fitted s/particle: fluid, wall, ghost
 
     @property
     def particle_steps_per_s(self):
@@ -630,15 +642,12 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
             ranks=ranks, imbalance=list(books.imbalance))
         if many:
-            res.halo, res.grid, res.balancer = halo, grid, balancer
-            res.load_per_step = np.asarray(books.loads)
-            res.round_times = np.asarray(books.round_times)     # (rounds, ranks): the balancer's input
-            res.round_counts = np.asarray(books.round_counts)   # (rounds, ranks): owned particles
-            res.round_wall = np.asarray(books.round_wall)       # (rounds, ranks): wall-clock kernel time
-            res.round_cpu = np.asarray(books.round_cpu)         # (rounds, ranks): CPU kernel time
-            res.round_feats = np.asarray(books.round_feats)     # (rounds, ranks, 3): fluid, wall, ghosts
-            res.round_model = np.asarray(books.round_model)     # (rounds, ranks): modelled (clock "model")
-            res.step_costs = list(books.costs)                  # last fitted s/particle: fluid, wall, ghost
+            res = dataclasses.replace(
+                res, halo=halo, grid=grid, balancer=balancer,
+                load_per_step=np.asarray(books.loads), round_times=np.asarray(books.round_times),
+                round_counts=np.asarray(books.round_counts), round_wall=np.asarray(books.round_wall),
+                round_cpu=np.asarray(books.round_cpu), round_feats=np.asarray(books.round_feats),
+                round_model=np.asarray(books.round_model), step_costs=list(books.costs))
         return res
 
 
@@ -685,34 +694,3 @@ def _balance_round(books, grid, P, halo, balancer, balance, balance_clock, windo
     # the measured time imbalance is the measure that matters, whatever is balanced
     books.imbalance.append(imbalance(times))
     books.t_load, books.n_load, books.win = 0.0, 0, []
-
-
-def validate_restart(spacing=0.01, steps=200, a=0.1):
-    """Full-size restart check for ``sojo validate``: a 2D dam break (column a x 2a in a
-    4a x 3a tank) run ``steps`` steps straight and run steps/2, checkpointed to disk,
-    loaded into fresh objects and run steps/2 more. Passes when positions, velocities
-    and pressures are bit-identical. Returns the measured differences."""
-    import tempfile
-
-    from .eisph import EISPHParams
-    from .setup import build_particles
-
-    def build():
-        return build_particles(2, spacing, [0.0, 0.0], [4 * a, 3 * a],
-                               fluid=[{"min": [0.0, 0.0], "max": [a, 2 * a]}])
-
-    prm = EISPHParams(dim=2, spacing=spacing)
-    whole = run_nearshore(build(), prm, duration=1e3, max_steps=steps, progress=False)
-    with tempfile.TemporaryDirectory() as tmp:
-        run_nearshore(build(), prm, duration=1e3, max_steps=steps // 2, out_dir=tmp,
-                      checkpoint_every=steps // 2, progress=False)
-        rest = run_nearshore(None, prm, duration=1e3, out_dir=tmp, max_steps=steps - steps // 2,
-                             restart=pathlib.Path(tmp) / "checkpoint.h5", progress=False)
-    out = {"steps": steps, "particles": int(whole.particles.n), "time": whole.time}
-    same = True
-    for name in ("position", "velocity", "pressure"):
-        x, y = whole.particles.view(name), rest.particles.view(name)
-        out[f"max_abs_diff_{name}"] = float(np.max(np.abs(x - y))) if x.size else 0.0
-        same &= bool(np.array_equal(x, y))
-    out["passed"] = same and rest.time == whole.time
-    return out

@@ -98,11 +98,6 @@ class SerialComm:
 _SERIAL = SerialComm()
 
 
-def mpi_available() -> bool:
-    """True when mpi4py imported and MPI initialised."""
-    return _MPI is not None
-
-
 def comm():
     """The world communicator: ``MPI.COMM_WORLD`` or, without a working MPI, a :class:`SerialComm`."""
     return _MPI.COMM_WORLD if _MPI is not None else _SERIAL

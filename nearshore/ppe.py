@@ -275,7 +275,8 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     clipped rows no longer changes (a few rounds: the clips sit in the top layers and on
     the walls above the water)."""
     import scipy.sparse as sp
-    from .eisph import _FREE, _WALLP
+    from .forms import FREE_SURFACE_FORMS as _FREE
+    from .forms import WALL_PRESSURE_FORMS as _WALLP
 
     t0 = time.perf_counter()
     s, P, prm = solver, solver.p, solver.prm

@@ -230,7 +230,9 @@ def face_fluid_forces(x, p, mass, rho, kind, free, n_owned, dim, lo, inv_cs, nc,
 def solver_forms(solver=None):
     """(form_id, free_form, free flag code, threshold) of a solver's parameters, or of the
     EISPH defaults ("symmetric_rho0", "surface_mirror", 0.95) without one."""
-    from .eisph import _FREE, _GRAD_FORMS, EISPHParams
+    from .eisph import EISPHParams
+    from .forms import FREE_SURFACE_FORMS as _FREE
+    from .forms import GRADIENT_FORMS as _GRAD_FORMS
     prm = solver.prm if solver is not None else None
     grad = prm.pressure_gradient if prm is not None else EISPHParams.pressure_gradient
     free = prm.free_surface if prm is not None else EISPHParams.free_surface

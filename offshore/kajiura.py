@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import fft as sfft
 
-__all__ = ["kajiura_filter", "cosh_filter", "horizontal_uplift", "validate_kajiura"]
+__all__ = ["kajiura_filter", "cosh_filter", "horizontal_uplift"]
 
 # Below this depth, in units of the grid spacing, 1/cosh(k H) >= 1/cosh(0.01 pi) differs
 # from 1 by < 5e-4 at every resolved wavenumber, so such cells are left unfiltered.
@@ -164,35 +164,3 @@ def horizontal_uplift(ux, uy, z, dx: float, dy: float):
         raise ValueError(f"z has shape {z.shape}; need at least 2 nodes each way for a slope")
     dHdy, dHdx = np.gradient(-z, dy, dx)
     return ux * dHdx + uy * dHdy
-
-
-def validate_kajiura(n: int = 161, dx: float = 0.25, a: float = 2.0, H: float = 3.0) -> dict:
-    """Kajiura filter against the exact Hankel-transform solution and volume conservation.
-
-    uz = exp(-r^2/a^2) over constant depth H has F[uz] = pi a^2 exp(-k^2 a^2/4), so
-    eta_0(r) = (a^2/2) int_0^inf k J0(k r) exp(-k^2 a^2/4) / cosh(k H) dk  (quadrature).
-    Passes when the error at r = 0, 1, 2, 4 m is < 1e-8 (uz peak 1) and the volume of an
-    uplift/subsidence pair over a flat bottom is kept to 1e-10 relative.
-    """
-    from scipy import integrate
-    from scipy.special import j0
-
-    x = (np.arange(n) - (n - 1) / 2) * dx
-    X, Y = np.meshgrid(x, x)
-    uz = np.exp(-(X ** 2 + Y ** 2) / a ** 2)
-    eta = kajiura_filter(uz, H, dx, dx)
-    c = n // 2
-    err = 0.0
-    for r in (0.0, 1.0, 2.0, 4.0):
-        i = int(round(r / dx))
-        val, _ = integrate.quad(lambda k: k * j0(k * i * dx) * np.exp(-k * k * a * a / 4) / np.cosh(k * H),
-                                0.0, 14.0 / a, limit=400, epsabs=1e-14, epsrel=1e-12)
-        err = max(err, abs(eta[c, c + i] - 0.5 * a * a * val))
-    # volume: a source far (25 H) from the edges, where the kernel's tail is < 1e-16
-    xv = (np.arange(201) - 100) * 50.0
-    XV, YV = np.meshgrid(xv, xv)
-    uv = np.exp(-(XV ** 2 + YV ** 2) / 400.0 ** 2)
-    uv = uv - 0.4 * np.roll(uv, 30, axis=1)
-    vol = abs(kajiura_filter(uv, 200.0, 50.0, 50.0).sum() - uv.sum()) / np.abs(uv).sum()
-    return {"max_abs_error": float(err), "volume_rel_error": float(vol),
-            "passed": bool(err < 1e-8 and vol < 1e-10)}

@@ -382,21 +382,6 @@ def nonlinear_continuity(M, N, h, r, dt, dx, dy):
 
 
 @njit(parallel=True, cache=True)
-def cell_velocities(M, N, h, h_dry, u, v):
-    """Cell-centred u, v from the face fluxes: mean of the two faces over the cell depth."""
-    ny, nx = h.shape
-    for j in prange(ny):
-        for i in range(nx):
-            hh = h[j, i]
-            if hh <= h_dry:
-                u[j, i] = 0.0
-                v[j, i] = 0.0
-            else:
-                u[j, i] = 0.5 * (M[j, i] + M[j, i + 1]) / hh
-                v[j, i] = 0.5 * (N[j, i] + N[j + 1, i]) / hh
-
-
-@njit(parallel=True, cache=True)
 def faces_from_cells(h, u, v, M, N):
     """Initial face fluxes from cell-centred h u, h v (mean of the two cells)."""
     ny, nx = h.shape

@@ -40,7 +40,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["okada85", "fault_displacement", "validate_okada", "COMPONENTS"]
+__all__ = ["okada85", "fault_displacement", "COMPONENTS"]
 
 COMPONENTS = ("ux", "uy", "uz", "dux_dx", "dux_dy", "duy_dx", "duy_dy", "duz_dx", "duz_dy")
 
@@ -408,36 +408,3 @@ def fault_displacement(X, Y, faults: Iterable[Mapping], poisson: float = 0.25,
         uy += r["ux"] * sn + r["uy"] * nn
         uz += r["uz"]
     return ux, uy, uz
-
-
-def validate_okada(checklist_path) -> dict:
-    """Okada (1985) Table 2 check: every value of the check list to 4 significant digits.
-
-    ``checklist_path``: the CSV (columns case, x, y, d, dip, L, W, component and the nine
-    COMPONENTS; '#' lines are comments), e.g. offshore/reference/okada1985_checklist.csv
-    (``offshore.checks.reference_path("okada1985_checklist.csv")``).
-    A value passes when |got - ref| <= 5e-4 |ref| (or <= 5e-7 where ref = 0).
-    Returns {"values", "failures", "max_rel_error", "max_abs_error_at_zeros", "passed"}.
-    """
-    import csv
-
-    unit = {"strike": (1.0, 0.0, 0.0), "dip": (0.0, 1.0, 0.0), "tensile": (0.0, 0.0, 1.0)}
-    with open(checklist_path) as fh:
-        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    n = fails = 0
-    max_rel = max_zero = 0.0
-    for row in rows:
-        f = {k: float(row[k]) for k in ("x", "y", "d", "dip", "L", "W")}
-        got = okada85(f["x"], f["y"], f["d"], f["dip"], f["L"], f["W"], *unit[row["component"]])
-        for c in COMPONENTS:
-            ref, val = float(row[c]), float(got[c])
-            n += 1
-            if ref == 0.0:
-                max_zero = max(max_zero, abs(val))
-                fails += abs(val) > 5e-7
-            else:
-                rel = abs(val - ref) / abs(ref)
-                max_rel = max(max_rel, rel)
-                fails += rel > 5e-4
-    return {"values": n, "failures": int(fails), "max_rel_error": max_rel,
-            "max_abs_error_at_zeros": max_zero, "passed": n > 0 and fails == 0}

@@ -29,10 +29,10 @@ import time
 
 import numpy as np
 
-from nearshore.checks import KLEEFSMAN_BOX as BOX
-from nearshore.checks import KLEEFSMAN_H as H
-from nearshore.checks import KLEEFSMAN_TANK as TANK
-from nearshore.checks import KLEEFSMAN_WATER as WATER
+from cases.checks.nearshore import KLEEFSMAN_BOX as BOX
+from cases.checks.nearshore import KLEEFSMAN_H as H
+from cases.checks.nearshore import KLEEFSMAN_TANK as TANK
+from cases.checks.nearshore import KLEEFSMAN_WATER as WATER
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID, WALL
 from nearshore.probes import Probes

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from cases import scaling
+from cases import counts
 from cases.bundled import bundled_scenes
 from cases.planner import _plain_box, nearshore_estimate
 from cases.scene import load_scene
@@ -43,7 +43,7 @@ def test_a_large_site_is_counted_coarser_and_scaled_back(monkeypatch):
     0.5 % fluid, 3 % walls at 6x)."""
     scene = load_scene(bundled_scenes()["coupled_beach"])
     n, fluid, wall = _built(scene)
-    monkeypatch.setattr(scaling, "MAX_PLAN_LATTICE", 3_000)
+    monkeypatch.setattr(counts, "MAX_PLAN_LATTICE", 3_000)
     est = nearshore_estimate(scene)
     assert est["counted_at_spacing"] >= 4 * scene.nearshore.spacing
     assert est["particles"] == pytest.approx(n, rel=0.10)

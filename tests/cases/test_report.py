@@ -410,9 +410,9 @@ def test_snapshot_reader_reads_a_strided_subsample_of_at_most_the_cap(tmp_path, 
 
 def test_snapshot_caption_and_building_table_say_the_frames_were_subsampled(tmp_path, monkeypatch):
     """(Read whole, below the cap, they say nothing of it: see the synthetic run's test.)"""
-    from cases import report
+    from cases import report, snapshots
     write_particles(tmp_path, 2, nsteps=1)      # 200 fluid + 80 wall particles
-    monkeypatch.setattr(report, "READ_CAP", 100)
+    monkeypatch.setattr(snapshots, "READ_CAP", 100)
     fig, table = report._fig_snapshots(coupled_scene(2), tmp_path, {})
     assert "Subsampled on reading (at most 100 particles per saved time)" in fig.caption
     assert "1 in 3 of 280 at t = 0 s" in fig.caption

@@ -2,7 +2,7 @@
 
 The checks themselves are slow (they run in `sojo validate`, not here); the table is fed
 synthetic results of each shape the registry's checks return (cases/validate.py CHECKS:
-offshore.checks' and coupling's ``_row``, dam_break_3d's tolerance in words, kajiura's
+cases.checks.offshore' and coupling's ``_row``, dam_break_3d's tolerance in words, kajiura's
 ``max_abs_error``, the balancers' per-layout dicts with ``pass``) plus the shapes a broken
 check gives (no number, NaN, a string, an exception)."""
 import math
@@ -13,19 +13,19 @@ import pytest
 from cases import validate
 
 SHAPES = {
-    # offshore.checks._row / coupling.checks_fem._row / checks_coupling._row
+    # cases.checks.offshore._row / cases.checks.fem._row / checks_coupling._row
     "row": {"name": "ritter", "error": 0.0009, "tolerance": 0.0012, "passed": True, "wall_s": 3.2},
     "numpy_scalars": {"name": "hydrostatic_2d", "error": np.float64(0.011), "tolerance": 0.02,
                       "passed": np.bool_(True), "wall_s": 9.0},
-    # nearshore.checks.dam_break_3d_kleefsman: the tolerance is a time window in words
+    # cases.checks.nearshore.dam_break_3d_kleefsman: the tolerance is a time window in words
     "criterion_in_words": {"name": "dam_break_3d_kleefsman", "error": 0.21,
                            "tolerance": "t_fast <= t_impact <= t_slow; 0.3 <= p_peak/(rho0 g H) <= 5",
                            "passed": True, "wall_s": 700.0},
     "no_impact": {"name": "dam_break_3d_kleefsman", "error": math.inf,
                   "tolerance": "t_fast <= t_impact <= t_slow", "passed": False},
-    # offshore.kajiura.validate_kajiura
+    # cases.checks.offshore.validate_kajiura
     "kajiura": {"max_abs_error": 8e-17, "volume_rel_error": 2e-12, "passed": True},
-    # nearshore.balance_sim.validate_static_balance / validate_moving_front
+    # cases.checks.balance.validate_static_balance / validate_moving_front
     "balance_static": {"pass": True, "2x2": {"start": 0.4, "time_balancer": 0.03,
                                              "count_balancer": 0.2, "rounds_to_5_percent": 7},
                        "4x1": {"start": 0.5, "time_balancer": 0.04, "count_balancer": 0.3,

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from coupling import checks_coupling as cc
+from cases.checks import coupling as cc
 from coupling.inflow import InflowBuffer
 from nearshore.setup import build_particles
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from coupling import checks_coupling as cc
+from cases.checks import coupling as cc
 from coupling.inflow import InflowBuffer
 from nearshore.setup import build_particles
 

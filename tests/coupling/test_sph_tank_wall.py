@@ -4,7 +4,7 @@ under the exact hydrostatic pressure (issue 6)."""
 import numpy as np
 import pytest
 
-from coupling.checks_fem import B_REF, L_REF, check_wall_from_particles
+from cases.checks.fem import B_REF, L_REF, check_wall_from_particles
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import WALL
 from nearshore.setup import build_particles

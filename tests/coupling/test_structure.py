@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from coupling import checks_fem
+from cases.checks import fem as checks_fem
 from coupling.structure import (box_mesh, building_mesh, plot_deformed, solve_static,
                                 write_vtu)
 

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from nearshore.balance import CountBalancer, TimeBalancer, imbalance
+from cases.checks.balance import validate_static_balance
 from nearshore.balance_sim import (VALIDATE_COST, moving_front_study, piece_times, run_balancer, seed_case,
-                                   uneven_static_scene, validate_static_balance)
+                                   uneven_static_scene)
 from nearshore.mpi import SerialComm
 from nearshore.slicegrid import SliceGrid
 

@@ -1,7 +1,7 @@
 """2D dam break (Martin & Moyce 1952): surge front against the a = 2.25 in series."""
 import pytest
 
-from nearshore.checks import dam_break_2d
+from cases.checks.nearshore import dam_break_2d
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_dam_break_front_converges_a20_against_a40(front_a20):
 
 
 def test_closed_tank_energy_never_rises_above_start_and_mass_is_exact():
-    from nearshore.checks import energy_bounded
+    from cases.checks.nearshore import energy_bounded
     r = energy_bounded(dim=2, spacing=0.01, t_end=0.4)
     assert r["mass_change"] == 0.0 and r["count_change"] == 0
     assert r["error"] <= 1e-9
@@ -64,13 +64,13 @@ def test_kleefsman_box_impact_at_the_right_time_and_of_the_right_order():
     between the 2 sqrt(gH) and sqrt(gH) arrival times, peak fluid pressure at P1 between
     0.3 and 5 rho0 g H (measured 4.13, 22 kPa from the converged start; 2.97, 16 kPa from
     p = 0; SPHERIC test 2: ~10 kPa), level falling."""
-    from nearshore.checks import dam_break_3d_kleefsman
+    from cases.checks.nearshore import dam_break_3d_kleefsman
     r = dam_break_3d_kleefsman(spacing=0.04, t_end=0.6)
     assert r["passed"], r
 
 
 def test_the_front_series_are_read_and_an_unknown_one_is_refused():
-    from nearshore.checks import front_series
+    from cases.checks.nearshore import front_series
     T, Z = front_series("martin_moyce")
     assert T[0] == pytest.approx(0.832) and Z[0] == pytest.approx(1.217) and T.size == 15
     T, Z = front_series("koshizuka_oka")

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from nearshore.checks import hydrostatic
+from cases.checks.nearshore import hydrostatic
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID
 from nearshore.setup import build_particles

@@ -164,5 +164,5 @@ def test_one_run_loop_serves_one_rank_and_many_and_nothing_below_it_imports_it()
     assert not hasattr(D, "run_distributed") and not hasattr(M, "run_distributed")
     # one rank takes the same loop: its result carries the loop's books, no halo
     res = run_nearshore(dam_break_2d(), params(), 1e3, max_steps=3, progress=False)
-    assert res.ranks == 1 and res.steps == 3 and not hasattr(res, "halo")
+    assert res.ranks == 1 and res.steps == 3 and res.halo is None and res.round_times is None
     assert res.solver.halo is None

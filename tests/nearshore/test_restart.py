@@ -130,6 +130,6 @@ def test_bad_checkpoint_use_is_refused_with_the_name(tmp_path):
 
 @pytest.mark.slow
 def test_full_size_restart_is_bit_identical():
-    from nearshore.model import validate_restart
+    from cases.checks.nearshore import validate_restart
     r = validate_restart()
     assert r["passed"], r

@@ -33,7 +33,7 @@ def _hydrostatic_error(P, H, dx, rho0=1000.0, g=9.81):
 def test_tank_just_below_the_pressure_limit_stays_at_rest_and_hydrostatic():
     """Still water stepped at 0.9 x the explicit-pressure limit for 150 steps: at rest (the
     exact answer is u = 0; the lattice start's surface transient measured 1.3e-3 sqrt(gH),
-    bound 5e-3), hydrostatic (p = rho0 g (H - z) within the 2 % of nearshore.checks.hydrostatic;
+    bound 5e-3), hydrostatic (p = rho0 g (H - z) within the 2 % of cases.checks.nearshore.hydrostatic;
     measured 0.3 %), energy not rising (a dissipative system; 1e-5 e0 is ~1/1000 of the
     kinetic energy of a tank moving at 0.1 sqrt(gH); measured -5.8e-5 e0) and no leak."""
     P = _tank()
@@ -119,6 +119,6 @@ def test_runaway_speed_raises_instability_error_with_diagnosis():
 
 
 def test_linearised_sweep_is_neutral_at_alpha_zero_and_grows_beyond_alpha_max():
-    from nearshore.checks import sweep_amplification
+    from cases.checks.nearshore import sweep_amplification
     assert abs(sweep_amplification(0.0, nk=41) - 1.0) < 1e-9
     assert sweep_amplification(7 * ALPHA_MAX, nk=61) > 1.001

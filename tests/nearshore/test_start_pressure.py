@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nearshore import eisph
-from nearshore.checks import released_column_pressure
+from cases.checks.nearshore import released_column_pressure
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID
 from nearshore.setup import build_particles

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from offshore.bathymetry import make_grid
-from offshore.checks import run_lake_at_rest
+from cases.checks.offshore import run_lake_at_rest
 from offshore.shallow_water import SCHEMES, ShallowWater
 
 G = 9.81

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from offshore import analytic
-from offshore.checks import convergence, run_dam_break
+from cases.checks.offshore import convergence, run_dam_break
 
 
 
 def test_stoker_middle_state_reproduces_the_published_table():
-    from offshore.checks import reference_path
+    from cases.checks.offshore import reference_path
     REFERENCE = pathlib.Path(reference_path("stoker_1957.csv"))
     rows = [r for r in csv.reader(line for line in REFERENCE.open() if not line.startswith("#"))]
     header, rows = rows[0], rows[1:]
@@ -73,7 +73,7 @@ def test_fv2_ritter_converges_at_first_order():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["ritter", "stoker"])
 def test_full_resolution_dam_break_meets_issue_target(name):
-    from offshore import checks
+    from cases.checks import offshore as checks
 
     row = checks.ALL[name]()
     assert row["error"] <= row["tolerance"] == 1.2e-3

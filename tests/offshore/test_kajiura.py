@@ -113,7 +113,7 @@ def test_bad_inputs_are_refused():
 
 
 def test_validate_kajiura_reports_pass():
-    from offshore.kajiura import validate_kajiura
+    from cases.checks.offshore import validate_kajiura
 
     r = validate_kajiura()
     assert r["passed"] and r["max_abs_error"] < 1e-8 and r["volume_rel_error"] < 1e-10

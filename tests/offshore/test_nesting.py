@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from offshore import nest_checks as nc
+from cases.checks import nests as nc
 from offshore.bathymetry import make_grid
 from offshore.nest_layout import MARGIN, NestError, base_geometry, nest_layout
 from offshore.nesting import NestedShallowWater, build_nested, finest_level

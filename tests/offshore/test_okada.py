@@ -5,7 +5,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from offshore.checks import reference_path
+from cases.checks.offshore import reference_path
 from offshore.okada import COMPONENTS, fault_displacement, okada85
 
 CHECKLIST = pathlib.Path(reference_path("okada1985_checklist.csv"))   # package data
@@ -162,7 +162,7 @@ def test_bad_fault_parameters_are_refused_with_names():
 
 
 def test_validate_okada_reports_all_values_passing():
-    from offshore.okada import validate_okada
+    from cases.checks.offshore import validate_okada
 
     r = validate_okada(CHECKLIST)
     assert r["passed"] and r["values"] == 9 * len(ROWS) and r["max_rel_error"] < 5e-4

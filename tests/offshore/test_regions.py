@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from offshore.bathymetry import make_grid
-from offshore.checks import rough_bed_with_islands, run_runup
+from cases.checks.offshore import rough_bed_with_islands, run_runup
 from offshore.effects import friction_depth, green_amplitude, nonlinear_depth
 from offshore.shallow_water import ShallowWater
 

@@ -3,7 +3,7 @@
 import pytest
 
 from offshore import analytic
-from offshore.checks import run_runup
+from cases.checks.offshore import run_runup
 
 
 def test_synolakis_law_value():
@@ -20,7 +20,7 @@ def test_fv2_runup_within_two_percent_of_synolakis_law():
 
 @pytest.mark.slow
 def test_full_resolution_runup_within_two_percent():
-    from offshore import checks
+    from cases.checks import offshore as checks
 
     row = checks.solitary_runup()
     assert row["passed"], row

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from offshore.bathymetry import make_grid
-from offshore.checks import rough_bed_with_islands, run_lake_at_rest, run_standing_wave
+from cases.checks.offshore import rough_bed_with_islands, run_lake_at_rest, run_standing_wave
 from offshore.shallow_water import SCHEMES, ShallowWater
 
 
@@ -125,7 +125,7 @@ def test_standing_wave_matches_linear_theory_at_second_order(scheme, tol, min_or
 
 @pytest.mark.slow
 def test_full_resolution_lake_at_rest_every_scheme():
-    from offshore import checks
+    from cases.checks import offshore as checks
 
     row = checks.lake_at_rest()
     assert row["passed"], row

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from offshore import analytic
-from offshore.checks import run_thacker
+from cases.checks.offshore import run_thacker
 
 
 def test_exact_solution_satisfies_the_momentum_equation():
@@ -41,7 +41,7 @@ def test_fv2_planar_oscillation_quarter_period_centroid():
 
 @pytest.mark.slow
 def test_full_resolution_thacker():
-    from offshore import checks
+    from cases.checks import offshore as checks
 
     row = checks.thacker()
     assert row["passed"], row

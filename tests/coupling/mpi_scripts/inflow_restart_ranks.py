@@ -1,5 +1,5 @@
 """Restart covers the inflow buffer on several ranks: subcritical inflow into a closed 2D
-channel (coupling.checks_coupling.restart_check's case) run 2K steps straight, and K steps,
+channel (cases.checks.coupling.restart_check's case) run 2K steps straight, and K steps,
 checkpointed (one file per rank, each with its rank's buffer state), then resumed from
 those files with fresh particles and a fresh buffer for K more, on the ranks mpiexec
 starts (count balancing: the bounds do not depend on measured times). Rank 0 prints
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupling.checks_coupling import _params
+from cases.checks.coupling import _params
 from coupling.inflow import InflowBuffer
 from nearshore import mpi
 from nearshore.exchange import allgather_rows

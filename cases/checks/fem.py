@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from .structure import box_mesh, building_mesh, solve_static
+from coupling.structure import box_mesh, building_mesh, solve_static
 
 E_REF, NU_REF = 1.0e9, 0.3
 L_REF, T_REF, B_REF = 1.0, 0.05, 0.1
@@ -142,8 +142,8 @@ def check_wall_from_particles(points=None, pressure=None, h=0.5 * L_REF, rho=100
     from the interpolated particle pressures against 1/2 rho g b h^2 and (2) the FEM tip
     deflection under that load against the one under the exact hydrostatic pressure; the
     error reported is the larger of the two relative differences."""
-    from .loads import particle_pressure
-    from .structure import face_loads
+    from coupling.loads import particle_pressure
+    from coupling.structure import face_loads
     t0 = time.perf_counter()
     L, t, b = L_REF, T_REF, B_REF
     if points is None:

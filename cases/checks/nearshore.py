@@ -6,20 +6,23 @@ from __future__ import annotations
 
 import math
 import os
+import pathlib
 import time
 
 import numpy as np
 
-from .eisph import EISPH, EISPHParams
-from .particles import FLUID
-from .setup import build_particles
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.particles import FLUID
+from nearshore.setup import build_particles
 
 
-REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "reference")
-# Okada's table and Stoker's states are the offshore package's data (offshore/reference/);
-# cases.validate still asks this function for Okada's table, so it looks there as a file
-# path beside this package (no import: nearshore never imports offshore).
-_OFFSHORE_REFERENCE_DIR = os.path.join(os.path.dirname(REFERENCE_DIR), os.pardir, "offshore",
+import nearshore as _nearshore  # noqa: E402
+import offshore as _offshore  # noqa: E402
+
+# the reference data are the packages' own (package data, SOURCES.md beside them)
+REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(_nearshore.__file__)), "reference")
+# Okada's table and Stoker's states are the offshore package's data (offshore/reference/)
+_OFFSHORE_REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(_offshore.__file__)),
                                        "reference")
 
 
@@ -338,7 +341,7 @@ def dam_break_3d_kleefsman(spacing=0.04, t_end=0.6):
     dist = KLEEFSMAN_WATER["min"][0] - box_hi[0]
     t_fast = dist / (2 * math.sqrt(g * H))
     t_slow = dist / math.sqrt(g * H)
-    from .probes import Probes
+    from nearshore.probes import Probes
     sensor = Probes([{"name": "P1", "kind": "pressure", "at": [box_hi[0], 0.471, 0.021]}], P,
                     spacing, s.h)
     t_impact = None
@@ -390,8 +393,8 @@ def sweep_amplification(alpha, dim=2, h_factor=1.4, kernel="wendland", eta_facto
         [[1 - l, -(1 + a), a], [g (1 - l), 1 - g (1 + a), g a], [-g (1 - l), -(1 - g (1 + a)), 1 - g a]]
     with l = L(k)/D, g = G(k)/D from the lattice-normalised SPH Laplacian and gradient.
     It holds no dt: the bound it gives is a bound on alpha (ALPHA_MAX)."""
-    from .eisph import lattice_moments
-    from .kernels import dw_k, kernel_id
+    from nearshore.eisph import lattice_moments
+    from nearshore.kernels import dw_k, kernel_id
     kid = kernel_id(kernel)
     h = h_factor
     S, M, K, A = lattice_moments(dim, 1.0, h, kid, (eta_factor * h) ** 2)
@@ -419,13 +422,33 @@ def sweep_amplification(alpha, dim=2, h_factor=1.4, kernel="wendland", eta_facto
     return worst
 
 
-def alpha_bound(dim=2, tol=1e-5, nk=121):
-    """Validate-callable: at ALPHA_MAX the linearised step grows by less than tol per step
-    (< 1% over 1000 steps) on an nk^dim grid of modes; at 5 ALPHA_MAX it grows faster."""
-    from .eisph import ALPHA_MAX
-    t0 = time.time()
-    at = sweep_amplification(ALPHA_MAX, dim=dim, nk=nk)
-    above = sweep_amplification(5 * ALPHA_MAX, dim=dim, nk=nk)
-    return {"name": f"alpha_bound_{dim}d", "error": at - 1.0, "tolerance": tol,
-            "radius_at_alpha_max": at, "radius_at_5_alpha_max": above,
-            "passed": bool(at <= 1 + tol and above > 1 + tol), "wall_s": time.time() - t0}
+def validate_restart(spacing=0.01, steps=200, a=0.1):
+    """Full-size restart check for ``sojo validate``: a 2D dam break (column a x 2a in a
+    4a x 3a tank) run ``steps`` steps straight and run steps/2, checkpointed to disk,
+    loaded into fresh objects and run steps/2 more. Passes when positions, velocities
+    and pressures are bit-identical. Returns the measured differences."""
+    import tempfile
+
+    from nearshore.eisph import EISPHParams
+    from nearshore.model import run_nearshore
+    from nearshore.setup import build_particles
+
+    def build():
+        return build_particles(2, spacing, [0.0, 0.0], [4 * a, 3 * a],
+                               fluid=[{"min": [0.0, 0.0], "max": [a, 2 * a]}])
+
+    prm = EISPHParams(dim=2, spacing=spacing)
+    whole = run_nearshore(build(), prm, duration=1e3, max_steps=steps, progress=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_nearshore(build(), prm, duration=1e3, max_steps=steps // 2, out_dir=tmp,
+                      checkpoint_every=steps // 2, progress=False)
+        rest = run_nearshore(None, prm, duration=1e3, out_dir=tmp, max_steps=steps - steps // 2,
+                             restart=pathlib.Path(tmp) / "checkpoint.h5", progress=False)
+    out = {"steps": steps, "particles": int(whole.particles.n), "time": whole.time}
+    same = True
+    for name in ("position", "velocity", "pressure"):
+        x, y = whole.particles.view(name), rest.particles.view(name)
+        out[f"max_abs_diff_{name}"] = float(np.max(np.abs(x - y))) if x.size else 0.0
+        same &= bool(np.array_equal(x, y))
+    out["passed"] = same and rest.time == whole.time
+    return out

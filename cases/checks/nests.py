@@ -24,11 +24,11 @@ import time
 
 import numpy as np
 
-from . import analytic
-from .bathymetry import make_grid
-from .nest_layout import base_geometry, nest_layout
-from .nesting import build_nested
-from .shallow_water import ShallowWater
+from offshore import analytic
+from offshore.bathymetry import make_grid
+from offshore.nest_layout import base_geometry, nest_layout
+from offshore.nesting import build_nested
+from offshore.shallow_water import ShallowWater
 
 G = 9.81
 
@@ -239,7 +239,7 @@ def run_interface_wave(dx: float = 0.5, sigma: float = 10.0, amplitude: float = 
 def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
                      cot_beta: float = 19.85, d: float = 1.0, t_end: float = 25.0,
                      nest_x1: float = 5.0, wet: float = 1e-3) -> dict:
-    """Synolakis' solitary wave on a 1:cot_beta beach (as ``offshore.checks.run_runup``: 1D
+    """Synolakis' solitary wave on a 1:cot_beta beach (as ``cases.checks.offshore.run_runup``: 1D
     channel [-5, 70] m, east open, crest half a wavelength seaward of the toe) three times:
     uniform at the nest's cell dx, on a base grid of ratio * dx with a nest (ratio) over the beach
     from the channel's west wall to x = nest_x1 (still depth nest_x1 / cot_beta), and uniform
@@ -271,7 +271,7 @@ def run_nested_runup(dx: float = 0.025, ratio: int = 3, H: float = 0.0185,
             sw = ShallowWater(grid, scheme="fv2", boundaries=bnd)
             levels = [sw]
         else:
-            from .bathymetry import bed_at
+            from offshore.bathymetry import bed_at
             geoms = nest_layout(base_geometry(ext, cell, bnd),
                                 [{"name": "beach", "extent": [-5.0, nest_x1, 0.0, cell],
                                   "ratio": ratio}])

@@ -16,16 +16,19 @@ import time
 
 import numpy as np
 
-from . import analytic
-from .bathymetry import make_grid
-from .shallow_water import ShallowWater
+from offshore import analytic
+from offshore.bathymetry import make_grid
+from offshore.shallow_water import ShallowWater
 
 __all__ = ["reference_path", "run_dam_break", "run_thacker", "run_runup", "run_lake_at_rest", "run_standing_wave",
            "ritter", "stoker", "thacker", "solitary_runup", "lake_at_rest", "convergence", "ALL"]
 
 G = 9.81
 
-REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "reference")
+import offshore as _offshore  # noqa: E402
+
+# the reference data are the offshore package's own (package data, SOURCES.md beside them)
+REFERENCE_DIR = os.path.join(os.path.dirname(os.path.abspath(_offshore.__file__)), "reference")
 
 
 def reference_path(name: str) -> str:
@@ -269,3 +272,71 @@ def convergence(scheme: str = "fv2", case: str = "ritter", dxs=None) -> dict:
 
 ALL = {"ritter": ritter, "stoker": stoker, "thacker": thacker, "solitary_runup": solitary_runup,
        "lake_at_rest": lake_at_rest}
+
+
+def validate_kajiura(n: int = 161, dx: float = 0.25, a: float = 2.0, H: float = 3.0) -> dict:
+    """Kajiura filter against the exact Hankel-transform solution and volume conservation.
+
+    uz = exp(-r^2/a^2) over constant depth H has F[uz] = pi a^2 exp(-k^2 a^2/4), so
+    eta_0(r) = (a^2/2) int_0^inf k J0(k r) exp(-k^2 a^2/4) / cosh(k H) dk  (quadrature).
+    Passes when the error at r = 0, 1, 2, 4 m is < 1e-8 (uz peak 1) and the volume of an
+    uplift/subsidence pair over a flat bottom is kept to 1e-10 relative.
+    """
+    from scipy import integrate
+    from scipy.special import j0
+
+    x = (np.arange(n) - (n - 1) / 2) * dx
+    X, Y = np.meshgrid(x, x)
+    uz = np.exp(-(X ** 2 + Y ** 2) / a ** 2)
+    from offshore.kajiura import kajiura_filter
+    eta = kajiura_filter(uz, H, dx, dx)
+    c = n // 2
+    err = 0.0
+    for r in (0.0, 1.0, 2.0, 4.0):
+        i = int(round(r / dx))
+        val, _ = integrate.quad(lambda k: k * j0(k * i * dx) * np.exp(-k * k * a * a / 4) / np.cosh(k * H),
+                                0.0, 14.0 / a, limit=400, epsabs=1e-14, epsrel=1e-12)
+        err = max(err, abs(eta[c, c + i] - 0.5 * a * a * val))
+    # volume: a source far (25 H) from the edges, where the kernel's tail is < 1e-16
+    xv = (np.arange(201) - 100) * 50.0
+    XV, YV = np.meshgrid(xv, xv)
+    uv = np.exp(-(XV ** 2 + YV ** 2) / 400.0 ** 2)
+    uv = uv - 0.4 * np.roll(uv, 30, axis=1)
+    vol = abs(kajiura_filter(uv, 200.0, 50.0, 50.0).sum() - uv.sum()) / np.abs(uv).sum()
+    return {"max_abs_error": float(err), "volume_rel_error": float(vol),
+            "passed": bool(err < 1e-8 and vol < 1e-10)}
+
+
+def validate_okada(checklist_path) -> dict:
+    """Okada (1985) Table 2 check: every value of the check list to 4 significant digits.
+
+    ``checklist_path``: the CSV (columns case, x, y, d, dip, L, W, component and the nine
+    COMPONENTS; '#' lines are comments), e.g. offshore/reference/okada1985_checklist.csv
+    (``cases.checks.offshore.reference_path("okada1985_checklist.csv")``).
+    A value passes when |got - ref| <= 5e-4 |ref| (or <= 5e-7 where ref = 0).
+    Returns {"values", "failures", "max_rel_error", "max_abs_error_at_zeros", "passed"}.
+    """
+    import csv
+
+    from offshore.okada import COMPONENTS, okada85
+
+    unit = {"strike": (1.0, 0.0, 0.0), "dip": (0.0, 1.0, 0.0), "tensile": (0.0, 0.0, 1.0)}
+    with open(checklist_path) as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    n = fails = 0
+    max_rel = max_zero = 0.0
+    for row in rows:
+        f = {k: float(row[k]) for k in ("x", "y", "d", "dip", "L", "W")}
+        got = okada85(f["x"], f["y"], f["d"], f["dip"], f["L"], f["W"], *unit[row["component"]])
+        for c in COMPONENTS:
+            ref, val = float(row[c]), float(got[c])
+            n += 1
+            if ref == 0.0:
+                max_zero = max(max_zero, abs(val))
+                fails += abs(val) > 5e-7
+            else:
+                rel = abs(val - ref) / abs(ref)
+                max_rel = max(max_rel, rel)
+                fails += rel > 5e-4
+    return {"values": n, "failures": int(fails), "max_rel_error": max_rel,
+            "max_abs_error_at_zeros": max_zero, "passed": n > 0 and fails == 0}

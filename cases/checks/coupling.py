@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from .inflow import InflowBuffer
+from coupling.inflow import InflowBuffer
 
 G = 9.81
 
@@ -376,8 +376,8 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     from nearshore.walls import terrain_height
     from offshore.driver import run_offshore
 
-    from .boundary import BoundarySampler
-    from .handover import make_inflow
+    from coupling.boundary import BoundarySampler
+    from coupling.handover import make_inflow
 
     scene = scene or load_scene(resolve("coupled_beach"))
     if spacing is not None:
@@ -440,26 +440,6 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     if tmp is not None:
         tmp.cleanup()
     return result
-
-
-def coupled_beach_trend(spacings=(0.01, 0.005), reflection="characteristic"):
-    """The run-up against the spacing: {spacing: coupled_beach_check(...) figures}. SPH
-    follows the offshore R(delta = dx); the gap to the thin-film references closes only as
-    dx -> 0 (it is the film thinner than one particle)."""
-    keys = ("runup_sph", "runup_sph_tip", "runup_offshore_like", "runup_offshore", "runup_law",
-            "runup_error_vs_offshore", "runup_error_vs_offshore_film", "runup_error_vs_law",
-            "entered_error", "particles_lost", "wall_s")
-    out = {}
-    for dx in spacings:
-        r = coupled_beach_check(spacing=dx, reflection=reflection)
-        out[f"{dx:g}"] = {k: r[k] for k in keys}
-    return out
-
-
-# -- sojo validate ----------------------------------------------------------------------
-def _row(name, error, tol, wall, **extra):
-    return {"name": name, "error": float(error), "tolerance": tol, "passed": bool(error <= tol),
-            "wall_s": float(wall), **extra}
 
 
 def validate_steady_inflow(spacing=0.0025):
@@ -535,13 +515,3 @@ def validate_coupled_beach_runup_law(reflection="characteristic"):
     bed stress): +5.0 %; the binned depth >= dx (-28 %) stops a particle-deep film short."""
     r = _beach(reflection)
     return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)
-
-
-VALIDATORS = (validate_steady_inflow, validate_withdrawal, validate_reflection, validate_still_sea,
-              validate_restart,
-              validate_coupled_beach_balance, validate_coupled_beach_runup,
-              validate_coupled_beach_runup_law)
-
-
-def validate_all():
-    return [f() for f in VALIDATORS]
