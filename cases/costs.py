@@ -175,7 +175,9 @@ START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}
 # wall clock, one thread, on the busy 2-core machine (benchmarks/start_solve.py tank, 2026-12-20) --
 # an idle machine's are lower; 3D grows a little faster than n (the larger figure kept).
 # Since the loose active-set rounds (ppe.ROUND_RTOL): 3D 120 k unknowns 9.4-11.4 s, 572 k
-# 75 s (1.3e-4 s an unknown), 2 threads, load average 3.5 on the 2 cores (2026-12-23)
+# 75 s (1.3e-4 s an unknown), 2 threads, load average 3.5 on the 2 cores (2026-12-23); the
+# same 572 k on the quiet machine 37.1 s (6.5e-5 s an unknown, 2 threads, load 0.5): the
+# figure kept is the shared machine's, what a plan should not undercut
 START_SOLVE_S_PER_UNKNOWN = {2: 1.2e-4, 3: 1.5e-4}
 # and its peak memory above the run's own (the matrix, its AMG hierarchy or LU factors, the
 # Krylov basis), bytes an unknown, 3D: 3.3 kB at 80-102 k unknowns (flood_building at 0.02 m,
