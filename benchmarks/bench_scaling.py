@@ -120,8 +120,7 @@ class Inflow:
         pts = self.plane
         if self.comm.size > 1:
             pts = pts[self.grid.owner(pts) == self.comm.rank]
-            P.n = P.n_owned        # drop the ghosts, the halo rebuilds before the next step
-            P.n_owned = None
+            P.drop_ghosts()        # the halo rebuilds before the next step
         # ids: the run loop renumbers what a step made so they are unique over the ranks
         if pts.shape[0]:
             P.add(pts, velocity=np.array([self.u, 0.0, 0.0]), kind=0, mass=P.rho0 * self.dx ** 3)

@@ -402,9 +402,7 @@ class InflowBuffer:
         """Distributed run: forget the ghost rows before the owned ones change (the sleeve
         is rebuilt at the end of the call, ``Halo.settle``)."""
         self._changed = True
-        if P.n_owned != P.n:
-            P.n = P.n_owned
-            P.n_owned = None
+        P.drop_ghosts()
 
     def _classify(self, P):
         if self._remove.shape[0] < P.n:

@@ -389,8 +389,8 @@ def renumber_new(comm, P, first_id: int) -> int:
     call keeps them equal); rank r made k_r = P.next_id - B particles, numbered B .. B +
     k_r - 1 on every rank alike. One ``Allgather`` of (B, k_r) renumbers them B + sum_{q<r}
     k_q + (0 .. k_r - 1) (ranks in order) and sets every counter to B + sum_q k_q. The new
-    particles must be owned rows (a callback that adds drops the ghosts first: ``P.n =
-    P.n_owned``, ``P.n_owned = None``). Ghost copies made before this call (a callback's
+    particles must be owned rows (a callback that adds drops the ghosts first:
+    ``P.drop_ghosts()``). Ghost copies made before this call (a callback's
     own sleeve rebuild, ``Halo.settle``) keep the provisional ids until the next rebuild;
     nothing reads a ghost's id (the solver, probes and writers use the owned rows)."""
     k = int(P.next_id - first_id)
@@ -399,8 +399,7 @@ def renumber_new(comm, P, first_id: int) -> int:
     if new.size != k:
         raise RuntimeError(f"{k} particles were made on this rank since id {first_id}, but "
                            f"{new.size} owned rows carry such ids; a callback that adds "
-                           "particles must drop the ghosts first (P.n = P.n_owned; "
-                           "P.n_owned = None)")
+                           "particles must drop the ghosts first (P.drop_ghosts())")
     if comm.size == 1:
         return k
     mine = np.array([first_id, k], dtype=np.int64)

@@ -408,6 +408,23 @@ class EISPHParams:
         return self.eta_factor * self.h
 
 
+def check_spacing(particles, spacing, rtol=1e-6) -> None:
+    """The spacing is stated once: the particles were built at it (each of mass rho0 dx^dim,
+    nearshore.setup), and EISPHParams.spacing (which sets h = h_factor dx and the lattice
+    moments) must be that dx. Refused, with both figures, where the fluid's median mass says
+    another dx; a set with no fluid (walls alone) is not checked."""
+    n = particles.n
+    fluid = particles.kind[:n] == FLUID
+    if not fluid.any():
+        return
+    m = float(np.median(particles.mass[:n][fluid]))
+    dx = (m / particles.rho0) ** (1.0 / particles.dim) if m > 0 else 0.0
+    if not abs(dx - spacing) <= rtol * spacing:
+        raise ValueError(f"EISPHParams.spacing = {spacing!r}: the particles were built at spacing "
+                         f"{dx:.6g} (fluid mass rho0 dx^dim = {m:.6g} kg); give the spacing the "
+                         "particles were built at")
+
+
 ALPHA_MAX = 1.0e-3
 # search grid: cells of edge 2h / GRID_REACH, GRID_REACH cells either side (measured in 3D:
 # reach 1 (2h cells) 209 ms, 2: 189 ms, 3: 188 ms a step before the other changes)
@@ -465,6 +482,7 @@ class EISPH:
     def __init__(self, particles: Particles, params: EISPHParams):
         if particles.dim != params.dim:
             raise ValueError(f"particles.dim={particles.dim} differs from params.dim={params.dim}")
+        check_spacing(particles, params.spacing)
         self.p = particles
         self.prm = params
         self.kid = kernel_id(params.kernel)

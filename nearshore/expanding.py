@@ -252,8 +252,7 @@ class ExpandingWalls:
         self._mark_done(idx)
         if c is not None and c.size > 1 and self.grid is not None:
             idx = idx[self.grid.owner(self.pos[idx]) == c.rank]
-            P.n = P.n_owned        # drop the ghosts: new particles join the owned range
-            P.n_owned = None       # the halo sees the count change and rebuilds
+            P.drop_ghosts()        # new particles join the owned range; the halo rebuilds
         self._add(P, idx)
         self.history.append((float(time), self.created))
         return int(idx.size)

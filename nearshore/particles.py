@@ -142,6 +142,16 @@ class Particles:
         self.n += k
         return s
 
+    def drop_ghosts(self) -> int:
+        """Forget the ghost rows [n_owned, n) (copies of other ranks' particles): what a
+        callback does before it adds, removes or re-kinds owned particles, so the change
+        lands in the owned range; the halo sees the count change and rebuilds its sleeve
+        before the next step. Returns how many rows were dropped (0 on one rank)."""
+        dropped = self.n - self.n_owned
+        self.n = self.n_owned
+        self.n_owned = None
+        return dropped
+
     def compact(self, capacity: int | None = None) -> None:
         """Shrink every array to ``capacity`` entries (default n; never below n, at least 1),
         e.g. after a distributed set-up removed the particles other ranks own: ``remove``

@@ -166,3 +166,17 @@ def test_one_run_loop_serves_one_rank_and_many_and_nothing_below_it_imports_it()
     res = run_nearshore(dam_break_2d(), params(), 1e3, max_steps=3, progress=False)
     assert res.ranks == 1 and res.steps == 3 and res.halo is None and res.round_times is None
     assert res.solver.halo is None
+
+
+def test_the_spacing_is_stated_once_and_a_solver_at_another_is_refused():
+    """Issue 18: the particles' spacing (mass rho0 dx^dim) and EISPHParams.spacing (which sets
+    h and the lattice moments) are one quantity; a solver given another is refused, naming
+    both, before any step."""
+    from nearshore.eisph import EISPH
+    parts = dam_break_2d(dx=0.01)
+    EISPH(parts, params(dx=0.01))
+    with pytest.raises(ValueError, match=r"EISPHParams.spacing = 0.02: the particles were built "
+                                         r"at spacing 0.01"):
+        EISPH(parts, params(dx=0.02))
+    with pytest.raises(ValueError, match="spacing"):
+        run_nearshore(dam_break_2d(dx=0.01), params(dx=0.0125), 1.0, progress=False)

@@ -110,3 +110,16 @@ def test_bad_input_is_refused_naming_what_is_wrong():
     with pytest.raises(ValueError, match="not a particle field"):
         P.view("temperature")
     assert P.n == 0 and P.next_id == 0               # nothing half-added
+
+
+def test_drop_ghosts_forgets_the_ghost_rows_and_leaves_the_owned_range_open():
+    """A callback that adds particles on a rank drops the ghosts first: the owned rows stay,
+    n falls to them, and n_owned is unset again so that what it adds is owned."""
+    P = Particles(2, capacity=8)
+    P.add(np.zeros((5, 2)), mass=1.0)
+    P.n_owned = 3                       # rows 3, 4 are ghosts
+    assert P.drop_ghosts() == 2
+    assert P.n == 3 and P.n_owned == 3 and P._n_owned is None
+    P.add(np.ones((2, 2)), mass=1.0)
+    assert P.n_owned == 5               # the new rows are owned
+    assert P.drop_ghosts() == 0         # one rank, no ghosts: nothing to drop

@@ -20,8 +20,7 @@ with _mpi.abort_on_error(c):
     for step in range(3):
         first = P.next_id
         k = c.rank + 1 + step                 # rank r makes r + 1 + step particles
-        P.n = P.n_owned
-        P.n_owned = None
+        P.drop_ghosts()
         P.add(np.c_[np.full(k, 100.0 + c.rank), np.arange(k, dtype=float)], mass=1.0)
         no = P.n
         # ghost rows: copies of the next rank's provisional new ids (as a rebuild would make)
