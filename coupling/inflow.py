@@ -99,7 +99,7 @@ depth: on a sloping bed R+ changes by -g dz_b/dx along its characteristic, and a
 time over tau = layers dx / sqrt(g h) (a buffer's transit time of a long wave) against particle
 noise. Where the nearshore side agrees with the series (no reflection) this is the
 series' own state; a wave coming back from the nearshore side passes out through the
-face instead of being reflected. Its effect (``checks_coupling.reflection_check``, test
+face instead of being reflected. Its effect (``cases.checks.coupling.reflection_check``, test
 ``test_characteristic_face_lets_a_reflected_wave_out``): a closed channel starting 0.02 m
 above the sea's 0.1 m holds -5 % of that excess after 1.1 x 2L/c with this face (linear
 theory: 0; -7.5 % before the volume depth, dx = 0.01 m), and all of it (100%) with

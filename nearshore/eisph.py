@@ -100,88 +100,10 @@ pressure the water feels; pressure sensors therefore read the fluid (probes.Prob
 the Kleefsman check does.  Walls are extrapolated from p^n before the sweep and again from
 p^{n+1} for the corrector.
 
-Findings (issue 3; each measured with the scripts' numbers in the report):
- * The "sliding columns" in the tank were a lattice instability of the symmetric pressure
-   gradient, not a wall defect.  Its p_i gamma_i term makes a uniform pressure p act like a
-   pair potential (p V/rho0) sum_pairs W(r_ij); the square lattice is a saddle of that
-   potential for most h/dx: the dynamical matrix D(k) = sum_j Hess W(R_j)(1 - cos k.R_j) has
-   min eigenvalue -0.031/dx^4 at h = 1.3 dx (k = (pi, 0): neighbouring columns sliding
-   past each other), so columns at depth z slide apart at sigma = sqrt(2 p |lambda|/(rho0 M
-   dx^2)) ~ 19 /s at mid depth -- the measured e-folding.  At h = 1.4 dx the minimum is
-   -2.2e-4 in 2D and >= 0 in 3D (checked on 49^2 and 13^3 k grids): 140x weaker, below
-   what any other term notices, so h_factor = 1.4 (16% more neighbours in 2D, 25% in 3D).
-   The difference and corrected gradients have no such term but are not the adjoint of the
-   SPH divergence, so they are not energy-stable: a collapsing column in a closed tank
-   gained 2.8% ("difference") and 8.4% ("corrected") energy; "symmetric_rho0" loses energy.
- * Walls above the water clipped at p = 0 push the top-layer particles beside them
-   (3e-3 sqrt(gH)); holding them at the ghosts' -p_s makes the corner look like the rest
-   of the surface.  Ceilings keep the clip: suction let a particle into a door lintel.
- * The mean density drifts (-0.25%/s with alpha = 2e-4) because the sweep's fixed point
-   needs <lap p> = B: where the ghost model leaves a residual Laplacian of the hydrostatic
-   field (the top layer's second ghost row), a steady div u* creeps the surface band up.
-   alpha = 1e-3 (= ALPHA_MAX, radius of the linearised step 1 + 1e-8 at h = 1.4 dx) holds
-   it below 1e-4 over 1 s.  Dropping alpha in the band made it worse (-0.4%/s).
- * 3D drifts no more than 2D: the mean density drift is set by the layers per depth, not
-   the dimension (tank of depth 0.2 m, 1 s, alpha = 1e-3; scripts in the issue-3 report):
-   10 layers: 2D -0.160%, 3D -0.161% (a steady expansion of the top five layers, the
-   column rising ~0.02 dx); 20 layers: 2D +0.037%, 3D +0.056% (bounded, oscillating).
-   The surface band (2h = 2.8 dx deep) is 30% of a 10-layer column and 15% of a 20-layer
-   one.  checks.hydrostatic therefore runs 3D at depth/20 like 2D (it ran at depth/10).
- * Dam break (Martin & Moyce 1952, a = 2.25 in): the front is 10-18% ahead at T = 0.8-2.6
-   and this is converged, not a defect that can be fixed here: the same within 1% for dt/3.5,
-   every gradient form and wall model above, the wall function, a = 0.01 viscosity and the
-   lab's own scale (a = 5.7 cm, nu = 1e-6); the front is a tongue one to two particles thick,
-   no isolated particles ahead; it *increases* with resolution (Z(1.22) = 1.62, 1.71, 1.74
-   at a/10, a/20, a/40, converged start) towards the inviscid tongue.  Never ahead of Ritter.
-   The start matters only when it is wrong: a p = 0 start and the converged t = 0+ pressure
-   (start_pressure = "converged", checks.released_column_pressure: the exact Laplace
-   solution to 0.18 rho0 g dx) give the same front (16.6 / 16.3% at T = 1.22), the
-   hydrostatic profile (2.7x the exact heel pressure) pushes it 4-5% further (+20.8%).
-   The lag behind the data is one time shift: the model's front reaches each measured Z
-   dT = 0.18-0.25 earlier (a/20), and with T shifted by 0.22 (11 ms at a = 2.25 in) every
-   point is within 2% (checks.front_against_martin_moyce); the speed dZ/dT from T = 2.0
-   to 3.345 is +4% of the data's.  The data's start (the release, and lab-scale friction
-   and surface tension at a = 5.7 cm) is outside an inviscid model; the check keeps its 10%
-   tolerance and is marked xfail.
-   An independent code agrees with this model, not with the data: PySPH 1.0b2's own
-   dam_break_2d example (column L x 2L, 4L tank, dx = L/33), front read the same way, is
-   +13.1/+16.5/+13.5/+11.4% ahead at T = 0.83/1.22/2.0/2.55 with its WCSPH scheme and
-   +15.2/+20.4/+17.0/+14.7% with EDAC, against +11.1/+16.3/+12.2/+9.8% here at a/20
-   (benchmarks/peer_pysph_dam_break.py).
-
-Performance (issue 3; old and new timed back to back in one script by CPU time -- the
-2-core machine was shared, wall times meaningless -- 1 thread, the benchmark's cases:
-3D dam break of 34 k particles, 2/3 of them walls; 2D of 6.4 k):
- * Search: the gather loops search a grid of cells of edge h (GRID_REACH = 2 cells either
-   side: 5^3 cells of h^3 = 125 h^3 scanned for the (4/3) pi (2h)^3 = 33.5 h^3 support, against
-   27 x 8 h^3 = 216 h^3 with 2h cells) and scan a row of 2 reach + 1 cells as one range
-   (the counting sort puts consecutive cells of a row side by side).
- * Kernel values without divisions: W and (dW/dr)/r from q = r/h by kernels.w_q / f_q
-   (sigma, 1/h, sigma/h^2 once per call; Wendland's (dW/dr)/r = -5 sigma/h^2 (1 - q/2)^3
-   needs no 1/r), V_j = m_j/rho0 by a product: one division per pair is left, the
-   1/(r^2 + eta^2) of the Laplacian.  fastmath "contract" only (FMA; no reassociation,
-   so sums keep their order and a run is reproducible).
- * C_i^-1 (72 bytes a particle in 3D) is computed and stored only for the "corrected"
-   gradient; walls skip it.  Kernels loop over the owned rows only (MPI ghosts skipped).
- * Neighbour list (neighbour_list; default on): the density pass (the
-   first on r*) writes each particle's neighbours (for a wall only its fluid neighbours)
-   into a flat int32 list with headroom (neighbours.NeighbourList; a particle that outgrew
-   its room is moved to the tail and refilled by list_refill); the two wall extrapolations,
-   the sweep and the corrector read it in the same order as the search, so the results
-   are bit-identical with and without it (tested).  The predictor (on r^n) and the density
-   pass still search.
- CPU ms a step, old -> new without list -> new with list (one script, quiet machine):
-   3D: predict 31 -> 21 -> 19, density 66 -> 31 -> 32, 2 x wall 27 -> 20 -> 2.3, sweep
-       32 -> 19 -> 7, correct 33 -> 19 -> 6; step 190 -> 111 (1.7x) -> 67 (2.8x);
-       bytes a particle 255 -> 180 -> 324 (the list: 77 neighbours x 4 bytes x 1.1 a fluid
-       particle); off by default in 3D until the slice grid's pieces made memory per rank
-       fall with the ranks (issue 16), on since.
-   2D: step 10.6 -> 6.0 (1.8x) -> 4.7 ms (2.2x); bytes 178 -> ~190 -> 244.
-   At 2 threads (machine shared) the ratios hold: 2D 2.1x, 3D 1.8x / 2.7x.
- Results equal to round-off: max |dp| 1e-6 Pa of 2.6 kPa after 8 steps in 3D, 1e-11 Pa in
- 2D (the lagged sweep's amplification of 1e-16 differences in the kernel arithmetic).
- Tried and dropped: branch-free compaction of the predictor's candidates into a scratch
- list before the pair loop (predict 19.5 -> 16.6 ms, 4% of a step, not worth the buffer).
+Why h = 1.4 dx, alpha <= 1e-3, the symmetric gradient and the neighbour list: the measurements
+that decided them (the lattice instability of the pressure gradient, the density drift, the
+dam-break front against Martin & Moyce and PySPH, the kernels' timings) are in
+docs/eisph_findings.md.
 
 Distributed runs (hooks for nearshore.distributed; nothing changes when halo is None):
 ghosts are rows [n_owned, n) of the Particles; they are neighbours, the kernels loop only

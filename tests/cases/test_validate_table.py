@@ -13,7 +13,7 @@ import pytest
 from cases import validate
 
 SHAPES = {
-    # cases.checks.offshore._row / cases.checks.fem._row / checks_coupling._row
+    # cases.checks.offshore._row / cases.checks.fem._row / cases.checks.coupling._row
     "row": {"name": "ritter", "error": 0.0009, "tolerance": 0.0012, "passed": True, "wall_s": 3.2},
     "numpy_scalars": {"name": "hydrostatic_2d", "error": np.float64(0.011), "tolerance": 0.02,
                       "passed": np.bool_(True), "wall_s": 9.0},
