@@ -609,7 +609,6 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                 last_good = capture(t)
             if bar is not None:
                 bar.update(dt)
-                wall = _time.perf_counter() - wall0
                 rate = (books.owned_steps - owned0) / max(_time.perf_counter() - wall0, 1e-9)
                 bar.set_postfix_str(f"{rate:.3g} particle-steps/s{' on rank 0' if many else ''}, "
                                     f"n={P.n_owned}, dt={dt:.3g}", refresh=False)

@@ -442,6 +442,12 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     return result
 
 
+# -- sojo validate ----------------------------------------------------------------------
+def _row(name, error, tol, wall, **extra):
+    return {"name": name, "error": float(error), "tolerance": tol, "passed": bool(error <= tol),
+            "wall_s": float(wall), **extra}
+
+
 def validate_steady_inflow(spacing=0.0025):
     r = steady_inflow_check(spacing=spacing, duration=1.0)
     ok_depth = r["depth_error_m"] <= r["depth_tolerance_m"]
