@@ -37,8 +37,8 @@ def site_solids(near):
 
 def check_probe_sites(near, table=None) -> None:
     """Scene check: a pressure probe outside the domain or inside a solid is refused, with
-    its name, before anything runs (nearshore.probes.check_probe_sites)."""
-    from nearshore.probes import check_probe_sites as check
+    its name, before anything runs (nearshore.probe_sites.check_probe_sites)."""
+    from nearshore.probe_sites import check_probe_sites as check
     from .validation import SceneError
     specs = [p.as_dict() for p in near.probes]
     if not any(p["kind"] == "pressure" for p in specs):

@@ -23,7 +23,7 @@ def probe_specs(near) -> list[dict]:
     as Kleefsman's P1-P8)
     gets that face's normal into the water, unless the scene gives one, so it also reads
     half a spacing into the fluid."""
-    from nearshore.probes import face_point_near, wall_normal_at
+    from nearshore.probe_sites import face_point_near, wall_normal_at
     solids = None
     out = []
     for p in near.probes:
