@@ -1,8 +1,13 @@
 """The project's layout (issue 18): offshore and nearshore never import each other, no solver
 package (offshore, nearshore, coupling) imports cases (the checks, the stages and the CLI live
 there and drive the library), and no import cycle among the modules. Every import counts,
-those inside functions too: a lazy import still ties the modules together."""
+those inside functions too: a lazy import still ties the modules together. And no function
+reads a global its module does not define (code moved between modules loses helpers)."""
 import ast
+import builtins
+import dis
+import importlib
+import inspect
 import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -118,3 +123,47 @@ def test_the_layout_check_sees_a_cycle_and_an_arrow_up():
     up = [(a, b) for a, deps in graph.items() for b in deps
           if _top(a) in SOLVERS and _top(b) == "cases"]
     assert ("coupling.inflow", "cases.scene") in up
+
+
+def _codes(code):
+    """A code object and every code object nested in it (inner functions, comprehensions)."""
+    yield code
+    for c in code.co_consts:
+        if inspect.iscode(c):
+            yield from _codes(c)
+
+
+def _functions(mod):
+    """(name, function) of the functions and methods written in ``mod``'s own file."""
+    path = getattr(mod, "__file__", None)
+    for name, obj in vars(mod).items():
+        members = [(name, obj)]
+        if inspect.isclass(obj) and obj.__module__ == mod.__name__:
+            members = [(f"{name}.{k}", v) for k, v in vars(obj).items()]
+        for label, f in members:
+            f = f.__func__ if isinstance(f, (staticmethod, classmethod)) else f
+            f = f.fget if isinstance(f, property) else f
+            if inspect.isfunction(f) and f.__code__.co_filename == path:
+                yield label, f
+
+
+def unresolved_globals(module_name):
+    """(function, name) for every global a function of the module reads that neither the
+    module nor the builtins define: a helper lost when code moved between modules (a
+    `sojo validate` check read `_row` after its definition had been cut)."""
+    mod = importlib.import_module(module_name)
+    known = vars(mod)
+    out = []
+    for label, f in _functions(mod):
+        for code in _codes(f.__code__):
+            for ins in dis.get_instructions(code):
+                if ins.opname == "LOAD_GLOBAL" and ins.argval not in known \
+                        and not hasattr(builtins, ins.argval):
+                    out.append((label, ins.argval))
+    return out
+
+
+def test_no_function_reads_a_global_its_module_lacks():
+    missing = {m: unresolved_globals(m) for m in sorted(_modules())}
+    missing = {m: v for m, v in missing.items() if v}
+    assert not missing, f"functions read undefined globals: {missing}"
