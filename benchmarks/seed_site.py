@@ -611,18 +611,18 @@ def _classify(pos, fluid, dp):
 def section_front(scene, ranks, layout, frame_dp, halo):
     import numpy as np
     from cases.planner import nearshore_estimate
-    from cases.scaling import count_scales
+    from cases.counts import count_scales
     from nearshore.balance import TimeBalancer, cost_map_bounds, imbalance
     from nearshore.balance_sim import CostModel, Scene, piece_times
     from nearshore.distributed import PRIOR_STEP_COSTS, WALL_COST_WEIGHT
     from nearshore.particles import WALL
     from nearshore.setup import build_particles
     from nearshore.slicegrid import SliceGrid
-    from cases.stage_nearshore import _geometry
+    from cases.site import site_geometry
     near = scene.nearshore
     dp = near.spacing
     t = time.perf_counter()
-    geo = _geometry(near)
+    geo = site_geometry(near)
     geo["spacing"] = frame_dp
     lo = list(near.domain_min)
     hi = list(near.domain_max[:2]) + [FLOOD_LEVEL]

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .jsonio import jsonable as _jsonable
+from .jsonio import jsonable
 from .planner import make_plan
 from .scene import Scene
 
@@ -69,7 +69,7 @@ def write_json(path: pathlib.Path, data: dict) -> None:
     # once (the failing rank, and another one ended by its MPI_Abort), and a shared ".part"
     # let one rank's rename take the other's half-written file (test_mpi_faults)
     part = path.with_name(f"{path.name}.{os.getpid()}.part")
-    part.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    part.write_text(json.dumps(data, indent=2, default=jsonable) + "\n")
     os.replace(part, path)
 
 

@@ -29,21 +29,15 @@ from __future__ import annotations
 import base64
 import datetime
 import html
-import io
 import os
 import pathlib
-import re
 from collections.abc import Mapping, MutableMapping
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from .report_figures import (  # noqa: F401  (the figure makers; tests read some here)
-    Figure, Table, _building_outlines, _fig_boundary, _fig_eta_max, _fig_gauges,
-    _fig_inundation, _fmt)
-from .report_nearshore import (  # noqa: F401
-    _fig_forces, _fig_other, _fig_probes, _fig_snapshots, _fig_structure, _fig_time_per_step,
-    _read_particles, _resolution)
+from .report_figures import (Figure, Table, _fig_boundary, _fig_eta_max, _fig_gauges,
+                             _fig_inundation, _fmt)
+from .report_nearshore import (_fig_forces, _fig_other, _fig_probes, _fig_snapshots,
+                               _fig_structure, _fig_time_per_step, _resolution)
 
 FIGURE_DIR = "report_figures"
 

@@ -5,18 +5,12 @@ figures and tables, or nothing when its source file is not there. The quantities
 here are listed in cases.report's docstring."""
 from __future__ import annotations
 
-import base64
 import io
-import os
 import pathlib
-import re
-from collections.abc import Mapping, MutableMapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-
-from . import snapshots as _snapshots
-from .snapshots import _Frame, _particle_files, _read_particles, _read_stride  # noqa: F401
 
 DPI = 90                    # small figures keep the HTML a few MB at most
 MAX_POINTS = 50_000         # particles drawn per panel

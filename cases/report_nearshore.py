@@ -3,20 +3,14 @@ buildings, force histories, probes, the structure, time per step and the resolut
 (the offshore ones and the shared plotting helpers are cases.report_figures')."""
 from __future__ import annotations
 
-import base64
 import io
-import os
 import pathlib
-import re
-from collections.abc import Mapping, MutableMapping
 
 import numpy as np
 
 from . import snapshots as _snapshots
-from .report_figures import (MAX_EMBED_WIDTH, MAX_POINTS, SNAPSHOTS, Figure, Table,  # noqa: F401
-                             _building_outlines, _extent, _fmt, _label_map_axes, _map_size,
-                             _near_to_off, _open, _plt, _png)
-from .snapshots import _Frame, _particle_files, _read_particles, _read_stride  # noqa: F401
+from .report_figures import MAX_EMBED_WIDTH, MAX_POINTS, SNAPSHOTS, Figure, Table, _fmt, _open, _plt, _png
+from .snapshots import _particle_files, _read_particles
 
 
 def _subsample_note(frames) -> str:

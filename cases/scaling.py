@@ -12,12 +12,9 @@ at a coarser spacing only when the scene's lattice would be too large to build i
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .counts import (MAX_BUILD, MAX_PLAN_LATTICE, build_at, built_counts,  # noqa: F401
-                     count_scales, count_spacing)
+from .counts import MAX_BUILD, build_at, count_scales
 
 
 def _classes(particles, spacing: float) -> np.ndarray:

@@ -13,8 +13,7 @@ from .scene import Scene
 G = 9.81
 
 
-from .site import check_probe_sites, site_solids as _site_solids, site_terrain  # noqa: F401
-from .site import site_geometry as _geometry
+from .site import site_geometry, site_solids
 
 
 def probe_specs(near) -> list[dict]:
@@ -29,7 +28,7 @@ def probe_specs(near) -> list[dict]:
     for p in near.probes:
         d = p.as_dict()
         if p.kind == "pressure":
-            solids = solids or _site_solids(near)
+            solids = solids or site_solids(near)
             # a sensor set in a wall (within one spacing of its face, the scene check's
             # tolerance) reads on that face
             geo = {k: solids[k] for k in ("dim", "obstacles", "buildings", "terrain")}
@@ -63,10 +62,10 @@ def particle_setup(scene: Scene, comm=None, decomposition=None, balance="time"):
         # the run's sleeve: kernel support + skin (run_nearshore's default skin, one spacing)
         halo = 2.0 * params.h + float(params.spacing)
         particles, _ = build_particles_on_ranks(
-            comm, decomposition, halo, **_geometry(near), fluid=blocks, still_water_level=level,
+            comm, decomposition, halo, **site_geometry(near), fluid=blocks, still_water_level=level,
             wall_weight=WALL_COST_WEIGHT if balance == "time" else 1.0)
     else:
-        particles = build_particles(**_geometry(near), fluid=blocks, still_water_level=level)
+        particles = build_particles(**site_geometry(near), fluid=blocks, still_water_level=level)
     return particles, params
 
 
@@ -122,7 +121,7 @@ def expanding_walls(scene: Scene, particles, params, comm=None):
         walls.start_on_pieces(particles, sorted(named), comm, grid)
         return walls
     particles.remove(particles.kind[:particles.n] == WALL)
-    walls = ExpandingWalls.from_geometry(**_geometry(near), h_factor=params.h_factor)
+    walls = ExpandingWalls.from_geometry(**site_geometry(near), h_factor=params.h_factor)
     walls.make_buildings(particles, sorted(named))
     walls.activate(particles)
     return walls

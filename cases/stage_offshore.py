@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .jsonio import jsonable as _jsonable
+from .jsonio import jsonable
 from .plan_nests import level_beds
 from .planner import make_plan, offshore_terms
 from .scene import Scene
@@ -286,7 +286,7 @@ class OffshoreRecord:
     def of_stage(cls, scene, stage: dict, checks: dict, effects: dict, files, grid: dict):
         text = json.dumps({"stage": stage, "checks": checks, "effects": effects,
                            "files": list(files), "fingerprint": offshore_fingerprint(scene)},
-                          default=_jsonable)
+                          default=jsonable)
         return cls(text, {k: np.asarray(v) for k, v in grid.items() if v is not None})
 
     @property

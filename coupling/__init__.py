@@ -2,27 +2,13 @@
 they drive, the hand-over checks, and the building loads by finite elements. Its public names
 load on first use."""
 
-_API = {
-    "BoundarySampler": "boundary",
-    "BoundarySeries": "boundary",
-    "InflowBuffer": "inflow",
-    "box_mesh": "structure",
-    "building_response": "structure",
-    "check_handover": "handover",
-    "make_inflow": "handover",
-    "quasi_static_load": "loads",
-    "solve_static": "structure",
-}
-__all__ = sorted(_API)
+import lazy_loader as _lazy
 
-
-def __getattr__(name):
-    """The public names, imported from their modules when first asked for (PEP 562)."""
-    if name in _API:
-        import importlib
-        return getattr(importlib.import_module(f"{__name__}.{_API[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_API))
+# the public names and the modules they live in, imported when first asked for (SPEC 1)
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submod_attrs={
+    "boundary": ["BoundarySampler", "BoundarySeries"],
+    "handover": ["check_handover", "make_inflow"],
+    "inflow": ["InflowBuffer"],
+    "loads": ["quasi_static_load"],
+    "structure": ["box_mesh", "building_response", "solve_static"],
+})

@@ -394,14 +394,14 @@ def renumber_new(comm, P, first_id: int) -> int:
     own sleeve rebuild, ``Halo.settle``) keep the provisional ids until the next rebuild;
     nothing reads a ghost's id (the solver, probes and writers use the owned rows)."""
     k = int(P.next_id - first_id)
+    if comm.size == 1:
+        return k            # one counter, one rank: the ids P.add gave are unique already
     no = P.n_owned
     new = np.flatnonzero(P.id[:no] >= first_id) if k else np.zeros(0, dtype=np.int64)
     if new.size != k:
         raise RuntimeError(f"{k} particles were made on this rank since id {first_id}, but "
                            f"{new.size} owned rows carry such ids; a callback that adds "
                            "particles must drop the ghosts first (P.drop_ghosts())")
-    if comm.size == 1:
-        return k
     mine = np.array([first_id, k], dtype=np.int64)
     got = np.empty(2 * comm.size, dtype=np.int64)
     comm.Allgather(mine, got)
@@ -556,4 +556,4 @@ def _cost_map_round(grid, P, costs, balancer, window_s, comm):
     x = pos[:, 0] + tau * vel[:, 0]
     y = pos[:, 1] + tau * vel[:, 1] if P.dim == 3 else np.zeros(no)
     return cost_map_bounds(grid, x, y, w, lambda a: _mpi.allreduce_sum(a, comm), balancer.min_width,
-                           ghost=float(costs[2]) if len(costs) > 2 else None)
+                           ghost=float(costs[2]))

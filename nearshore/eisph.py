@@ -300,10 +300,11 @@ class EISPHParams:
         kernel_id(self.kernel)
         need("cfl", 0 < self.cfl <= 0.5, "0 < cfl <= 0.5")
         need("free_surface_threshold", 0.5 < self.free_surface_threshold < 1.0, "(0.5, 1)")
-        need("wall_pressure", self.wall_pressure in _WALLP, f"one of {sorted(_WALLP)}")
-        need("pressure_gradient", self.pressure_gradient in _GRAD_FORMS,
-             f"one of {sorted(_GRAD_FORMS)}")
-        need("free_surface", self.free_surface in _FREE,
+        need("wall_pressure", self.wall_pressure in WALL_PRESSURE_FORMS,
+             f"one of {sorted(WALL_PRESSURE_FORMS)}")
+        need("pressure_gradient", self.pressure_gradient in GRADIENT_FORMS,
+             f"one of {sorted(GRADIENT_FORMS)}")
+        need("free_surface", self.free_surface in FREE_SURFACE_FORMS,
              "'surface_mirror' (missing support holds minus the pressure of the top layer), 'mirror' (missing support holds -p_i: p = 0 half a spacing above the top "
              "layer), 'virtual' (missing support holds p = 0) or 'dirichlet' (p_i = 0)")
         need("omega", 0 < self.omega <= 1, "0 < omega <= 1 (sweep under-relaxation)")
@@ -352,8 +353,6 @@ ALPHA_MAX = 1.0e-3
 # reach 1 (2h cells) 209 ms, 2: 189 ms, 3: 188 ms a step before the other changes)
 GRID_REACH = 2
 C_PRESSURE = 0.1
-# free-surface treatment -> (flag in density, mode in the sweep, gradient form in corrector)
-_FREE = FREE_SURFACE_FORMS
 #: start_pressure = "converged": the first step's sweep (a Jacobi iteration of the pressure
 #: equation, walls extrapolated between sweeps) repeats until no fluid pressure changes by
 #: more than START_TOL rho0 g dx, at most START_SWEEPS_MAX times (Jacobi needs ~(layers)^2)
@@ -367,8 +366,6 @@ START_SWEEPS_MAX = 20000
 #: without a solve (cuts of 1/2: tests/nearshore/test_dt_sequence.py) -- while a step of 0.1 dt or 1e-6 s is solved.
 #: At 1.5 the run loop's landings on output times each set off 3D solves (seen in the plant)
 DT_JUMP = 4.0
-_WALLP = WALL_PRESSURE_FORMS
-_GRAD_FORMS = GRADIENT_FORMS
 
 
 def lattice_moments(dim, dx, h, kid, eta2):
@@ -603,7 +600,7 @@ class EISPH:
         self._sync(("xs", "us"))
         self.grid.build(self.xs, n)
         ca = self._cell_args()
-        want_c = 1 if _GRAD_FORMS[prm.pressure_gradient] == 0 else 0
+        want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
         nl = self.nlist
         ul = 1 if prm.use_neighbour_list else 0
         for _ in range(2):
@@ -611,7 +608,7 @@ class EISPH:
                 nl.plan(no)
             density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
                     prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
-                    _FREE[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
+                    FREE_SURFACE_FORMS[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
                     nl.start, nl.count, nl.index, ul)
             over = nl.overflowed(no) if ul else nl.index[:0]
             if over is not None:
@@ -626,8 +623,8 @@ class EISPH:
         self._sync(("p", "us"))
         self._pressure(dt, no, la)
         correct(self.xs, self.us, P.pressure, P.kind, P.mass, P.density, no, dim, *la, h, kid,
-                rho0, dt, _GRAD_FORMS[prm.pressure_gradient], 1.0 / self.lattice_m, self.cmat,
-                self.free, _FREE[prm.free_surface][2], P.position, P.velocity)
+                rho0, dt, GRADIENT_FORMS[prm.pressure_gradient], 1.0 / self.lattice_m, self.cmat,
+                self.free, FREE_SURFACE_FORMS[prm.free_surface][2], P.position, P.velocity)
         self._sync(("x", "vel"))
         if prm.shifting:
             shift_compute(P.position, P.kind, P.mass, self.free, no, dim, *ca, h, kid, rho0,
@@ -671,7 +668,7 @@ class EISPH:
             pressure_sweep(self.xs, self.us, self.p_old, P.kind, P.mass, P.density, self.free,
                            no, dim, *la, h, kid, rho0, self.alpha_step, self.eta2, dt,
                            1.0 / self.lattice_m, self.lattice_k,
-                           self.lattice_a, _FREE[prm.free_surface][1],
+                           self.lattice_a, FREE_SURFACE_FORMS[prm.free_surface][1],
                            prm.omega, P.pressure)
             self._sync(("p_new",))
             if prm.wall_after_sweep:
@@ -689,7 +686,7 @@ class EISPH:
         """wall_extrapolate's arguments after dt: gravity, wall model, normals, suction,
         flags, the wall pressure p_w (in place) and the load pressure (P.load_pressure)."""
         P, prm = self.p, self.prm
-        return (self.gvec, _WALLP[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0,
+        return (self.gvec, WALL_PRESSURE_FORMS[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0,
                 self.free, P.pressure, 0.5 * prm.spacing, P.load_pressure)
 
     def _converging(self) -> bool:

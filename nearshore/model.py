@@ -397,12 +397,15 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     if solver is not None and many:
         raise ValueError("solver: give params on several ranks; each rank builds its own solver")
     out = pathlib.Path(out_dir) if out_dir is not None else None
+    if many:
+        skin = float(params.spacing) if skin is None else float(skin)
+        sleeve = 2.0 * params.h + skin       # the halo: kernel support + skin
 
     def own_file(name):
         """This rank's file in out_dir: ``name`` on one rank, ``stem_rRRRR.h5`` on N."""
         return rank_path(out / name, comm.rank) if many else out / name
 
-    with _mpi.abort_on_error(comm if many else None):
+    with _mpi.abort_on_error(comm):
         snap = None
         if restart is not None:
             if isinstance(restart, dict):
@@ -421,8 +424,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             solver = None       # the old solver belongs to the old particles
             grid = SliceGrid.from_state(meta["grid"]) if many else None
         elif many:
-            skin = float(params.spacing) if skin is None else float(skin)
-            grid = make_grid(comm, particles, decomposition, 2.0 * params.h + skin, domain,
+            grid = make_grid(comm, particles, decomposition, sleeve, domain,
                              weigh_walls=balance == "time")
             P = distribute(comm, particles, grid)
         else:
@@ -445,8 +447,6 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                 escape(P)           # a checkpoint written before the escape existed
         prm = getattr(solver, "prm", params)
         if many:
-            skin = float(params.spacing) if skin is None else float(skin)
-            support = 2.0 * params.h
             halo = Halo(comm, grid, P, solver, skin, rebuild_every)
             opts = dict(balancer_options or {})
             balancer = {"time": TimeBalancer, "count": CountBalancer}.get(balance)
@@ -486,8 +486,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             if probe_set is not None:
                 rows = P.n          # with the ghosts: the fluid-side face force reads them
                 with owned_only(P):
-                    probe_set.sample(P, tt, comm=comm if many else None, solver=solver,
-                                     rows=rows if many else None)
+                    probe_set.sample(P, tt, comm=comm, solver=solver, rows=rows)
 
         def capture(tt):
             """This rank's state: its owned particles, solver, grid, balancer and books."""
@@ -584,10 +583,9 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             id0 = P.next_id
             for cb in on_step:
                 cb(t, P, solver)
-            if many:
-                # particles the callbacks made (inflow rows, expanding walls) took ids from
-                # this rank's counter: one Allgather makes them unique over the ranks
-                renumber_new(comm, P, id0)
+            # particles the callbacks made (inflow rows, expanding walls) took ids from this
+            # rank's counter: one Allgather makes them unique over the ranks
+            renumber_new(comm, P, id0)
             if escape is not None:
                 # after the callbacks; a rank that removed dropped its ghosts, so the sleeve
                 # is rebuilt on every rank where any did (one allreduce_max when none did)
@@ -602,7 +600,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                 books.k_next += 1
             if many and books.steps % balance_every == 0:
                 _balance_round(books, grid, P, halo, balancer, balance, balance_clock,
-                               balance_every * dt, support + skin, comm)
+                               balance_every * dt, sleeve, comm)
             if out is not None and clock.due(books.steps, t):
                 write_checkpoint(t)
             if books.steps % keep_every == 0:
@@ -626,8 +624,18 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             count_g = np.asarray(_mpi.allreduce_sum(count_g.astype(np.float64), comm)).round().astype(np.int64)
             wall_g = np.asarray(_mpi.allreduce_max(wall_g, comm))
         m0 = books.mass_start
-        escaped = None if escape is None else escape.books(comm if many else None)
-        res = NearshoreResult(
+        escaped = None if escape is None else escape.books(comm)
+        parts = {}
+        if many:
+            parts = dict(halo=halo, grid=grid, balancer=balancer,
+                         load_per_step=np.asarray(books.loads),
+                         round_times=np.asarray(books.round_times),
+                         round_counts=np.asarray(books.round_counts),
+                         round_wall=np.asarray(books.round_wall),
+                         round_cpu=np.asarray(books.round_cpu),
+                         round_feats=np.asarray(books.round_feats),
+                         round_model=np.asarray(books.round_model), step_costs=list(books.costs))
+        return NearshoreResult(
             particles=P, solver=solver, time=t, start_time=float(start_time), steps=k,
             particle_steps=int(count_g.sum()), particles_max=int(max(count_g.max(initial=0), end["n"])),
             dt_min=min(books.dts) if k else math.nan, dt_max=max(books.dts) if k else math.nan,
@@ -639,15 +647,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             dt_limit_counts=dict(books.limits), snapshot_times=list(books.snapshot_times),
             snapshot_files=list(books.snapshot_files), probes=probe_set, out_dir=out,
             checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
-            ranks=ranks, imbalance=list(books.imbalance))
-        if many:
-            res = dataclasses.replace(
-                res, halo=halo, grid=grid, balancer=balancer,
-                load_per_step=np.asarray(books.loads), round_times=np.asarray(books.round_times),
-                round_counts=np.asarray(books.round_counts), round_wall=np.asarray(books.round_wall),
-                round_cpu=np.asarray(books.round_cpu), round_feats=np.asarray(books.round_feats),
-                round_model=np.asarray(books.round_model), step_costs=list(books.costs))
-        return res
+            ranks=ranks, imbalance=list(books.imbalance), **parts)
 
 
 def _balance_round(books, grid, P, halo, balancer, balance, balance_clock, window_s, margin, comm):

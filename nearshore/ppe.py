@@ -275,8 +275,7 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     clipped rows no longer changes (a few rounds: the clips sit in the top layers and on
     the walls above the water)."""
     import scipy.sparse as sp
-    from .forms import FREE_SURFACE_FORMS as _FREE
-    from .forms import WALL_PRESSURE_FORMS as _WALLP
+    from .forms import FREE_SURFACE_FORMS, WALL_PRESSURE_FORMS
 
     t0 = time.perf_counter()
     s, P, prm = solver, solver.p, solver.prm
@@ -294,7 +293,7 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     assemble(s.xs, s.us, P.pressure, P.kind, P.mass, P.density, s.free, P.normal, n, dim,
              lo, inv_cs, nc, nr, cs, srt, s.h, s.kid, prm.rho0, s.alpha_step, s.eta2,
              dt, 1.0 / s.lattice_m, s.lattice_k, s.lattice_a,
-             _FREE[prm.free_surface][1], s.gvec, _WALLP[prm.wall_pressure], walls_solved,
+             FREE_SURFACE_FORMS[prm.free_surface][1], s.gvec, WALL_PRESSURE_FORMS[prm.wall_pressure], walls_solved,
              bool(prm.side_wall_mirror), rowptr, col, val, aux, rhs, val_c, rhs_c)
     row_of = np.repeat(np.arange(n), cnt)
     A_n = sp.csr_matrix((val, col, rowptr), shape=(n, n))

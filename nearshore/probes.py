@@ -751,6 +751,3 @@ class Probes:
         os.replace(part, path)
         return path
 
-
-# the probe sites' geometry lives in nearshore.probe_sites; its public names stay readable here
-from .probe_sites import check_probe_sites, face_point_near, solid_at, wall_normal_at  # noqa: E402,F401

@@ -64,7 +64,7 @@ from .kernels import f_q, kernel_norm, w_q
 from .momentum import cells_of
 from .particles import FLUID, WALL
 
-#: the gradient forms of ``EISPHParams.pressure_gradient`` (nearshore.eisph._GRAD_FORMS)
+#: the gradient forms of ``EISPHParams.pressure_gradient`` (nearshore.forms.GRADIENT_FORMS)
 #: whose force is a sum of pair terms
 PAIRWISE_FORMS = (1, 2, 3, 4)
 #: the group of wall particles that belong to no building (floor, terrain, domain walls):
@@ -231,14 +231,13 @@ def solver_forms(solver=None):
     """(form_id, free_form, free flag code, threshold) of a solver's parameters, or of the
     EISPH defaults ("symmetric_rho0", "surface_mirror", 0.95) without one."""
     from .eisph import EISPHParams
-    from .forms import FREE_SURFACE_FORMS as _FREE
-    from .forms import GRADIENT_FORMS as _GRAD_FORMS
+    from .forms import FREE_SURFACE_FORMS, GRADIENT_FORMS
     prm = solver.prm if solver is not None else None
     grad = prm.pressure_gradient if prm is not None else EISPHParams.pressure_gradient
     free = prm.free_surface if prm is not None else EISPHParams.free_surface
     thr = prm.free_surface_threshold if prm is not None else EISPHParams.free_surface_threshold
-    flag, _, free_form = _FREE[free]
-    return _GRAD_FORMS[grad], free_form, flag, thr
+    flag, _, free_form = FREE_SURFACE_FORMS[free]
+    return GRADIENT_FORMS[grad], free_form, flag, thr
 
 
 def lattice_gradient_moment(dim, spacing, h, kernel="wendland"):

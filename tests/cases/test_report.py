@@ -376,7 +376,7 @@ def test_snapshot_reader_reads_a_strided_subsample_of_at_most_the_cap(tmp_path, 
     are touched, and no read returns more rows than the cap."""
     import h5py
 
-    from cases.report import _read_particles
+    from cases.snapshots import _read_particles
     sizes, cap = (30_000, 20_001, 0), 1000
     paths, whole = [], []
     for r, n in enumerate(sizes):
@@ -410,10 +410,10 @@ def test_snapshot_reader_reads_a_strided_subsample_of_at_most_the_cap(tmp_path, 
 
 def test_snapshot_caption_and_building_table_say_the_frames_were_subsampled(tmp_path, monkeypatch):
     """(Read whole, below the cap, they say nothing of it: see the synthetic run's test.)"""
-    from cases import report, snapshots
+    from cases import report_nearshore, snapshots
     write_particles(tmp_path, 2, nsteps=1)      # 200 fluid + 80 wall particles
     monkeypatch.setattr(snapshots, "READ_CAP", 100)
-    fig, table = report._fig_snapshots(coupled_scene(2), tmp_path, {})
+    fig, table = report_nearshore._fig_snapshots(coupled_scene(2), tmp_path, {})
     assert "Subsampled on reading (at most 100 particles per saved time)" in fig.caption
     assert "1 in 3 of 280 at t = 0 s" in fig.caption
     assert "estimates" in fig.caption
@@ -424,7 +424,7 @@ def test_building_outlines_follow_the_coupling_frame_rotation():
     """x_off = origin + R(theta) x_near: at theta = 90 deg, (x, y) -> (x0 - y, y0 + x)."""
     import dataclasses
 
-    from cases.report import _building_outlines
+    from cases.report_figures import _building_outlines
     scene = coupled_scene(3)
     scene = dataclasses.replace(scene, coupling=dataclasses.replace(
         scene.coupling, origin=(100.0, 5.0), rotation=90.0))

@@ -79,7 +79,7 @@ def test_convergence_is_the_change_to_the_finest_spacing_and_between_the_two_fin
 
 
 def test_the_report_says_how_far_from_converged_by_the_scenes_shipped_study(tmp_path):
-    from cases.report import _resolution
+    from cases.report_nearshore import _resolution
     shutil.copy(bundled_scenes()["flood_building"], tmp_path / "fb.toml")
     rows = _study_rows()
     for r in rows:
@@ -109,7 +109,7 @@ def test_the_report_says_how_far_from_converged_by_the_scenes_shipped_study(tmp_
 
 
 def test_the_report_without_a_study_says_one_run_cannot_measure_its_own_error(tmp_path):
-    from cases.report import _resolution
+    from cases.report_nearshore import _resolution
     scene = load_scene(bundled_scenes()["flood_building"])
     _write_step(tmp_path / "particles", 0, 0.2, 10, 10, 0, np.random.default_rng(3))
     items = _resolution(scene, tmp_path, {})

@@ -12,7 +12,7 @@ import pytest
 
 from cases.pipeline import mpi_refusal
 from cases.planner import make_plan, nearshore_estimate
-from cases.scaling import built_counts
+from cases.counts import built_counts
 from cases.stage_nearshore import mpi_layout
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

@@ -2,7 +2,7 @@
 
 The checks themselves are slow (they run in `sojo validate`, not here); the table is fed
 synthetic results of each shape the registry's checks return (cases/validate.py CHECKS:
-cases.checks.offshore' and coupling's ``_row``, dam_break_3d's tolerance in words, kajiura's
+the ``_row`` of cases.checks.offshore, .fem and .coupling, dam_break_3d's tolerance in words, kajiura's
 ``max_abs_error``, the balancers' per-layout dicts with ``pass``) plus the shapes a broken
 check gives (no number, NaN, a string, an exception)."""
 import math

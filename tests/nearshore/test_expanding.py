@@ -29,44 +29,17 @@ Measured with the solver of this writing (h = 1.4 dx; numbers move a little as i
 import numpy as np
 import pytest
 
-from nearshore.eisph import EISPHParams
+from cases.checks.expanding import fluid_by_id, run_up_pair
 from nearshore.expanding import ExpandingWalls, covered_box, walls_near_water
-from nearshore.model import run_nearshore
-from nearshore.particles import FLUID, WALL
-from nearshore.setup import build_particles
+from nearshore.particles import WALL
 
 DX = 0.01
-GEO = dict(dim=2, spacing=DX, domain_min=[0.0, 0.0], domain_max=[1.2, 0.5],
-           terrain={"slope": 0.2, "shore_x": 1.2},
-           buildings=[{"name": "B1", "min": [0.55, 0.08], "max": [0.70, 0.30], "wall": 0.03}])
-FLUID_BLOCK = [{"min": [0.85, 0.0], "max": [1.2, 0.15]}]
 STEPS = 450
-
-
-def _fluid_by_id(P):
-    n = P.n
-    f = P.kind[:n] == FLUID
-    o = np.argsort(P.id[:n][f])
-    return P.position[:n][f][o], P.velocity[:n][f][o]
 
 
 @pytest.fixture(scope="module")
 def runs():
-    prm = EISPHParams(dim=2, spacing=DX)
-    full = run_nearshore(build_particles(fluid=FLUID_BLOCK, **GEO), prm, 1e3, max_steps=STEPS,
-                         progress=False)
-    P = build_particles(fluid=FLUID_BLOCK, **GEO)
-    P.remove(P.kind[:P.n] == WALL)          # the fluid alone; walls come tile by tile
-    walls = ExpandingWalls.from_geometry(**GEO, tile=8, h_factor=prm.h_factor)
-    walls.activate(P)
-    gaps = []
-
-    def on_step(t, parts, solver):
-        walls(t, parts, solver)
-        gaps.append(walls.missing_distance(parts))
-
-    grown = run_nearshore(P, prm, 1e3, max_steps=STEPS, progress=False, on_step=[on_step])
-    return prm, full, grown, walls, np.array(gaps)
+    return run_up_pair(DX, STEPS, tile=8)
 
 
 def test_no_fluid_particle_ever_sees_a_missing_wall_particle(runs):
@@ -78,8 +51,8 @@ def test_no_fluid_particle_ever_sees_a_missing_wall_particle(runs):
 
 def test_run_up_with_walls_made_on_demand_equals_the_run_with_all_walls(runs):
     _, full, grown, _, _ = runs
-    xa, va = _fluid_by_id(full.particles)
-    xb, vb = _fluid_by_id(grown.particles)
+    xa, va = fluid_by_id(full.particles)
+    xb, vb = fluid_by_id(grown.particles)
     assert xa.shape == xb.shape
     assert xa[:, 0].min() < 0.71                  # the bore reached the building
     assert np.abs(xa - xb).max() <= 1e-10

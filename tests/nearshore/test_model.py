@@ -137,30 +137,16 @@ def test_3d_dam_break_run_writes_an_xyz_xdmf_and_conserves_mass(tmp_path):
     assert ET.parse(tmp_path / "particles.xdmf").find(".//Geometry").get("GeometryType") == "XYZ"
 
 
-def _imports(path):
-    """The modules a source file imports, anywhere in it (relative ones resolved in nearshore)."""
-    import ast
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom):
-            base = "nearshore." if node.level == 1 else ""
-            names.add(base + (node.module or ""))
-        elif isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-    return names
-
-
 def test_one_run_loop_serves_one_rank_and_many_and_nothing_below_it_imports_it():
     """Issue 16: one run loop (nearshore.model.run_nearshore); the slice-grid machinery and
     the expanding walls it drives do not import it back (the model <-> distributed <->
     expanding cycle is gone), and the second loop is gone."""
-    import pathlib
-
     import nearshore.distributed as D
     import nearshore.model as M
-    root = pathlib.Path(D.__file__).parent
+    from tests.test_layout import import_graph
+    graph = import_graph()
     for name in ("distributed", "expanding", "balance", "exchange", "slicegrid", "eisph"):
-        assert "nearshore.model" not in _imports(root / f"{name}.py"), name
+        assert "nearshore.model" not in graph[f"nearshore.{name}"], name
     assert not hasattr(D, "run_distributed") and not hasattr(M, "run_distributed")
     # one rank takes the same loop: its result carries the loop's books, no halo
     res = run_nearshore(dam_break_2d(), params(), 1e3, max_steps=3, progress=False)

@@ -11,7 +11,7 @@ the lattice sum A."""
 import numpy as np
 import pytest
 
-from nearshore.eisph import _FREE
+from nearshore.forms import FREE_SURFACE_FORMS as _FREE
 from nearshore.pressure import density, pressure_sweep
 from tests.nearshore.lattice import RHO0, Lattice
 

@@ -10,7 +10,8 @@ on the lattice, so rho0/dt dim c = q.
 import numpy as np
 import pytest
 
-from nearshore.eisph import EISPH, EISPHParams, _FREE
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.forms import FREE_SURFACE_FORMS as _FREE
 from nearshore.particles import FLUID, WALL, Particles
 from nearshore.pressure import pressure_sweep
 

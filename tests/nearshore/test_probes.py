@@ -329,7 +329,7 @@ def test_sensor_bandwidth_is_a_first_order_low_pass_exact_for_any_step_sequence(
 
 
 def test_pressure_probe_inside_a_solid_or_outside_the_domain_is_refused_with_its_name():
-    from nearshore.probes import check_probe_sites, wall_normal_at
+    from nearshore.probe_sites import check_probe_sites, wall_normal_at
     from nearshore.walls import terrain_height
     box = {"min": [0.6635, 0.2955, 0.0], "max": [0.8245, 0.6985, 0.161]}
     b1 = {"name": "B1", "min": [1.4, 0.2, 0.0], "max": [1.85, 0.6, 0.3], "wall": 0.075,

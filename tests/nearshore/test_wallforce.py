@@ -4,7 +4,9 @@ force 1/2 rho g b H^2 on a tank's side wall at rest."""
 import numpy as np
 import pytest
 
-from nearshore.eisph import _FREE, _GRAD_FORMS, EISPH, EISPHParams
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.forms import FREE_SURFACE_FORMS as _FREE
+from nearshore.forms import GRADIENT_FORMS as _GRAD_FORMS
 from nearshore.momentum import correct
 from nearshore.neighbours import CellList
 from nearshore.particles import FLUID, WALL
