@@ -576,13 +576,24 @@ def section_pieces(scene, folder, ranks, layout, pieces, jobs, planned, sets=())
             ["rank 0", f"{cap[0]:,}", f"{base + pred_m[0]:,.0f}", f"{base + bound[0]:,.0f}",
              f"{pred_t[0]:.1f}"]])
     # not measured here: the rest of the run's set-up. The expanding walls' candidates
-    # (nearshore.expanding.ExpandingWalls.from_pieces) are gathered whole onto every rank:
-    # position, normal (float64 x 3 each), face (int32), done and marks (1 byte each)
-    cand = n_wall * (24 + 24 + 4 + 1 + 1) / 2 ** 20
+    # (nearshore.expanding.ExpandingWalls.from_pieces): each rank holds its piece's walls
+    # and copies of those within the band W = margin + max(halo - support, skin) of it
+    # (ExpandingWalls.band: support + 2 dx here), counted from the columns' wall counts;
+    # a candidate is position, normal (float64 x 3 each), key, key order (int64), face
+    # (int32), done, own and marks (1 byte each)
+    support = 2.0 * params.h
+    wide = grid.copy()
+    wide.halo = support + 2.0 * float(params.spacing)
+    held = np.array([own_w[r] + sleeve_count(wide, r, pts[owner != r],
+                                             weights=flat[1][owner != r])
+                     for r in range(ranks)])
+    b_cand = 24 + 24 + 8 + 8 + 4 + 1 + 1 + 1
     print(f"  not measured: the run's set-up after these passes; e.g. the expanding walls' "
-          f"candidate list is held whole on every rank: {n_wall / 1e6:.2f} M walls x 54 B = "
-          f"{cand:,.0f} MB a rank (estimated from the exact wall count; its construction "
-          "takes more for a moment)")
+          f"candidates held per rank (its piece's {n_wall / 1e6:.2f} M / {ranks} walls and a "
+          f"band of {wide.halo:.3g} m): {held.min():,.0f}-{held.max():,.0f} x {b_cand} B = "
+          f"{held.min() * b_cand / 2 ** 20:,.0f}-{held.max() * b_cand / 2 ** 20:,.0f} MB a rank "
+          f"(the whole list would be {n_wall * b_cand / 2 ** 20:,.0f} MB on every rank; "
+          "estimated from the exact column counts)")
     return {"counts": (n_fluid, n_wall), "own": own, "cap": cap, "grid": grid, "pieces": res,
             "predicted_mb": base + pred_m, "predicted_s": pred_t, "pass1_s": secs, "halo": halo}
 

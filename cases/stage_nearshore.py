@@ -91,8 +91,8 @@ def _params(near):
 def builds_pieces(scene: Scene, ranks: int) -> bool:
     """Whether the nearshore stage on ``ranks`` builds each rank's piece only (no rank holds
     the whole set): on several ranks. What is made from the whole set before the run is
-    made from the pieces: expanding walls' candidates (gathered from the pieces' wall
-    particles, ``ExpandingWalls.from_pieces``), the coupling's inflow buffer (its strip's
+    made from the pieces: expanding walls' candidates (each rank's piece's wall particles
+    and a band around it, ``ExpandingWalls.from_pieces``), the coupling's inflow buffer (its strip's
     sums gathered in the whole set's order) and the loads' wall-pressure recorder (its
     walls gathered)."""
     return ranks > 1
@@ -103,9 +103,10 @@ def expanding_walls(scene: Scene, particles, params, comm=None):
     water comes within a kernel support + skin (nearshore.expanding), so terrain, buildings
     and inner walls the water never reaches never exist. Walls whose pressures are read from
     the first step -- buildings named by [loads] or by a force probe -- are made up front.
-    On a set built piece by piece (``particles.piece_grid``; ``comm``, collective) the
-    candidates are the pieces' wall particles, gathered, and each rank makes those it owns
-    (``ExpandingWalls.from_pieces``, ``start_on_pieces``): the whole set's walls and ids."""
+    On a set built piece by piece (``particles.piece_grid``; ``comm``, collective) each rank
+    holds the candidates of its piece and a band around it, never the site's list, and makes
+    those it owns (``ExpandingWalls.from_pieces``, ``start_on_pieces``): the whole set's
+    walls and ids."""
     from nearshore.expanding import ExpandingWalls
     from nearshore.particles import WALL
 
@@ -116,7 +117,7 @@ def expanding_walls(scene: Scene, particles, params, comm=None):
     grid = getattr(particles, "piece_grid", None)
     if grid is not None:
         walls = ExpandingWalls.from_pieces(particles, comm, near.spacing,
-                                           2.0 * params.h_factor * near.spacing)
+                                           2.0 * params.h_factor * near.spacing, grid=grid)
         particles.remove(particles.kind[:particles.n] == WALL)
         walls.start_on_pieces(particles, sorted(named), comm, grid)
         return walls
@@ -132,14 +133,14 @@ def walls_summary(walls, buildings, comm=None, made_before: int = 0) -> dict:
 
     With ``comm`` of N > 1 ranks (collective): the ``made_before`` walls made on the full
     set before the run are on every rank's count, those made during the run only on their
-    owner's (``ExpandingWalls.created``), so these are summed over the ranks; which
-    candidates were made (``by_building``) every rank knows."""
-    per = walls.by_building()
+    owner's (``ExpandingWalls.created``), so these are summed over the ranks, and so are the
+    candidates and the made ones per building, each counted by its owner."""
+    per = walls.by_building(comm)
     made = int(walls.created)
     if comm is not None and comm.size > 1:
         from nearshore.mpi import allreduce_sum
         made = made_before + int(round(allreduce_sum(float(made - made_before), comm)))
-    return {"mode": "expanding", "made": made, "candidates": walls.candidates,
+    return {"mode": "expanding", "made": made, "candidates": walls.count_candidates(comm),
             "by_building": {b: {"made": m, "candidates": c} for b, (m, c) in per.items()},
             "not_reached": [b.name for b in buildings if per.get(b.name, (0, 0))[0] == 0]}
 

@@ -481,10 +481,12 @@ class EISPH:
         """c h / sqrt(g H), H the vertical extent of the fluid: with c = C_PRESSURE the
         explicit-pressure stability limit (module docstring), with prm.pressure_cfl the
         step the solver takes (dt_pressure_rule)."""
-        P = self.p
-        if self.prm.g == 0 or P.n == 0:
+        if self.prm.g == 0:
             return math.inf
+        # collective with a halo: a rank that holds no particle takes part too
         H = self.fluid_height() + self.prm.spacing
+        if self.p.n == 0:
+            return math.inf
         return c * self.h / math.sqrt(self.prm.g * H)
 
     def dt_pressure_rule(self) -> float:

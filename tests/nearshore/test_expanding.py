@@ -88,10 +88,15 @@ def _mpiexec():
 
 @pytest.mark.mpi
 @pytest.mark.skipif(_mpiexec() is None, reason="optional tool mpiexec not found next to python or on PATH")
-def test_walls_made_on_demand_over_two_ranks_give_the_one_process_flow():
-    """Tile marks OR-ed over the ranks, each rank makes the walls it owns: the same walls
-    and the full-wall single-process flow (measured max |dx| 1e-14 m after 300 steps, the
-    same walls made as on one process)."""
+@pytest.mark.parametrize("mode", ["balanced", "crossing"])
+def test_walls_made_on_demand_over_two_ranks_give_the_one_process_flow(mode):
+    """Tile marks OR-ed over the ranks, each rank makes the walls it owns, holding only its
+    piece's candidates and a band around it: the same walls and the full-wall
+    single-process flow (measured max |dx| 1e-14 m after 300 steps, the same walls made as
+    on one process). "balanced": the count balancer moves the cut every 50 steps, so the
+    candidates are handed on; "crossing": a fixed cut at x = 0.75 the water runs over from
+    rank 1 onto rank 0's dry slope, where only rank 1's band sees the walls it needs first
+    (a band of 0.3 supports gives max |dx| 1.5e-7 m there: walls made a step late)."""
     import json
     import os
     import subprocess
@@ -99,8 +104,9 @@ def test_walls_made_on_demand_over_two_ranks_give_the_one_process_flow():
     from pathlib import Path
     script = Path(__file__).parent / "mpi_scripts" / "expanding_ranks.py"
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script), "300"], capture_output=True,
-                       text=True, timeout=90, env=env)
+    args = ["300"] + (["crossing"] if mode == "crossing" else [])
+    p = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script)] + args,
+                       capture_output=True, text=True, timeout=90, env=env)
     assert p.returncode == 0, p.stdout + p.stderr
     r = json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")][0][7:])
     assert r["same_ids"]
@@ -108,3 +114,12 @@ def test_walls_made_on_demand_over_two_ranks_give_the_one_process_flow():
     assert r["max_dx"] <= 1e-10 and r["max_du"] <= 1e-8
     assert r["walls_made"] < r["walls_site"]
     assert r["time_diff"] <= 1e-12
+    # no rank holds the site's candidates: each its piece's and a band, handed on when the
+    # balancer moved the bounds (cut at the start, then at its rounds); every candidate
+    # owned by exactly one rank at the end (measured: 539 and 217 held of 729, 6 cuts;
+    # crossing 455 and 304, one cut)
+    assert r["owned_once"] and r["owned"] == r["walls_site"]
+    assert max(r["held"]) < 0.8 * r["walls_site"]
+    assert min(r["cuts"]) >= 3 if mode == "balanced" else r["cuts"] == [1, 1]
+    if mode == "crossing":
+        assert r["walls_built"] > 0      # rank 0 made walls: the water crossed the cut

@@ -80,10 +80,15 @@ def test_expanding_walls_and_inflow_buffer_from_pieces_are_the_whole_sets(ranks,
     # and an inflow buffer at its +x face, set up on pieces: the candidates (gathered from
     # the pieces' walls), the walls made and their ids, every rank's rows and the buffer's
     # set-up (its strip's mass, depth and discharge sums in the whole set's order) are the
-    # whole-set route's bit for bit
+    # whole-set route's bit for bit; the candidates the ranks own, united, are the whole list
     r = _run(ranks, "expanding", *layout)
     assert r["candidates"] > 3000 and 0 < r["made"] < r["candidates"] and r["n"] > r["made"]
     assert r["walls_same"], "the candidates or the walls made differ from the whole set's"
+    # no rank holds the whole list: its piece's candidates and a band (measured on 4 ranks:
+    # 1,406-2,134 of 4,128 in 4 x 1, 1,283-2,254 in 2 x 2)
+    assert len(r["held"]) == ranks and sum(r["held"]) >= r["candidates"]
+    if ranks == 4:
+        assert max(r["held"]) < 0.6 * r["candidates"], r["held"]
     assert r["rows_same"], "a piece's rows differ from what distribute keeps of the whole set"
     assert r["buffer_same"] and r["usum_nonzero"] and r["buffer_mass_start"] > 0
 

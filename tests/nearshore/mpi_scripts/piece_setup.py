@@ -75,21 +75,31 @@ def expanding_and_inflow(c, decomposition):
     R = distribute(c, Q, grid)
     rows_same = R.n == P.n and R.next_id == P.next_id and all(
         np.array_equal(getattr(R, f)[:R.n], getattr(P, f)[:P.n]) for f in FIELDS + ("id",))
-    walls_same = (walls.candidates == W.candidates and walls.created == W.created
-                  and walls.history == W.history
-                  and all(np.array_equal(getattr(walls, f), getattr(W, f))
-                          for f in ("pos", "face", "normal", "done", "active", "start", "nt",
-                                    "origin")))
+    # the candidates each rank owns, united over the ranks in key order, are the whole
+    # list's in its keys' order (the lattice's order of its wall points), made flags too
+    o = np.flatnonzero(walls.own)
+    keys = allgather_rows(c, walls.key[o])
+    by_key = np.argsort(keys)
+    whole = np.argsort(W.key)
+    walls_same = (keys.size == W.candidates and np.unique(keys).size == keys.size
+                  and walls.created == W.created and walls.history == W.history
+                  and walls.count_candidates(c) == W.candidates
+                  and walls.by_building(c) == W.by_building()
+                  and all(np.array_equal(allgather_rows(c, getattr(walls, f)[o])[by_key],
+                                         getattr(W, f)[whole])
+                          for f in ("pos", "face", "normal", "done")))
     keys = ("x_last", "ub", "vb", "hb", "h_near", "u_near")
     buf_same = (buf.buffer_mass_start == B.buffer_mass_start and buf.converted == B.converted
                 and all(np.array_equal(getattr(buf, k), getattr(B, k), equal_nan=True)
                         for k in keys))
     flags = allgather_rows(c, np.array([[int(rows_same), int(walls_same), int(buf_same),
-                                         int(buf.converted), P.n]], dtype=np.int64))
+                                         int(buf.converted), P.n, walls.candidates]],
+                                       dtype=np.int64))
     n_all = int(flags[:, 4].sum())
     return {"rows_same": bool(flags[:, 0].all()), "walls_same": bool(flags[:, 1].all()),
             "buffer_same": bool(flags[:, 2].all()), "n": n_all, "made": int(walls.created),
-            "candidates": walls.candidates, "converted": int(buf.converted),
+            "candidates": W.candidates, "held": [int(v) for v in flags[:, 5]],
+            "converted": int(buf.converted),
             "buffer_mass_start": buf.buffer_mass_start,
             "usum_nonzero": bool(np.any(buf.u_near != 0.0))}
 
