@@ -34,6 +34,9 @@ def main(argv=None):
                     help="the scene file that made --from (default: the bundled plant)")
     ap.add_argument("--spacing", type=float, default=0.3)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="more scene settings, as `sojo run --set` takes them (e.g. the "
+                         "coupling.threshold --from ran with)")
     a = ap.parse_args(argv)
     from nearshore import mpi as _mpi
     import nearshore.model as model
@@ -43,7 +46,7 @@ def main(argv=None):
     base = rss_mb()
     src = pathlib.Path(a.src)
     start = json.loads((src / "summary.json").read_text())["stages"]["nearshore"]["start_time"]
-    scene = _scene(a.scene, [f"nearshore.spacing={a.spacing}", f"scene.duration={start + 1e-4}"])
+    scene = _scene(a.scene, [f"nearshore.spacing={a.spacing}", f"scene.duration={start + 1e-4}", *a.sets])
     out = pathlib.Path(a.out or tempfile.mkdtemp(prefix="plant_setup_"))
     out.mkdir(parents=True, exist_ok=True)
     marks = {}

@@ -223,27 +223,33 @@ class ExpandingWalls:
                 "normal": np.ascontiguousarray(P.normal[:n][w])}
         low = rows["pos"].min(axis=0) if w.size else np.full(P.dim, math.inf)
         low = -np.asarray(_mpi.allreduce_max(-low, comm), dtype=np.float64)
-        walls = cls(rows["pos"], rows["face"], rows["normal"], spacing, support, faces=P.faces,
-                    low=low, keys=rows["key"], **kw)
-        ghosts = halo_exchange(comm, rows, walls._wide(grid).halo_targets(rows["pos"]))
-        walls._index(np.concatenate([rows["pos"], ghosts["pos"]]),
-                     np.concatenate([rows["face"], ghosts["face"]]),
-                     np.concatenate([rows["normal"], ghosts["normal"]]),
-                     np.concatenate([rows["key"], ghosts["key"]]),
-                     np.zeros(w.size + ghosts["key"].shape[0], dtype=bool),
-                     np.arange(w.size + ghosts["key"].shape[0]) < w.size)
+        skin = kw.get("skin")
+        wide = grid.copy()
+        wide.halo = cls.band_width(grid, support, float(spacing) if skin is None else skin)
+        ghosts = halo_exchange(comm, rows, wide.halo_targets(rows["pos"]))
+        held = {f: np.concatenate([rows[f], ghosts[f]]) for f in rows}
+        del rows, ghosts
+        own = np.arange(held["key"].shape[0]) < w.size
+        walls = cls(held["pos"], held["face"], held["normal"], spacing, support, faces=P.faces,
+                    low=low, keys=held["key"], own=own, **kw)
         walls._held_for = _bounds_key(grid)
         return walls
 
     # ------------------------------------------------------------------ held list
-    def band(self, grid) -> float:
+    @staticmethod
+    def band_width(grid, support, skin) -> float:
         """Width of the band beyond a rank's piece whose candidates it holds:
-        W = margin + max(halo - support, skin). A fluid particle a rank owns lies within
-        half the sleeve's skin (halo - support) of its piece at the start of a step (the
-        sleeve rebuilds, migrating it, when it has moved that far), and moves less than
-        half the walls' skin in the step; every candidate within the margin of it is then
-        within W of the piece, so marking against the held list misses none."""
-        return self.margin + max(float(grid.halo) - self.support, self.skin)
+        W = margin + max(halo - support, skin), margin = support + skin. A fluid particle a
+        rank owns lies within half the sleeve's skin (halo - support) of its piece at the
+        start of a step (the sleeve rebuilds, migrating it, when it has moved that far),
+        and moves less than half the walls' skin in the step; every candidate within the
+        margin of it is then within W of the piece, so marking against the held list misses
+        none."""
+        return support + skin + max(float(grid.halo) - support, skin)
+
+    def band(self, grid) -> float:
+        """:meth:`band_width` of these walls on ``grid``."""
+        return self.band_width(grid, self.support, self.skin)
 
     def _wide(self, grid):
         wide = grid.copy()
