@@ -26,7 +26,8 @@ import xarray as xr
 
 from cases.bundled import resolve
 from cases.scene import load_scene
-from coupling.handover import Frame, offshore_bed_held
+from cases.coast import offshore_bed_held
+from coupling.site import Frame
 
 
 def own_coast_scene(folder: pathlib.Path) -> pathlib.Path:

@@ -58,6 +58,7 @@ def main(argv=None):
         walls = [h for h in kw.get("on_step", ()) if isinstance(h, ExpandingWalls)]
         if walls:   # the candidates this rank holds and their arrays' bytes
             w = walls[0]
+            marks["walls"] = w
             marks["held"] = w.candidates
             marks["held_mb"] = sum(a.nbytes for a in vars(w).values()
                                    if hasattr(a, "nbytes")) / 2 ** 20
@@ -70,16 +71,17 @@ def main(argv=None):
                                 from_boundary=str(src / "boundary.nc"),
                                 comm=c if c.size > 1 else None)
     rows = c.gather([c.rank, base, marks["setup_rss"], rss_mb(), marks["setup_s"],
-                     marks.get("held", 0), marks.get("held_mb", 0.0)], root=0)
+                     marks.get("held", 0), marks.get("held_mb", 0.0),
+                     getattr(marks.get("walls"), "cuts", 0)], root=0)
     if c.rank == 0:
         print(f"plant at {a.spacing} m on {c.size} rank(s): {st['particles_start']} particles, "
               f"{st['steps']} step(s), walls made {st.get('walls', {}).get('made')}")
         print(f"wall candidates on the site: {st.get('walls', {}).get('candidates')}")
         print("rank  imports_MB  setup_peak_MB  step_peak_MB  setup_above_MB  step_above_MB  "
-              "setup_s  candidates_held  their_MB")
-        for r, b, s, e, ts, held, hmb in rows:
+              "setup_s  candidates_held  their_MB  cuts")
+        for r, b, s, e, ts, held, hmb, cuts in rows:
             print(f"{r:4d} {b:11.1f} {s:14.1f} {e:13.1f} {s - b:15.1f} {e - b:14.1f} {ts:8.1f} "
-                  f"{held:16,d} {hmb:9.1f}")
+                  f"{held:16,d} {hmb:9.1f} {cuts:5d}")
 
 
 if __name__ == "__main__":

@@ -374,7 +374,9 @@ def section_planner(scene, folder, offshore=True):
 def inflow_estimate(scene, folder):
     """Volume the offshore series carries through the coupling line over the SPH window."""
     from cases.pipeline import run_scene
-    from coupling.handover import BoundarySeries, check_handover, volume_through
+    from cases.handover_site import handover_site
+    from coupling.boundary import BoundarySeries
+    from coupling.handover import check_handover, volume_through
     out = pathlib.Path(folder) / "offshore"
     t = time.perf_counter()
     ran = not (out / "boundary.nc").exists()
@@ -383,7 +385,7 @@ def inflow_estimate(scene, folder):
                   force=True)
     secs = time.perf_counter() - t
     series = BoundarySeries.open(out / "boundary.nc")
-    geo = check_handover(scene, series)
+    geo = check_handover(handover_site(scene), series)
     s, w, t0, t1 = geo["s"], geo["width"], geo["start_time"], scene.duration
     return {"in": volume_through(series, s, t0, t1, w, "in"),
             "out": volume_through(series, s, t0, t1, w, "out"),

@@ -34,7 +34,7 @@ def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
         model = np.full(z.shape, NEARSHORE, dtype=np.int8)
     site = None
     if "offshore" in context and "nearshore_inundation" in context:
-        from coupling.handover import Frame
+        from coupling.site import Frame
 
         from .site_inundation import on_offshore_nodes
         site = context["nearshore_inundation"]

@@ -118,13 +118,14 @@ def check_boundary_file(scene: Scene, path) -> None:
     from coupling.boundary import BoundarySeries
     from coupling.handover import HandoverError, check_handover
 
+    from .handover_site import handover_site
     from .validation import SceneError
     if scene.coupling is None or scene.nearshore is None:
         raise SceneError(f"--from {path}: the scene has no [coupling] to feed from a boundary "
                          "series")
     try:
         series = BoundarySeries.open(path)
-        check_handover(scene, series)
+        check_handover(handover_site(scene, bed=False), series)
     except (HandoverError, ValueError) as err:
         raise SceneError(f"--from {path}: {err}") from None
 

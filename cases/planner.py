@@ -340,12 +340,14 @@ def handover_warning(scene: Scene, arrival: float) -> str | None:
 
     from coupling.handover import MIN_LAYERS, check_geometry
     from offshore.bathymetry import bed_at
+
+    from .handover_site import handover_site
     out = []
     if arrival >= scene.duration:
         out.append(f"the wave is estimated to reach the coupling line at t = {arrival:.3g} s "
                    f"(long-wave travel time), not before scene.duration = {scene.duration:g} s: "
                    "the nearshore stage would not start")
-    face = check_geometry(scene)["face"]
+    face = check_geometry(handover_site(scene, bed=False))["face"]
     still = float(np.min(-bed_at(scene.offshore.bathymetry.as_dict(), face[:, 0], face[:, 1],
                                  base_dir=str(scene.base_dir))))
     dx = scene.nearshore.spacing
@@ -391,7 +393,7 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
         p.stages["nearshore"] = {"run": True, "reason": "needed for " + ", ".join(why) + src,
                                  **nearshore_estimate(scene)}
         if coupled and scene.offshore is not None:
-            from coupling.handover import coast_warning
+            from .coast import coast_warning
             warns = [w for w in (coast_warning(scene), handover_warning(scene,
                      p.stages["nearshore"]["estimated_start_s"])) if w]
             if warns:

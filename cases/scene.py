@@ -325,8 +325,10 @@ def _check_handover_geometry(scene: Scene) -> None:
 
     from coupling.handover import HandoverError, check_geometry
     from offshore.bathymetry import bed_at
+
+    from .handover_site import handover_site
     try:
-        geo = check_geometry(scene)
+        geo = check_geometry(handover_site(scene, bed=False))
     except HandoverError as err:
         raise SceneError(f"{err} (nearshore.domain = {list(scene.nearshore.domain_min)} .. "
                          f"{list(scene.nearshore.domain_max)})") from None

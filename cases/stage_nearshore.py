@@ -249,8 +249,11 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
     coupling_books = None
     if scene.coupling is not None:
         from coupling.handover import make_inflow
-        inflow, start_time, coupling_books = make_inflow(scene, particles, params, context,
-                                                         from_boundary, comm=piece_comm)
+
+        from .handover_site import handover_site
+        inflow, start_time, coupling_books = make_inflow(
+            handover_site(scene), particles, params,
+            from_boundary or context.get("boundary_path"), comm=piece_comm)
         hooks.insert(0, inflow)
         stateful["inflow"] = inflow
         duration = scene.duration - start_time

@@ -129,7 +129,10 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
                                                   or make_plan(scene).runs("nearshore"))
     if sample_line:
         from coupling.boundary import BoundarySampler
-        sampler = BoundarySampler.from_scene(scene, x, y, hierarchy=sw if nested else None)
+
+        from .handover_site import handover_line
+        sampler = BoundarySampler.from_line(handover_line(scene), off.dx, x, y,
+                                            hierarchy=sw if nested else None)
         hooks.append(sampler)
         context["boundary_sampler"] = sampler
     setup_s = time.perf_counter() - t0
@@ -336,8 +339,10 @@ def reuse_refusal(scene: Scene, out: pathlib.Path, checkpoint: pathlib.Path) -> 
     if "boundary.nc" in data["files"]:
         from coupling.boundary import BoundarySeries
         from coupling.handover import HandoverError, check_handover
+
+        from .handover_site import handover_site
         try:
-            check_handover(scene, BoundarySeries.open(out / "boundary.nc"))
+            check_handover(handover_site(scene, bed=False), BoundarySeries.open(out / "boundary.nc"))
         except (HandoverError, ValueError, OSError) as err:
             return (f"--restart: {out / 'boundary.nc'} is not the complete hand-over series "
                     f"the checkpoint was fed from ({err}); {again}")

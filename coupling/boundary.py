@@ -59,11 +59,12 @@ class BoundarySampler:
         self.attrs = dict(attrs or {})
 
     @classmethod
-    def from_scene(cls, scene, x, y, hierarchy=None):
-        """The scene's line, sampled about one cell of the finest level over it apart (one
-        offshore cell without nests)."""
-        c = scene.coupling
-        dx = scene.offshore.dx
+    def from_line(cls, line, offshore_dx, x, y, hierarchy=None):
+        """The coupling line (a :class:`coupling.site.HandoverLine`), sampled ``line.samples``
+        points along it, or about one cell of the finest level over it apart (one offshore
+        cell ``offshore_dx`` without nests)."""
+        c = line
+        dx = offshore_dx
         if hierarchy is not None:
             from offshore.nesting import finest_level
             pts = np.asarray(c.points, float)

@@ -7,9 +7,11 @@ in plan; a 2D (x-z) nearshore model is the vertical plane y_near = 0. Velocities
 with R as well: u_near = R^T u_off. Heights are the same in both frames (z = 0 is still
 water in both).
 
-``make_inflow(scene, particles, params, context, from_boundary)`` opens the boundary
-series (``from_boundary`` if given, else ``context["boundary_path"]``), checks the
-hand-over (``check_handover``), finds the start time -- the first series time at which
+The hand-over reads no scene: its inputs are a :class:`coupling.site.HandoverSite` (the
+line and frame, the nearshore face, the offshore grid's extent and cell, the window's end;
+``cases.handover_site`` builds it from a scene) and a boundary series.
+``make_inflow(site, particles, params, boundary_path)`` opens the boundary
+series, checks the hand-over (``check_handover``), finds the start time -- the first series time at which
 |eta| on the nearshore's part of the line exceeds ``coupling.threshold`` (one sample
 earlier, so the buffer starts from the still water the nearshore model starts with) --
 and builds the ``InflowBuffer`` at the nearshore +x face (``nearshore.open`` must hold
@@ -56,6 +58,7 @@ import numpy as np
 
 from .boundary import BoundarySeries
 from .inflow import InflowBuffer
+from .site import HandoverSite, NearshoreFace
 
 MIN_LAYERS = 4
 BUFFER_LAYERS = 4
@@ -67,26 +70,6 @@ class HandoverError(ValueError):
     def __init__(self, key, value, allowed):
         self.key = key
         super().__init__(f"[coupling] {key} = {value!r}: {allowed}")
-
-
-class Frame:
-    """x_off = origin + R(theta) x_near in plan (theta in degrees, counter-clockwise)."""
-
-    def __init__(self, origin=(0.0, 0.0), rotation=0.0):
-        self.origin = np.asarray(origin, dtype=float).reshape(2)
-        self.theta = math.radians(float(rotation))
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        self.R = np.array([[c, -s], [s, c]])
-
-    def to_offshore(self, xy):
-        return self.origin + np.atleast_2d(np.asarray(xy, dtype=float)) @ self.R.T
-
-    def to_nearshore(self, xy):
-        return (np.atleast_2d(np.asarray(xy, dtype=float)) - self.origin) @ self.R
-
-    def velocity_to_nearshore(self, u, v):
-        c, s = self.R[0, 0], self.R[1, 0]
-        return c * u + s * v, -s * u + c * v
 
 
 def project_on_line(xs, ys, s, px, py):
@@ -113,16 +96,16 @@ def face_columns(near, spacing):
     return lo + (np.arange(int(round((hi - lo) / spacing))) + 0.5) * spacing
 
 
-def check_geometry(scene, spacing: float | None = None) -> dict:
+def check_geometry(site: HandoverSite, spacing: float | None = None) -> dict:
     """The hand-over's geometry, which needs no series (``cases.scene`` checks it when a
     scene is read): the nearshore domain on the offshore grid, the line inside the grid and
     on the nearshore +x face, that face open. Raises HandoverError; returns the frame, the
     face columns (``y``, and ``face`` in offshore coordinates), the line's points and arc
     lengths and the distance allowed between line and face (``gap``)."""
-    c, near, off = scene.coupling, scene.nearshore, scene.offshore
+    c, near = site.line, site.near
     dx = float(spacing or near.spacing)
-    frame = Frame(c.origin, c.rotation)
-    x0, x1, y0, y1 = off.extent
+    frame = c.frame
+    x0, x1, y0, y1 = site.offshore_extent
     # the nearshore domain on the offshore grid
     lo, hi = near.domain_min, near.domain_max
     if near.dimension == 2:
@@ -151,7 +134,7 @@ def check_geometry(scene, spacing: float | None = None) -> dict:
     face = frame.to_offshore(np.stack([np.full(ycol.size, hi[0]), ycol], axis=1))
     s_pts = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     _, dist = project_on_line(pts[:, 0], pts[:, 1], s_pts, face[:, 0], face[:, 1])
-    gap = max(dx, off.dx)
+    gap = max(dx, site.offshore_dx)
     if np.max(dist) > gap:
         line_near = frame.to_nearshore(pts)
         raise HandoverError("line", pts.tolist(),
@@ -162,13 +145,13 @@ def check_geometry(scene, spacing: float | None = None) -> dict:
     return {"frame": frame, "y": ycol, "face": face, "points": pts, "s_points": s_pts, "gap": gap}
 
 
-def check_handover(scene, series: BoundarySeries, spacing: float | None = None) -> dict:
+def check_handover(site: HandoverSite, series: BoundarySeries, spacing: float | None = None) -> dict:
     """Refuse a bad hand-over (HandoverError); returns the geometry it found:
     frame, column s, start_time, width."""
-    c, near = scene.coupling, scene.nearshore
+    c, near, end = site.line, site.near, site.end_time
     dx = float(spacing or near.spacing)
     lo, hi = near.domain_min, near.domain_max
-    geo = check_geometry(scene, dx)
+    geo = check_geometry(site, dx)
     frame, ycol, face, pts, s_pts, gap = (geo[k] for k in ("frame", "y", "face", "points",
                                                            "s_points", "gap"))
     xs = np.asarray(series.xs if series.xs is not None else pts[:, 0], float)
@@ -191,17 +174,17 @@ def check_handover(scene, series: BoundarySeries, spacing: float | None = None) 
                             "the nearshore model; lower the threshold or lengthen scene.duration")
     k = int(above[0])
     start = float(series.times[max(k - 1, 0)])
-    if not start < scene.duration:
+    if not start < end:
         raise HandoverError("threshold", c.threshold, f"the wave reaches the line at t = {start:g} s, "
-                            f"not before scene.duration = {scene.duration:g} s")
-    if not series.covers(start, scene.duration):
+                            f"not before scene.duration = {end:g} s")
+    if not series.covers(start, end):
         raise HandoverError("line", "boundary series",
                             f"covers t = {series.times[0]:g} .. {series.times[-1]:g} s, not the "
-                            f"nearshore window {start:g} .. {scene.duration:g} s (scene.duration)")
+                            f"nearshore window {start:g} .. {end:g} s (scene.duration)")
     if np.any(h_c[max(k - 1, 0)] <= 0):
         raise HandoverError("line", pts.tolist(), "is dry where it meets the nearshore model at the "
                             "wave's arrival: put it offshore of the shoreline")
-    win = (series.times >= start - 1e-12) & (series.times <= scene.duration + 1e-9)
+    win = (series.times >= start - 1e-12) & (series.times <= end + 1e-9)
     crest = float(h_c[win].max())
     if crest < MIN_LAYERS * dx:
         raise HandoverError("nearshore.spacing", dx,
@@ -213,149 +196,11 @@ def check_handover(scene, series: BoundarySeries, spacing: float | None = None) 
             "crest_depth": crest}
 
 
-def _terrain(near):
-    """The nearshore terrain z_t(xy) (xy of shape (k, dim-1)), or None for a flat floor."""
-    terr = near.terrain
-    if terr is not None and "slope" in terr:
-        from nearshore.walls import terrain_height
-        return terrain_height(dict(terr), near.dimension)
-    if terr is not None and "file" in terr:
-        import xarray as xr
-
-        from nearshore.walls import terrain_height
-        with xr.open_dataset(terr["file"]) as ds:
-            dem = {"x": ds["x"].values, "z": ds[terr["variable"]].values}
-            if near.dimension == 3:
-                dem["y"] = ds["y"].values
-            else:
-                dem["z"] = dem["z"].reshape(-1) if dem["z"].ndim == 1 else dem["z"][0]
-        return terrain_height(dem, near.dimension)
-    return None
-
-
-def offshore_bed_held(scene, world) -> np.ndarray:
-    """The offshore bed at offshore plan points ``world`` (k, 2) as the offshore grid holds it:
-    ``offshore.bathymetry.make_grid``'s nodes (``offshore.grid.dx`` apart from the extent's
-    corner) over a window around the points, bilinear in between."""
-    from offshore.bathymetry import _bilinear, make_grid
-
-    off = scene.offshore
-    world = np.asarray(world, float)
-    if off.nests:
-        return _nested_bed_held(scene, world)[0]
-    x0, x1, y0, y1 = off.extent
-    dxo = float(off.dx)
-    # a window of the grid's own nodes around the points (at least 2 x 2, none beyond the grid)
-    ni, nj = int(round((x1 - x0) / dxo)), int(round((y1 - y0) / dxo))
-    i0 = min(max(math.floor((world[:, 0].min() - x0) / dxo) - 1, 0), ni - 1)
-    i1 = max(min(math.ceil((world[:, 0].max() - x0) / dxo) + 1, ni), i0 + 1)
-    j0 = min(max(math.floor((world[:, 1].min() - y0) / dxo) - 1, 0), nj - 1)
-    j1 = max(min(math.ceil((world[:, 1].max() - y0) / dxo) + 1, nj), j0 + 1)
-    grid = make_grid([x0 + i0 * dxo, x0 + i1 * dxo, y0 + j0 * dxo, y0 + j1 * dxo], dxo,
-                     off.bathymetry.as_dict(), base_dir=str(scene.base_dir))
-    ny, nx = grid.shape
-    z = grid.at_node["topographic__elevation"].reshape(ny, nx)
-    xs = grid.x_of_node.reshape(ny, nx)[0]
-    ys = grid.y_of_node.reshape(ny, nx)[:, 0]
-    return _bilinear(xs, ys, z, world[:, 0], world[:, 1])
-
-
-def _nested_bed_held(scene, world):
-    """Nested offshore grids: the bed at ``world`` of the finest level whose nodes surround each
-    point (``offshore.nesting.finest_level``), as that level holds it (its own bed, its
-    parent's interpolated or its DEM, averaged under its own nests), bilinear between its nodes;
-    and the cell size of the finest level read."""
-    from offshore.nesting import average_beds, bilinear, finest_level, level_beds
-
-    off = scene.offshore
-    levels = list(off.levels)
-    _, beds = level_beds(levels, off.bathymetry.as_dict(),
-                         {n.name: (n.bathymetry.as_dict() if n.bathymetry is not None else None)
-                          for n in off.nests}, base_dir=str(scene.base_dir))
-    held = [z for _, z, _ in beds]
-    average_beds(levels, held)
-    k = finest_level(levels, world[:, 0], world[:, 1])
-    z = np.empty(world.shape[0])
-    for kk in np.unique(k):
-        m = k == kk
-        g = levels[int(kk)]
-        z[m] = bilinear(g.x, g.y, held[int(kk)], world[m, 0], world[m, 1])
-    return z, min(levels[int(kk)].dx for kk in np.unique(k))
-
-
-def coast_mismatch(scene, points_per_axis=121) -> dict:
-    """How much of the nearshore's coast the offshore grid does not see.
-
-    The series on the line is the offshore model's answer for the coast *it* sees: its bed on
-    nodes ``offshore.grid.dx`` apart, bilinear between them. Where the nearshore model stands
-    on other ground -- a seawall, a platform edge, buildings narrower than an offshore cell --
-    it reflects and stores another amount of water, and the characteristic face lets that
-    answer out: the books (volume entered against volume through the line) then measure the
-    two coasts' difference, not the hand-over. Measured on the plant (1.5 m particles, 50 m
-    offshore cells, a +3 m seawall and three buildings the offshore bed has not): entered
-    -24.5 %; the same run on the offshore's own coast (its bed interpolated to the site, no
-    buildings): -0.8 %.
-
-    Returns {"max_rise_m": the largest height of the nearshore terrain over the offshore bed
-    on a ``points_per_axis`` grid over the nearshore domain (plan), "at": its nearshore plan
-    coordinates, "buildings": [(name, height of its top over the offshore bed)] for the
-    buildings inside the domain, "offshore_dx": the offshore cell (with nested grids: the
-    finest level's over the domain, whose bed is the one compared)}."""
-    near, off, c = scene.nearshore, scene.offshore, scene.coupling
-    frame = Frame(c.origin, c.rotation)
-    lo, hi = near.domain_min, near.domain_max
-    xs = np.linspace(lo[0], hi[0], points_per_axis)
-    ys = np.linspace(lo[1], hi[1], points_per_axis) if near.dimension == 3 else np.zeros(1)
-    X, Y = np.meshgrid(xs, ys)
-    plan = np.stack([X.ravel(), Y.ravel()], axis=1)
-    if off.nests:       # the finest grid over the site is the coast the line answers for
-        z_off, dxo = _nested_bed_held(scene, frame.to_offshore(plan))
-    else:
-        z_off = offshore_bed_held(scene, frame.to_offshore(plan))
-        dxo = float(off.dx)
-    terr = _terrain(near)
-    xy = plan[:, :1] if near.dimension == 2 else plan
-    z_near = terr(xy) if terr is not None else np.full(plan.shape[0], lo[-1])
-    rise = z_near - z_off
-    k = int(np.argmax(rise))
-    bld = []
-    for b in near.buildings:
-        inside = np.all([(plan[:, d] >= b.min[d]) & (plan[:, d] <= b.max[d])
-                         for d in range(near.dimension - 1)], axis=0)
-        if inside.any():
-            bld.append((b.name, float(b.max[-1] - z_off[inside].min())))
-    return {"max_rise_m": float(rise[k]), "at": plan[k, : near.dimension - 1].tolist(),
-            "buildings": bld, "offshore_dx": dxo}
-
-
-def coast_warning(scene) -> str | None:
-    """The planner's warning when the offshore grid misses more of the nearshore coast than
-    two particle spacings (the SPH resolves it, the shallow-water model does not)."""
-    m = coast_mismatch(scene)
-    dx = float(scene.nearshore.spacing)
-    tall = [f"{n} ({h:.3g} m)" for n, h in m["buildings"] if h > 2 * dx]
-    if m["max_rise_m"] <= 2 * dx and not tall:
-        return None
-    where = ", ".join(f"{v:g}" for v in m["at"])
-    parts = []
-    if m["max_rise_m"] > 2 * dx:
-        parts.append(f"the nearshore terrain stands up to {m['max_rise_m']:.3g} m above the "
-                     f"offshore bed (at nearshore ({where}))")
-    if tall:
-        parts.append("buildings the offshore bed does not hold: " + ", ".join(tall))
-    return ("the offshore grid (dx = " f"{m['offshore_dx']:g} m) does not see the nearshore's "
-            "coast: " + "; ".join(parts) + ". The series on the line answers for the offshore's "
-            "coast, so the coupling books (volume entered against volume through the line) "
-            "measure the two coasts' difference, not the hand-over (to compare them, give the "
-            "offshore DEM the site on cells that resolve it)")
-
-
-def _bed(near, particles, dx, comm=None):
+def _bed(near: NearshoreFace, particles, dx, comm=None):
     """Bed elevation function of plan coordinates for the buffer (``comm``: the set is
     built piece by piece, the floor's top is the max over the ranks, collective)."""
-    terr = _terrain(near)
-    if terr is not None:
-        return terr
+    if near.bed is not None:
+        return near.bed
     # otherwise (a flat floor): the top of the floor's wall particles in the outermost
     # columns (+ dx/2), away from the side walls, which rise to the domain's top
     n = particles.n
@@ -394,19 +239,20 @@ def volume_through(series, s_col, t0, t1, width, part="net"):
     return float(np.trapezoid(per_t, t))
 
 
-def make_inflow(scene, particles, params, context, from_boundary=None, reflection="characteristic",
-                comm=None):
-    """(inflow callback, start_time, books()) for the scene's nearshore stage. ``comm``:
-    ``particles`` is this rank's piece of a set built piece by piece (collective; the
-    buffer's set-up sums are gathered in the whole set's order, ``InflowBuffer``)."""
-    path = from_boundary or (context or {}).get("boundary_path")
+def make_inflow(site: HandoverSite, particles, params, boundary_path,
+                reflection="characteristic", comm=None):
+    """(inflow callback, start_time, books()) for the nearshore run of ``site``, fed by the
+    series in ``boundary_path`` (a boundary.nc). ``comm``: ``particles`` is this rank's piece
+    of a set built piece by piece (collective; the buffer's set-up sums are gathered in the
+    whole set's order, ``InflowBuffer``)."""
+    path = boundary_path
     if path is None:
         raise HandoverError("line", "boundary series",
                             "no boundary series: run the offshore stage or pass --from boundary.nc")
     series = BoundarySeries.open(pathlib.Path(path))
-    near = scene.nearshore
+    near = site.near
     dx = float(params.spacing)
-    geo = check_handover(scene, series, dx)
+    geo = check_handover(site, series, dx)
     frame, s_col, start = geo["frame"], geo["s"], geo["start_time"]
 
     def series_fn(t, y):
@@ -417,11 +263,10 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
     width = geo["width"]
     buf = InflowBuffer(particles, near.domain_max[0], width if near.dimension == 2 else
                        (near.domain_min[1], near.domain_max[1]), dx, series_fn,
-                       rho0=params.rho0, layers=BUFFER_LAYERS, profile=scene.coupling.profile,
+                       rho0=params.rho0, layers=BUFFER_LAYERS, profile=site.line.profile,
                        bed=_bed(near, particles, dx, comm), z_min=near.domain_min[-1],
                        start_time=start, reflection=reflection, g=params.g,
-                       rows_follow_bed=near.terrain is not None
-                       and near.terrain_walls == "following", setup_comm=comm)
+                       rows_follow_bed=near.bed_follows, setup_comm=comm)
 
     def books():
         t1 = buf.t_prev
@@ -445,5 +290,4 @@ def make_inflow(scene, particles, params, context, from_boundary=None, reflectio
                "buffer_mass_start": b["buffer_mass_start"]}
         return out
 
-    buf.handover_books = books
     return buf, start, books

@@ -167,3 +167,27 @@ def test_no_function_reads_a_global_its_module_lacks():
     missing = {m: unresolved_globals(m) for m in sorted(_modules())}
     missing = {m: v for m, v in missing.items() if v}
     assert not missing, f"functions read undefined globals: {missing}"
+
+
+def scene_takers(package):
+    """(module, function) of the functions and methods of ``package`` with a parameter named
+    ``scene``: a solver or the coupling reading a cases.scene.Scene by duck typing. A module
+    with a Scene class of its own (nearshore.balance_sim's point sets) may take that one."""
+    out = []
+    for m in sorted(_modules()):
+        if _top(m) != package:
+            continue
+        mod = importlib.import_module(m)
+        own = inspect.isclass(getattr(mod, "Scene", None)) and mod.Scene.__module__ == m
+        for label, f in _functions(mod):
+            if "scene" in inspect.signature(f).parameters and not own:
+                out.append((m, label))
+    return out
+
+
+def test_the_solvers_and_the_coupling_take_typed_inputs_not_a_scene():
+    # the hand-over reads coupling.site's HandoverSite (cases.handover_site builds it), the
+    # boundary sampler a HandoverLine; the scene stays in cases
+    for pk in SOLVERS:
+        assert scene_takers(pk) == [], pk
+    assert ("cases.handover_site", "handover_site") in scene_takers("cases")

@@ -379,6 +379,8 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     from coupling.boundary import BoundarySampler
     from coupling.handover import make_inflow
 
+    from ..handover_site import handover_line, handover_site
+
     scene = scene or load_scene(resolve("coupled_beach"))
     if spacing is not None:
         scene = scene.with_values(**{"nearshore.spacing": float(spacing)})
@@ -389,7 +391,7 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     out = pathlib.Path(out)
     tic = time.perf_counter()
     sw, x, y = build_offshore(scene)
-    sampler = BoundarySampler.from_scene(scene, x, y)
+    sampler = BoundarySampler.from_line(handover_line(scene), scene.offshore.dx, x, y)
     ny, nx = sw.grid.shape
     maxd = np.zeros(nx * ny)
 
@@ -409,7 +411,7 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
     wall_off = time.perf_counter() - tic
 
     particles, params = particle_setup(scene)
-    inflow, start, books = make_inflow(scene, particles, params, {"boundary_path": path}, None,
+    inflow, start, books = make_inflow(handover_site(scene), particles, params, path,
                                        reflection=reflection)
     bed = terrain_height(dict(near.terrain), 2)
     tracker = RunupTracker(bed, dx)

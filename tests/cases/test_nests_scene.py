@@ -114,7 +114,7 @@ def test_a_nested_run_writes_each_level_in_the_form_of_offshore_nc(tmp_path):
 def test_the_coast_check_reads_the_finest_nest_over_the_site():
     # the plant's nearshore stands on the seawall and the platform; nests down to 1.85 m that
     # take the site's own DEM hold them, so the offshore grid now sees that coast
-    from coupling.handover import coast_mismatch
+    from cases.coast import coast_mismatch
     plant = load_scene(resolve("plant"))
     base = coast_mismatch(plant)
     assert base["max_rise_m"] > 3.0 and base["offshore_dx"] == 50.0

@@ -5,7 +5,7 @@ import pytest
 from cases.bundled import bundled_scenes
 from cases.scene import load_scene
 from cases.site_inundation import SiteInundation, on_offshore_nodes
-from coupling.handover import Frame
+from coupling.site import Frame
 from nearshore.particles import Particles
 
 

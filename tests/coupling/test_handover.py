@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from cases.bundled import resolve
+from cases.handover_site import handover_site
 from cases.scene import load_scene
-from coupling.boundary import write_boundary
-from coupling.handover import Frame, HandoverError, check_handover, make_inflow, volume_through
-from coupling.boundary import BoundarySeries
+from coupling.boundary import BoundarySeries, write_boundary
+from coupling.handover import HandoverError, check_handover, make_inflow, volume_through
+from coupling.site import Frame, HandoverLine, HandoverSite, NearshoreFace
 
 G = 9.81
 D0, A, TC, TAU = 0.1, 0.02, 9.0, 1.0       # a long-wave pulse at the line (depth 0.1 m)
@@ -44,7 +45,7 @@ def test_make_inflow_starts_at_arrival_and_books_the_series_volume(scene, tmp_pa
     from cases.stage_nearshore import particle_setup
     path = pulse_series(tmp_path / "boundary.nc")
     P, prm = particle_setup(scene)
-    inflow, start, books = make_inflow(scene, P, prm, {"boundary_path": path}, None)
+    inflow, start, books = make_inflow(handover_site(scene), P, prm, path)
     # first |eta| > threshold: A sech^2(x) = thr -> |t - TC| = TAU acosh(sqrt(A/thr)); one sample early
     t_arr = TC - TAU * math.acosh(math.sqrt(A / scene.coupling.threshold))
     assert t_arr - 0.02 - 1e-9 <= start <= t_arr + 1e-9
@@ -68,7 +69,7 @@ def test_bad_handover_is_refused_naming_the_key(scene, tmp_path, change, key):
     path = pulse_series(tmp_path / "boundary.nc")
     bad = scene.with_values(**change)
     with pytest.raises(HandoverError, match=key.replace(".", r"\.")) as err:
-        check_handover(bad, BoundarySeries.open(path))
+        check_handover(handover_site(bad), BoundarySeries.open(path))
     assert isinstance(err.value, ValueError)
 
 
@@ -86,9 +87,33 @@ def test_the_face_at_the_coupling_line_is_open_without_being_listed(scene):
     assert "east" in scene.with_values(**{"nearshore.open": ["top"]}).nearshore.open
 
 
+def test_a_handover_given_without_a_scene_is_the_scenes(scene, tmp_path):
+    # the coupling reads typed inputs, not a Scene: a site written out by hand, as a user's
+    # script would, finds the same start, columns and crest as the scene's; and a threshold
+    # the wave never reaches is refused by the key it names
+    path = pulse_series(tmp_path / "boundary.nc")
+    c, near, off = scene.coupling, scene.nearshore, scene.offshore
+    site = HandoverSite(
+        line=HandoverLine(points=((2.0, 0.0), (2.0, 0.2)), axis="x", origin=tuple(c.origin),
+                          rotation=c.rotation, threshold=c.threshold),
+        near=NearshoreFace(dimension=near.dimension, domain_min=tuple(near.domain_min),
+                           domain_max=tuple(near.domain_max), spacing=near.spacing,
+                           open=tuple(near.open)),
+        offshore_extent=tuple(off.extent), offshore_dx=off.dx, end_time=scene.duration)
+    series = BoundarySeries.open(path)
+    mine, theirs = check_handover(site, series), check_handover(handover_site(scene), series)
+    assert [tuple(c.points[0]), tuple(c.points[-1])] == [(2.0, 0.0), (2.0, 0.2)]
+    assert mine["start_time"] == theirs["start_time"] > 0
+    assert np.array_equal(mine["s"], theirs["s"]) and mine["crest_depth"] == theirs["crest_depth"]
+    import dataclasses
+    late = dataclasses.replace(site, line=dataclasses.replace(site.line, threshold=1.0))
+    with pytest.raises(HandoverError, match=r"\[coupling\] threshold = 1\.0"):
+        check_handover(late, series)
+
+
 def test_missing_boundary_series_is_refused(scene):
     with pytest.raises(ValueError, match="--from"):
-        make_inflow(scene, None, None, {}, None)
+        make_inflow(handover_site(scene), None, None, None)
 
 
 def test_line_off_the_seaward_face_is_refused(scene, tmp_path):
@@ -125,7 +150,7 @@ def test_the_plan_warns_when_the_offshore_grid_misses_the_nearshore_coast():
     # the plant's 50 m offshore cells hold neither its +3 m seawall nor its buildings: its
     # books then measure two coasts (entered -24.5 %; on the offshore's own coast -0.8 %)
     from cases.planner import make_plan
-    from coupling.handover import coast_mismatch
+    from cases.coast import coast_mismatch
     plant = load_scene(resolve("plant"))
     m = coast_mismatch(plant)
     assert 3.0 < m["max_rise_m"] < 3.5          # the seawall (+3 m) over the 50 m bed's ramp
