@@ -156,12 +156,16 @@ def prolong_surface(xp, yp, eta_p, h_p, u_p, v_p, X, Y, z, h_dry=1e-6):
 
 class NestLevel(ShallowWater):
     """``ShallowWater`` on a nest: sides on the parent's walls stay walls, the others are NEST
-    sides whose ghost cells the hierarchy fills before each stage (``filler(U, t)``).
+    sides whose ghost cells the hierarchy fills before each stage (the fv2 scheme's
+    ``before_stage``, set by ``Level``).
 
     ``ghost_bed``: the bed at the centres of the padded cells (``ghost_centres``), shape
     (ny + 2G, nx + 2G) (only its ghost ring is used); ``one_d``: the nest spans a 1D channel
     (walls south and north, parent stepped without a y-term), so its rows stay equal and its
-    CFL step leaves the y-term out as its parent's does."""
+    CFL step leaves the y-term out as its parent's does.
+
+    Attributes ``nest_sides`` (bool per side of ``SIDES``: a NEST side) and ``ghost_bed`` (the
+    padded bed as built; the scheme's ``zp`` ghosts follow the state), read by ``Level``."""
 
     def __init__(self, grid, geometry: LevelGeometry, ghost_bed: np.ndarray, one_d: bool = False,
                  **kw):
@@ -172,10 +176,11 @@ class NestLevel(ShallowWater):
         kw.pop("boundaries", None)
         super().__init__(grid, boundaries={s: "wall" for s in SIDES}, **kw)
         self.geometry = geometry
-        self._nest_sides = np.array([s == "nest" for s in geometry.sides], dtype=np.bool_)
-        kinds = np.where(self._nest_sides, fv.NEST, fv.WALL).astype(np.int64)
-        self._kinds[:] = kinds
-        zp = fv.pad_bed(self._z2, self._kinds)
+        st = self.stepper
+        self.nest_sides = np.array([s == "nest" for s in geometry.sides], dtype=np.bool_)
+        kinds = np.where(self.nest_sides, fv.NEST, fv.WALL).astype(np.int64)
+        st.boundaries.kinds[:] = kinds
+        zp = fv.pad_bed(st.z, st.boundaries.kinds)
         gb = np.asarray(ghost_bed, float)
         G = fv.G
         if gb.shape != zp.shape:
@@ -183,25 +188,20 @@ class NestLevel(ShallowWater):
         interior = np.zeros(zp.shape, bool)
         interior[G:-G, G:-G] = True
         ring = np.zeros(zp.shape, bool)
-        if self._nest_sides[0]:
+        if self.nest_sides[0]:
             ring[:, :G] = True
-        if self._nest_sides[1]:
+        if self.nest_sides[1]:
             ring[:, -G:] = True
-        if self._nest_sides[2]:
+        if self.nest_sides[2]:
             ring[:G, :] = True
-        if self._nest_sides[3]:
+        if self.nest_sides[3]:
             ring[-G:, :] = True
         ring &= ~interior
         zp[ring] = gb[ring]
-        self._zp = np.ascontiguousarray(zp)
-        self._zg = self._zp.copy()          # the ghost bed as built; _zp's ghosts follow the state
+        st.zp = np.ascontiguousarray(zp)
+        self.ghost_bed = st.zp.copy()
         if one_d:
-            self._use_y = False
-        self.filler: Callable | None = None
-
-    def _before_stage(self, U, t):
-        if self.filler is not None:
-            self.filler(U, t)
+            st.use_y = False
 
 
 class Level:
@@ -223,7 +223,7 @@ class Level:
         ny, nx = geometry.ny, geometry.nx
         if sw.scheme != "fv2":
             raise ValueError(f"scheme = {sw.scheme!r}: nested grids run scheme 'fv2' only")
-        sw._flux_rec = (np.zeros((ny, nx + 1)), np.zeros((ny + 1, nx)))
+        sw.stepper.flux_records = (np.zeros((ny, nx + 1)), np.zeros((ny + 1, nx)))
         if parent is None:
             return
         g, pg = geometry, parent.geometry
@@ -235,13 +235,13 @@ class Level:
         self.old = [np.zeros(shape) for _ in range(3)]
         self.new = [np.zeros(shape) for _ in range(3)]
         self.wz = np.ascontiguousarray(
-            parent.sw._z2[self.wj0:self.wj1 + 1, self.wi0:self.wi1 + 1])
+            parent.sw.stepper.z[self.wj0:self.wj1 + 1, self.wi0:self.wi1 + 1])
         self.oj, self.oi = g.j0 - self.wj0, g.i0 - self.wi0
         self.prims = [np.zeros(shape) for _ in range(3)] + [np.zeros(shape, dtype=np.bool_)]
         self.t0, self.t1 = 0.0, 1.0
         self.edges = [np.zeros(ny), np.zeros(ny), np.zeros(nx), np.zeros(nx)]
         self.under = np.zeros((ny, nx), dtype=np.bool_)     # its cells under its own nests
-        sw.filler = self._fill
+        sw.stepper.before_stage = self._fill
 
     @property
     def name(self) -> str:
@@ -252,17 +252,17 @@ class Level:
         w = (t - self.t0) / (self.t1 - self.t0) if self.t1 > self.t0 else 1.0
         w = min(max(w, 0.0), 1.0)
         sw, g = self.sw, self.geometry
-        nk.window_prims(w, *self.old, *self.new, self.wz, sw._h_dry, self.oj, self.oi,
+        nk.window_prims(w, *self.old, *self.new, self.wz, sw.stepper.h_dry, self.oj, self.oi,
                         g.j1 - g.j0 + 1, g.i1 - g.i0 + 1, 2, *self.prims)
-        nk.fill_ghosts(U[0], U[1], U[2], sw._zp, sw._zg, sw._nest_sides, g.ratio, self.oj,
-                       self.oi, *self.prims, self.wz)
+        nk.fill_ghosts(U[0], U[1], U[2], sw.stepper.zp, sw.ghost_bed, sw.nest_sides, g.ratio,
+                       self.oj, self.oi, *self.prims, self.wz)
 
     def take_window(self, which):
-        h, qx, qy = self.parent.sw._U0
+        h, qx, qy = self.parent.sw.stepper.U
         nk.copy_window(h, qx, qy, self.wj0, self.wi0, *(self.old if which == "old" else self.new))
 
     def add_edges(self):
-        fx, fy = self.sw._flux_rec
+        fx, fy = self.sw.stepper.flux_records
         self.edges[0] += fx[:, 0]
         self.edges[1] += fx[:, -1]
         self.edges[2] += fy[0, :]
@@ -271,29 +271,30 @@ class Level:
     def reflux_and_restrict(self):
         """Steps 4 of the module docstring, into the parent's state."""
         g, p = self.geometry, self.parent
-        hp, qxp, qyp = p.sw._U0
-        hc, qxc, qyc = self.sw._U0
-        fxp, fyp = p.sw._flux_rec
+        ps, cs = p.sw.stepper, self.sw.stepper
+        hp, qxp, qyp = ps.U
+        hc, qxc, qyc = cs.U
+        fxp, fyp = ps.flux_records
         nb, borrowed, short = nk.reflux(hp, qxp, qyp, fxp, fyp, hc, qxc, qyc, self.under,
                                         *self.edges,
-                                        self.sw._nest_sides, g.ratio, g.i0, g.i1, g.j0, g.j1,
-                                        p.sw._dx, p.sw._dy)
+                                        self.sw.nest_sides, g.ratio, g.i0, g.i1, g.j0, g.j1,
+                                        ps.dx, ps.dy)
         if nb:
             self.borrows += int(nb)
             self.borrowed += float(borrowed)
             self.short += float(short)
-            self.sw._store()           # its cells under the emptied parent cells gave water
+            cs.store()                 # its cells under the emptied parent cells gave water
         nk.restrict(hc, qxc, qyc, g.ratio, hp, qxp, qyp, g.j0, g.i0, g.j1 - g.j0 + 1,
                     g.i1 - g.i0 + 1)
 
     def store_over(self, child: "Level") -> float:
         """The grid fields over the parent cells a nest changed (and one cell around); returns
         their CFL rate."""
-        sw, g = self.sw, child.geometry
-        h, qx, qy = sw._U0
-        hf, uf, vf, ef = sw._fields()
-        return nk.store_window(h, qx, qy, sw._z2.ravel(), sw._h_dry, sw._g, sw._dx, sw._dy,
-                               sw._use_y, g.j0 - 1, g.j1 + 1, g.i0 - 1, g.i1 + 1, hf, ef, uf, vf)
+        st, g = self.sw.stepper, child.geometry
+        h, qx, qy = st.U
+        hf, uf, vf, ef = st.fields
+        return nk.store_window(h, qx, qy, st.z.ravel(), st.h_dry, st.g, st.dx, st.dy,
+                               st.use_y, g.j0 - 1, g.j1 + 1, g.i0 - 1, g.i1 + 1, hf, ef, uf, vf)
 
 
 def finest_level(levels: Sequence[Level | LevelGeometry], x, y) -> np.ndarray:
@@ -427,12 +428,12 @@ class NestedShallowWater:
     def _restrict_all(self):
         for lev in sorted(self.levels[1:], key=lambda l: -l.geometry.depth):
             g, p = lev.geometry, lev.parent
-            nk.restrict(*lev.sw._U0, g.ratio, *p.sw._U0, g.j0, g.i0, g.j1 - g.j0 + 1,
-                        g.i1 - g.i0 + 1)
+            nk.restrict(*lev.sw.stepper.U, g.ratio, *p.sw.stepper.U, g.j0, g.i0,
+                        g.j1 - g.j0 + 1, g.i1 - g.i0 + 1)
         for lev in self.levels:
             if lev.children:
-                lev.sw._store()
-                lev.sw._dt_cache = None
+                lev.sw.stepper.store()
+                lev.sw.state_changed()
 
     def _advance(self, lev: Level, dt: float):
         sw = lev.sw
@@ -463,11 +464,11 @@ class NestedShallowWater:
             over += _time.perf_counter() - c0
         if lev.children:
             c0 = _time.perf_counter()
-            rate = sw._rate
+            rate = sw.stepper.rate
             for c in lev.children:
                 rate = max(rate, lev.store_over(c))
-            sw._rate = rate
-            sw._dt_cache = None
+            sw.stepper.rate = rate
+            sw.state_changed()
             over += _time.perf_counter() - c0
         lev.nesting_s += over
         for fn in lev.hooks:
@@ -488,7 +489,7 @@ class NestedShallowWater:
             self._advance(c, dt)
             tc = t1 if n == 1 else tc + dt
         # the nest's clock to the parent's, to the bit (the sum of its steps differs by round-off)
-        c.sw._time = t1
+        c.sw.time = t1
 
 
 def build_nested(base_grid, geometries: Sequence[LevelGeometry], bed_fns=None, state_fns=None,
@@ -561,6 +562,6 @@ def build_nested(base_grid, geometries: Sequence[LevelGeometry], bed_fns=None, s
             solvers.append(ShallowWater(grid, boundaries=boundaries, **sw_kw))
         else:
             p = solvers[g.parent]
-            one_d = (not p._use_y) and g.sides[2] == "wall" and g.sides[3] == "wall"
+            one_d = (not p.stepper.use_y) and g.sides[2] == "wall" and g.sides[3] == "wall"
             solvers.append(NestLevel(grid, g, ghosts[k], one_d=one_d, **sw_kw))
     return NestedShallowWater(solvers, geoms)

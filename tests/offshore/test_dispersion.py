@@ -28,7 +28,7 @@ CFL = 0.8  # the linear scheme's default Courant number (ShallowWater)
 
 def _run(d, dx, dy, eta0, dt, steps, op=None, each=None):
     """Linear leapfrog with walls (boundary faces stay 0), optionally with ``op.correct`` between
-    the momentum and the continuity step (as ShallowWater._step_linear).  The fluxes start at
+    the momentum and the continuity step (as LinearScheme.step).  The fluxes start at
     rest at t = 0 and their first step is dt/2, so that they live at t^{n+1/2}.  ``each(n, eta,
     eta_old, M, N)`` is called after every step."""
     ny, nx = d.shape

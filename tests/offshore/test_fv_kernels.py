@@ -18,6 +18,7 @@ from landlab import RasterModelGrid
 from numba import njit
 
 from offshore import fv
+from offshore.cfl import DEFAULT_CFL
 from offshore.shallow_water import ShallowWater
 
 G = fv.G
@@ -373,13 +374,14 @@ def store(h, qx, qy, z_f, h_dry, g, dx, dy, use_y, rows, h_f, eta_f, u_f, v_f, e
 
 
 class Reference:
-    """SSP-RK2 fv2 steps of a ShallowWater's initial state with the pass-by-pass kernels."""
+    """SSP-RK2 fv2 steps of a ShallowWater's initial state with the pass-by-pass kernels (its
+    terms and boundaries read from its scheme object, ``FV2Scheme``)."""
 
     def __init__(self, sw):
-        self.sw = sw
-        ny, nx = sw._ny, sw._nx
+        self.fv2 = sw.stepper
+        ny, nx = sw.grid.shape
         shp = (ny + 2 * G, nx + 2 * G)
-        self.U0 = [a.copy() for a in sw._U0]
+        self.U0 = [a.copy() for a in self.fv2.U]
         self.U1 = [np.zeros(shp) for _ in range(3)]
         self.prims = [np.zeros(shp) for _ in range(3)]
         self.fx = [np.zeros((ny, nx + 1)) for _ in range(4)]
@@ -393,28 +395,29 @@ class Reference:
         self.rate = self._store()
 
     def _store(self):
-        sw = self.sw
+        s = self.fv2
         h, qx, qy = self.U0
-        return store(h, qx, qy, sw._z2.ravel(), sw._h_dry, sw._g, sw._dx, sw._dy, sw._use_y,
+        return store(h, qx, qy, s.z.ravel(), s.h_dry, s.g, s.dx, s.dy, s.use_y,
                      self.rows, *self.fields, *self.prims)
 
     def _stage(self, U, t, dt, out, a0):
-        sw = self.sw
+        s = self.fv2
         h, qx, qy = U
-        sw._fill_series(t)
-        fill_ghosts(h, *self.prims, sw._zp, sw._kinds, sw._bh, sw._bu, sw._bv)
-        fluxes(h, *self.prims, sw._g, sw._theta, *self.fx, *self.fy, self.buf)
-        drain_factors(h, self.fx[0], self.fy[0], dt, sw._dx, sw._dy, self.r)
-        return update(*self.U0, h, qx, qy, *out, a0, 1.0 - a0, dt, sw._dx, sw._dy, self.r,
-                      *self.fx, *self.fy, sw._zp, sw._h_dry, *self.prims, a0 == 0.0)
+        b = s.boundaries
+        b.fill(t)
+        fill_ghosts(h, *self.prims, s.zp, b.kinds, b.h, b.u, b.v)
+        fluxes(h, *self.prims, s.g, s.theta, *self.fx, *self.fy, self.buf)
+        drain_factors(h, self.fx[0], self.fy[0], dt, s.dx, s.dy, self.r)
+        return update(*self.U0, h, qx, qy, *out, a0, 1.0 - a0, dt, s.dx, s.dy, self.r,
+                      *self.fx, *self.fy, s.zp, s.h_dry, *self.prims, a0 == 0.0)
 
     def step(self, dt):
-        sw = self.sw
+        s = self.fv2
         out1 = self._stage(self.U0, self.time, dt, self.U1, 0.0)
         out2 = self._stage(self.U1, self.time + dt, dt, self.U0, 0.5)
         self.outflow += 0.5 * dt * (out1 + out2)
-        if sw._n2 > 0.0:
-            friction(*self.U0, dt, sw._g, sw._n2, sw._h_dry)
+        if s.n2 > 0.0:
+            friction(*self.U0, dt, s.g, s.n2, s.h_dry)
         self.time += dt
         self.rate = self._store()
 
@@ -455,12 +458,12 @@ def test_stage_matches_reference_bit_for_bit(case, nchunks):
     sw = ShallowWater(_grid(ny, nx), scheme="fv2", **CASES[case])
     sw.reload()
     work = fv.work_space(nchunks, nx)
-    sw._fv_work = lambda: work  # chunks of 9-10 rows, run in sequence here
+    sw.stepper.work_space = lambda: work  # chunks of 9-10 rows, run in sequence here
     ref = Reference(sw)
-    assert sw._rate == ref.rate
+    assert sw.stepper.rate == ref.rate
     for _ in range(40):
         dt = sw.calc_time_step()
-        assert dt == sw._cfl / ref.rate
+        assert dt == DEFAULT_CFL["fv2"] / ref.rate
         sw.run_one_step(dt)
         ref.step(dt)
     f = sw.grid.at_node
@@ -470,10 +473,10 @@ def test_stage_matches_reference_bit_for_bit(case, nchunks):
     for name, want in zip(names, (h_ref, u_ref, v_ref, eta_ref)):
         np.testing.assert_array_equal(f[name], want, err_msg=name)
     inner = (slice(G, -G), slice(G, -G))
-    for got, want in zip(sw._U0, ref.U0):
+    for got, want in zip(sw.stepper.U, ref.U0):
         np.testing.assert_array_equal(got[inner], want[inner])
     assert sw.boundary_outflow == ref.outflow
-    assert sw._rate == ref.rate
+    assert sw.stepper.rate == ref.rate
     # the run really is wet/dry: dry cells remain, none negative
     h = f["surface_water__depth"]
     assert h.min() == 0.0 and (h == 0.0).mean() > 0.2 and (h > 0.1).any()
@@ -488,7 +491,7 @@ def test_chunks_agree_and_conserve_mass():
         sw = ShallowWater(_grid(ny, nx), scheme="fv2")
         sw.reload()
         work = fv.work_space(nchunks, nx)
-        sw._fv_work = lambda: work
+        sw.stepper.work_space = lambda: work
         v0 = sw.volume()
         for _ in range(30):
             sw.run_one_step(sw.calc_time_step())

@@ -273,7 +273,7 @@ def test_linear_sweep_watches_what_the_scan_after_the_step_watches():
     assert a.runup == b.runup > 0.0
     # a non-finite value made inside the sweep is caught there, naming the node
     def spoil(t, sw):
-        sw._eta[7, 11] = np.nan       # the solver's own state, after step 1: step 2 spreads it
+        sw.stepper.eta[7, 11] = np.nan   # the solver's own state, after step 1: step 2 spreads it
 
     with pytest.raises(InstabilityError) as info:
         run_offshore(_hump("linear"), 1.0, on_step=spoil, progress=False)
