@@ -47,16 +47,17 @@ solver step, ``InflowBuffer.__call__(t, particles, solver)``:
    alike; at dx = 0.005 m 1581 of ~6000, 0.66 of the water the face let in, from
    x = 1.6 .. 1.99 m: that spacing is not usable until the solver is fixed).
 
-MPI (a distributed run: the solver has a ``halo``, nearshore.distributed).  Every rank runs
+MPI (a distributed run: ``nearshore.domain.run_domain(solver)``, the interface the
+buffer uses of the run: ``comm``, ``owns``, ``settle``).  Every rank runs
 the buffer over the particles it owns (rows [0, n_owned); buffer particles are selected by
 position, so the strip may lie across several pieces): steps 2, 3, 3b and 5 act on owned
 particles only; the characteristic measure of step 3 (depth and discharge per column, sums)
 is gathered from every rank (one ``Allgather`` per step) and summed in rank order, so
 every rank holds the same boundary state, the same x_last and makes the same rows in step
-4, of which each rank adds the particles it owns (``grid.owner``); the run loop then
+4, of which each rank adds the particles it owns (``RunDomain.owns``); the run loop then
 renumbers them so ids stay unique over the ranks (``nearshore.distributed.renumber_new``).
 A rank whose particles change (removed, made, or a kind changed) drops its ghost rows
-first; at the end of the call ``Halo.settle`` rebuilds the sleeve on every rank if any rank
+first; at the end of the call ``RunDomain.settle`` rebuilds the sleeve on every rank if any rank
 changed, and otherwise copies the velocities step 3 imposed to the ghosts (the next
 predictor's viscous term reads the neighbours' u there): two collectives per step. ``mass_created`` and ``created`` are global on every rank (every
 rank books the rows made); ``mass_removed``, ``removed``, ``mass_lost``, ``lost`` and
@@ -112,6 +113,7 @@ import math
 import numpy as np
 from numba import njit
 
+from nearshore.domain import run_domain
 from nearshore.particles import INFLOW
 
 PROFILES = ("uniform", "log")
@@ -320,7 +322,8 @@ class InflowBuffer:
         self.dim, self.dx, self.rho0, self.g = dim, dx, float(rho0), float(g)
         self.layers, self.profile, self.reflection = int(layers), profile, reflection
         self.series_fn = series_fn
-        self.comm = self.grid = None      # a distributed run's, from the solver's halo
+        # a distributed run's communicator and domain (nearshore.domain.RunDomain)
+        self.comm = self.domain = None
         self.face_x = float(face_x)
         self.x_in = self.face_x - self.layers * dx
         if dim == 2:
@@ -537,8 +540,8 @@ class InflowBuffer:
             # books: every row made, on every rank (all ranks make the same rows)
             self.mass_created += pts.shape[0] * self.mass_particle
             self.created += pts.shape[0]
-            if self.comm is not None:
-                mine = self.grid.owner(pts) == self.comm.rank
+            if self.domain is not None:
+                mine = self.domain.owns(pts)
                 pts, p0 = pts[mine], p0[mine]
             if pts.shape[0]:
                 self._drop_ghosts(P)
@@ -551,9 +554,9 @@ class InflowBuffer:
 
     def __call__(self, t, particles, solver=None):
         P = particles
-        halo = getattr(solver, "halo", None)
-        if halo is not None and halo.comm.size > 1:
-            self.comm, self.grid = halo.comm, halo.grid
+        domain = run_domain(solver)
+        if domain is not None:
+            self.comm, self.domain = domain.comm, domain
         self._changed = False
         dt = float(t) - self.t_prev
         # 1. the outermost row moved with the velocity imposed last time
@@ -585,10 +588,10 @@ class InflowBuffer:
             P.remove(self._remove[: P.n])
             self.mass_lost += mlost
             self.lost += nlost
-        if self.comm is not None:
+        if self.domain is not None:
             # a changed rank rebuilds the sleeve with every rank; else the imposed velocities
             # go to the ghosts (the next predictor's viscous term reads them there)
-            halo.settle(self._changed, ("velocity",))
+            self.domain.settle(self._changed, ("velocity",))
         self.steps += 1
 
     # books and state -------------------------------------------------------------------

@@ -237,6 +237,10 @@ class Halo:
         self.sync_cpu += _time.process_time() - c0
         return False
 
+    def owns(self, positions) -> np.ndarray:
+        """Which of ``positions`` (k, dim) this rank owns (the slice grid's rule)."""
+        return self.grid.owner(positions) == self.comm.rank
+
     @property
     def n_ghost(self) -> int:
         return self.p.n - self.p.n_owned

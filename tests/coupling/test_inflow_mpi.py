@@ -30,3 +30,19 @@ def test_restart_on_two_ranks_covers_the_inflow_buffer_bit_for_bit(tmp_path):
     assert all(r["same"].values()), r
     assert r["books_a"] == r["books_b"]
     assert r["time_a"] == r["time_b"]
+
+
+def test_the_buffer_uses_a_run_only_through_its_domain():
+    # coupling.inflow reaches the distributed run through nearshore.domain.RunDomain (comm,
+    # owns, settle) and the particle store's own methods: no halo, slice grid or send plan
+    import ast
+    import pathlib
+
+    import coupling.inflow as inflow
+    from nearshore.distributed import Halo
+    from nearshore.domain import RunDomain
+    tree = ast.parse(pathlib.Path(inflow.__file__).read_text())
+    reached = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    assert not reached & {"halo", "grid", "owner", "plan", "halo_targets"}, reached
+    for name in ("owns", "settle"):
+        assert callable(getattr(Halo, name)) and hasattr(RunDomain, name)
