@@ -67,7 +67,8 @@ def main(argv=None):
     model.run_nearshore = timed
     summary = {"checks": {}, "stages": {}}
     t0 = time.perf_counter()
-    st = sn.run_nearshore_stage(scene, out, False, {"restart": False}, summary,
+    from cases.stage_context import StageContext
+    st = sn.run_nearshore_stage(scene, out, False, StageContext(), summary,
                                 from_boundary=str(src / "boundary.nc"),
                                 comm=c if c.size > 1 else None)
     rows = c.gather([c.rank, base, marks["setup_rss"], rss_mb(), marks["setup_s"],

@@ -18,26 +18,23 @@ import numpy as np
 OFFSHORE, NEARSHORE = 0, 1
 
 
-def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
+def write_inundation(scene, out: pathlib.Path, context) -> None:
+    """inundation.nc from ``context`` (a ``cases.stage_context.StageContext``): the offshore
+    grid's maxima, the site's carried onto its nodes where both ran, or the site's alone."""
     import xarray as xr
     from offshore.output import COORD_ENCODING, X_ATTRS, Y_ATTRS, atomic_path, cf_global_attrs
 
-    if "offshore" in context:
-        o = context["offshore"]
-        x, y, z = o["x"], o["y"], o["z"]
-        depth, speed = o["max_depth"].copy(), o["max_speed"].copy()
-        model = np.full(z.shape, OFFSHORE, dtype=np.int8)
-    else:
-        n = context["nearshore_inundation"]
-        x, y, z = n["x"], n["y"], n["z"]
-        depth, speed = n["max_depth"].copy(), n["max_speed"].copy()
-        model = np.full(z.shape, NEARSHORE, dtype=np.int8)
+    o, n = context.offshore, context.nearshore_inundation
+    grid, model_kind = (o, OFFSHORE) if o is not None else (n, NEARSHORE)
+    x, y, z = grid.x, grid.y, grid.z
+    depth, speed = grid.max_depth.copy(), grid.max_speed.copy()
+    model = np.full(z.shape, model_kind, dtype=np.int8)
     site = None
-    if "offshore" in context and "nearshore_inundation" in context:
+    if o is not None and n is not None:
         from coupling.site import Frame
 
         from .site_inundation import on_offshore_nodes
-        site = context["nearshore_inundation"]
+        site = n
         c = scene.coupling
         frame = Frame(c.origin, c.rotation) if c is not None else Frame()
         # the site's maxima carried onto the offshore nodes its cells fall on
@@ -65,23 +62,23 @@ def write_inundation(scene, out: pathlib.Path, context: dict) -> None:
                               "sojo offshore shallow-water model and nearshore EISPH model maxima"))
     if site is not None:
         # the site raster itself, in the nearshore frame: what the site-scale map is drawn from
-        land_s = site["z"] > 0
+        land_s = site.z > 0
         ds["site_max_depth"] = (("y_site", "x_site"),
-                                np.where(land_s, site["max_depth"], np.nan).astype(np.float32),
+                                np.where(land_s, site.max_depth, np.nan).astype(np.float32),
                                 {"units": "m", "long_name": "maximum flow depth on the site's land "
                                  "(nearshore model, nearshore frame)",
                                  "standard_name": "flood_water_thickness",
                                  "cell_methods": "time: maximum"})
         ds["site_max_speed"] = (("y_site", "x_site"),
-                                np.where(land_s, site["max_speed"], np.nan).astype(np.float32),
+                                np.where(land_s, site.max_speed, np.nan).astype(np.float32),
                                 {"units": "m s-1", "long_name": "maximum flow speed on the site's land",
                                  "standard_name": "flood_water_speed", "cell_methods": "time: maximum"})
-        ds["site_z"] = (("y_site", "x_site"), site["z"].astype(np.float32),
+        ds["site_z"] = (("y_site", "x_site"), site.z.astype(np.float32),
                         {"units": "m", "long_name": "ground elevation on the site raster"})
         ds = ds.assign_coords(
-            x_site=("x_site", site["x"], {"units": "m", "standard_name": "projection_x_coordinate",
+            x_site=("x_site", site.x, {"units": "m", "standard_name": "projection_x_coordinate",
                                           "long_name": "x of the nearshore model's frame"}),
-            y_site=("y_site", site["y"], {"units": "m", "standard_name": "projection_y_coordinate",
+            y_site=("y_site", site.y, {"units": "m", "standard_name": "projection_y_coordinate",
                                           "long_name": "y of the nearshore model's frame"}))
     enc = {v: {"zlib": True, "complevel": 4} for v in ds.data_vars}
     enc.update({c: dict(COORD_ENCODING) for c in ds.coords if ds[c].dtype.kind == "f"})

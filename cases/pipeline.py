@@ -37,6 +37,7 @@ import numpy as np
 from .jsonio import jsonable
 from .planner import make_plan
 from .scene import Scene
+from .stage_context import StageContext
 
 
 class OutputFolderError(FileExistsError):
@@ -281,7 +282,7 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
                                        **({"estimated_saving_s": st["estimated_saving_s"]}
                                           if "estimated_saving_s" in st else {})}
     t_all = time.perf_counter()
-    context: dict[str, Any] = {"restart": restart}
+    context = StageContext(restart=bool(restart))
     stage = None            # the stage running now: the failed block names it
     try:
         if plan.runs("offshore"):
@@ -306,12 +307,12 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
             bar = _compile_first(scene, plan, "nearshore", progress and root, summary)
             summary["stages"]["nearshore"] = run_nearshore_stage(scene, out, bar, context,
                                                                  summary, from_boundary, comm=comm)
-            solver = getattr(context["nearshore"]["result"], "solver", None)
+            solver = getattr(context.nearshore.result, "solver", None)
             if getattr(solver, "start_sweeps", 0):
                 summary["stages"]["nearshore"]["start_sweeps"] = int(solver.start_sweeps)
         stage = "outputs"
         if "inundation" in scene.outputs and root and (plan.runs("offshore") or plan.runs("nearshore")):
-            if "offshore" in context or "nearshore_inundation" in context:
+            if context.offshore is not None or context.nearshore_inundation is not None:
                 from .inundation import write_inundation
                 write_inundation(scene, out, context)
             else:
@@ -401,7 +402,7 @@ def keep_offshore_last_good(scene: Scene, out: pathlib.Path, err) -> str | None:
             f"maxima and arrival times to t = {res.t_end:.6g} s")
 
 
-def _share_offshore(comm, context: dict) -> None:
+def _share_offshore(comm, context: StageContext) -> None:
     """MPI: rank 0 ran the offshore stage alone (one grid, seconds against the SPH's hours)
     and wrote its outputs and boundary.nc; the others waited here, asleep
     (:func:`nearshore.mpi.idle_barrier`: a spinning wait would take rank 0's core), and now
@@ -409,14 +410,14 @@ def _share_offshore(comm, context: dict) -> None:
     fail, its ``MPI_Abort`` ends the waiting ranks."""
     from nearshore.mpi import idle_barrier
     idle_barrier(comm)
-    path = context.get("boundary_path") if comm.rank == 0 else None
+    path = context.boundary_path if comm.rank == 0 else None
     path = comm.bcast(None if path is None else str(path), root=0)
     if comm.rank != 0 and path is not None:
-        context["boundary_path"] = pathlib.Path(path)
+        context.boundary_path = pathlib.Path(path)
     if comm.rank != 0:
         # the stage's record (kept in the checkpoints for --restart) is rank 0's
         from .stage_offshore import OffshoreRecord
-        context["offshore_record"] = OffshoreRecord()
+        context.offshore_record = OffshoreRecord()
 
 
 def _numba_threads() -> int:

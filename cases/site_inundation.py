@@ -73,8 +73,9 @@ class SiteInundation:
                              f"has {self.top.size} (another nearshore domain or spacing)")
         self.top, self.speed, self.calls = top.copy(), speed.copy(), int(d["calls"])
 
-    def result(self) -> dict:
-        """The maxima on the site raster (collective under MPI: every rank calls it)."""
+    def result(self):
+        """The maxima on the site raster, a ``cases.stage_context.MaximaMap`` (collective under
+        MPI: every rank calls it)."""
         top, speed = self.top, self.speed
         if self.comm is not None:
             from nearshore.mpi import allreduce_max
@@ -82,18 +83,19 @@ class SiteInundation:
             speed = np.asarray(allreduce_max(speed, self.comm))
         depth = np.maximum(top.reshape(self.ny, self.nx) - self.z, 0.0)
         depth[~np.isfinite(depth)] = 0.0
-        return {"x": self.x, "y": self.y, "z": self.z, "cell": self.cell,
-                "max_depth": depth, "max_speed": np.where(depth > 0, speed.reshape(self.ny, self.nx), 0.0)}
+        from .stage_context import MaximaMap
+        return MaximaMap(self.x, self.y, self.z, depth,
+                         np.where(depth > 0, speed.reshape(self.ny, self.nx), 0.0), self.cell)
 
 
-def on_offshore_nodes(site: dict, frame, x_off, y_off):
+def on_offshore_nodes(site, frame, x_off, y_off):
     """The site maxima carried to the offshore grid: each offshore node inside the nearshore
     domain takes the largest site value among the site cells whose centres fall in its cell
     (nodes at spacing dx_off). Returns (mask, depth, speed) on the offshore grid."""
     ny, nx = len(y_off), len(x_off)
     depth = np.full((ny, nx), -np.inf)
     speed = np.zeros((ny, nx))
-    xx, yy = np.meshgrid(site["x"], site["y"])
+    xx, yy = np.meshgrid(site.x, site.y)
     off = frame.to_offshore(np.stack([xx.ravel(), yy.ravel()], axis=1))
     dxo = float(x_off[1] - x_off[0]) if nx > 1 else 1.0
     dyo = float(y_off[1] - y_off[0]) if ny > 1 else 1.0
@@ -103,7 +105,7 @@ def on_offshore_nodes(site: dict, frame, x_off, y_off):
     k = (j * nx + i)[ok]
     d = depth.ravel()
     s = speed.ravel()
-    np.maximum.at(d, k, site["max_depth"].ravel()[ok])
-    np.maximum.at(s, k, site["max_speed"].ravel()[ok])
+    np.maximum.at(d, k, site.max_depth.ravel()[ok])
+    np.maximum.at(s, k, site.max_speed.ravel()[ok])
     mask = np.isfinite(d.reshape(ny, nx))
     return mask, np.where(mask, d.reshape(ny, nx), 0.0), np.where(mask, s.reshape(ny, nx), 0.0)

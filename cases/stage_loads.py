@@ -22,13 +22,13 @@ Definitions used (and written into loads.nc's attributes):
 """
 from __future__ import annotations
 
-import math
 import pathlib
 import time
 
 import numpy as np
 
 from .scene import Scene
+from .stage_context import StageContext
 
 
 class WallPressureRecorder:
@@ -451,7 +451,7 @@ FACE_FORCES = {"wall": ("force", "the wall particles' pressures, sum p+ A over t
                          "(probes.nc force_fluid)")}
 
 
-def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
+def run_loads_stage(scene: Scene, out: pathlib.Path, context: StageContext, summary: dict,
                     comm=None) -> dict:
     """The loads stage. With ``comm`` of N > 1 ranks every rank calls it: rank 0 finds each
     building's t* from the force probes (global already: reduced every step), and the
@@ -466,8 +466,8 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dic
     quasi-static load gets no FEM solve: the summary says why (``loaded`` false,
     ``reason``), loads.nc holds NaN for its response."""
     t0 = time.perf_counter()
-    near_ctx = context["nearshore"]
-    rec, mon = near_ctx["load_hooks"]
+    near_ctx = context.nearshore
+    rec, mon = near_ctx.load_hooks
     distributed = comm is not None and comm.size > 1
     if distributed and comm.rank != 0:
         for window in comm.bcast(None, root=0):
@@ -500,7 +500,7 @@ def _loads_on_rank0(scene, out, near_ctx, rec, mon, comm, t0):
     from coupling.structure import building_mesh_from_scene, building_response
 
     loads = scene.loads
-    res = near_ctx["result"]
+    res = near_ctx.result
     probes = res.probes
     ds = probes.to_dataset()
     faces = [f for f in ds["face"].values.tolist()]

@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from .scene import Scene
+from .stage_context import NearshoreOutputs, StageContext
 
 G = 9.81
 
@@ -202,14 +203,14 @@ def mpi_layout(scene: Scene, ranks: int) -> tuple[int, int]:
                      f"but mpiexec started {ranks} ranks; one piece per rank is needed")
 
 
-def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: dict,
+def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: StageContext,
                         summary: dict, from_boundary: str | None = None, comm=None) -> dict:
     """The nearshore stage; with ``comm`` of N > 1 ranks every rank calls it and runs its
     piece of the slice grid (each rank builds only its piece of the particles,
     ``particle_setup`` with ``comm``, where ``builds_pieces``; otherwise every rank builds
     the same whole set, deterministically, and keeps those it owns); the returned block is
     the same on every rank (global counts).
-    Every rank reads the boundary series (``context["boundary_path"]``, shared by rank 0
+    Every rank reads the boundary series (``context.boundary_path``, shared by rank 0
     after the offshore stage, or ``--from``) and runs the inflow buffer over the particles
     it owns (coupling.inflow, MPI); the coupling books are summed over the ranks. Every
     callback that keeps state is checkpointed per rank (``stateful``): the inflow buffer,
@@ -253,7 +254,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         from .handover_site import handover_site
         inflow, start_time, coupling_books = make_inflow(
             handover_site(scene), particles, params,
-            from_boundary or context.get("boundary_path"), comm=piece_comm)
+            from_boundary or context.boundary_path, comm=piece_comm)
         hooks.insert(0, inflow)
         stateful["inflow"] = inflow
         duration = scene.duration - start_time
@@ -276,9 +277,9 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         stateful["loads_pressures"], stateful["loads_front_flow"] = load_hooks
         taken = {p["name"] for p in probes}
         probes += [p for p in extra_probes if p["name"] not in taken]
-    if context.get("offshore_record") is not None:
+    if context.offshore_record is not None:
         # what the stages after this one need of the offshore stage, for --restart
-        stateful["offshore_stage"] = context["offshore_record"]
+        stateful["offshore_stage"] = context.offshore_record
     setup_s = time.perf_counter() - t0
     write_particles = "particles" in scene.outputs
     res = run_nearshore(particles, params, duration,
@@ -288,7 +289,7 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
                         fields=near.fields, progress=progress, on_step=hooks,
                         start_time=start_time, stateful=stateful,
                         checkpoint_interval=near.checkpoint_every,
-                        restart=out / "checkpoint.h5" if context.get("restart") else None,
+                        restart=out / "checkpoint.h5" if context.restart else None,
                         **mpi_kw)
     if ranks > 1:
         comm.Barrier()      # every rank has written its last step file
@@ -317,9 +318,9 @@ def run_nearshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context
         # sleeve rebuilds: by displacement, balancing, and every step an inflow buffer or
         # new walls changed some rank's particles (the cost the coupling adds under MPI)
         st["sleeve_rebuilds"] = int(res.halo.rebuilds)
-    context["nearshore"] = {"result": res, "front": front, "load_hooks": load_hooks}
+    context.nearshore = NearshoreOutputs(res, front, load_hooks)
     if site is not None:
-        context["nearshore_inundation"] = site.result()      # collective under MPI
+        context.nearshore_inundation = site.result()      # collective under MPI
     if coupling_books is not None:
         books = coupling_books()
         # the books count buffer particles made and removed: they balance the fluid + buffer

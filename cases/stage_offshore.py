@@ -11,6 +11,7 @@ from .jsonio import jsonable
 from .plan_nests import level_beds
 from .planner import make_plan, offshore_terms
 from .scene import Scene
+from .stage_context import MaximaMap, StageContext
 
 # the run-up is the highest eta = h + z reached by a cell deeper than this fraction of the
 # offshore depth: thinner films are below what a run-up gauge registers, and how far they
@@ -101,7 +102,7 @@ def build_offshore(scene: Scene):
     return sw, x, y
 
 
-def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: dict,
+def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context: StageContext,
                        summary: dict) -> dict:
     from offshore.driver import run_offshore
     from offshore.gauges import Gauges
@@ -134,7 +135,7 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
         sampler = BoundarySampler.from_line(handover_line(scene), off.dx, x, y,
                                             hierarchy=sw if nested else None)
         hooks.append(sampler)
-        context["boundary_sampler"] = sampler
+        context.boundary_sampler = sampler
     setup_s = time.perf_counter() - t0
     result = run_offshore(sw, scene.duration, snapshot_every=off.snapshot_every, gauges=gauges,
                           on_step=hooks, progress=progress,
@@ -164,13 +165,10 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
                      attrs=attrs, xs=gauges.xs, ys=gauges.ys)
         written.append("gauges.nc")
     if sample_line:
-        context["boundary_path"] = context["boundary_sampler"].write(out / "boundary.nc")
+        context.boundary_path = context.boundary_sampler.write(out / "boundary.nc")
         written.append("boundary.nc")
-    context["offshore"] = {"x": x, "y": y, "z": z.reshape(ny, nx),
-                           # the maxima of depth and speed are kept only for inundation.nc
-                           "max_depth": result.max_depth, "max_speed": result.max_speed,
-                           "sw": sw,
-                           "result": result}
+    # the maxima of depth and speed are kept only for inundation.nc
+    context.offshore = MaximaMap(x, y, z.reshape(ny, nx), result.max_depth, result.max_speed)
     st = result.summary()
     st.update({"ran": True, "setup_s": setup_s, "wall_s": time.perf_counter() - t0,
                "scheme": off.scheme, "cells": int(nx * ny), "shape": [ny, nx],
@@ -191,10 +189,10 @@ def run_offshore_stage(scene: Scene, out: pathlib.Path, progress: bool, context:
     check = offshore_check(scene, sw, result, x, y)
     if check:
         summary["checks"][check["name"]] = check
-    o = context["offshore"]
-    context["offshore_record"] = OffshoreRecord.of_stage(
+    o = context.offshore
+    context.offshore_record = OffshoreRecord.of_stage(
         scene, st, {k: v for k, v in summary.get("checks", {}).items() if k not in checks_before},
-        effects, written, {k: o[k] for k in ("x", "y", "z", "max_depth", "max_speed")})
+        effects, written, {k: getattr(o, k) for k in ("x", "y", "z", "max_depth", "max_speed")})
     return st
 
 
@@ -349,7 +347,7 @@ def reuse_refusal(scene: Scene, out: pathlib.Path, checkpoint: pathlib.Path) -> 
     return None
 
 
-def resume_offshore_stage(scene: Scene, out: pathlib.Path, context: dict, summary: dict,
+def resume_offshore_stage(scene: Scene, out: pathlib.Path, context: StageContext, summary: dict,
                           checkpoint: pathlib.Path) -> dict:
     """``--restart``: the offshore stage is not run again. Its record in the nearshore
     checkpoint (:class:`OffshoreRecord`) gives back the stage's summary block, checks and
@@ -361,13 +359,13 @@ def resume_offshore_stage(scene: Scene, out: pathlib.Path, context: dict, summar
     rec.load_state(read_extra(checkpoint, "offshore_stage"))
     data = rec.data
     if "boundary.nc" in data["files"]:
-        context["boundary_path"] = out / "boundary.nc"
+        context.boundary_path = out / "boundary.nc"
     summary.setdefault("checks", {}).update(data["checks"])
     effects = summary.setdefault("effects", {})
     effects.update(data["effects"])
     g = rec.grid
     if "z" in g:
-        context["offshore"] = {"x": g["x"], "y": g["y"], "z": g["z"],
-                               "max_depth": g.get("max_depth"), "max_speed": g.get("max_speed")}
-    context["offshore_record"] = rec
+        context.offshore = MaximaMap(g["x"], g["y"], g["z"], g.get("max_depth"),
+                                     g.get("max_speed"))
+    context.offshore_record = rec
     return data["stage"]

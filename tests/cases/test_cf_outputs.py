@@ -55,10 +55,10 @@ def _inundation_file(out):
     z = np.broadcast_to(-0.01 * x, (7, 11)).copy()
     xs, ys = np.linspace(-40.0, 40.0, 9), np.linspace(-30.0, 30.0, 5)
     zs = np.broadcast_to(1.0 - 0.02 * xs, (5, 9)).copy()
-    context = {"offshore": {"x": x, "y": y, "z": z, "max_depth": np.full((7, 11), 0.5),
-                            "max_speed": np.full((7, 11), 1.0)},
-               "nearshore_inundation": {"x": xs, "y": ys, "z": zs, "max_depth": np.full((5, 9), 0.2),
-                                        "max_speed": np.full((5, 9), 2.0)}}
+    from cases.stage_context import MaximaMap, StageContext
+    context = StageContext(
+        offshore=MaximaMap(x, y, z, np.full((7, 11), 0.5), np.full((7, 11), 1.0)),
+        nearshore_inundation=MaximaMap(xs, ys, zs, np.full((5, 9), 0.2), np.full((5, 9), 2.0)))
     write_inundation(plant, out, context)
 
 

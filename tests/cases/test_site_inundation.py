@@ -30,16 +30,17 @@ def test_depth_is_the_top_particle_over_the_ground_and_the_maximum_over_time_is_
     P.velocity[:P.n, 0] = 0.5
     s(1.0, P, None)
     r = s.result()
-    assert r["max_depth"][j, i] == pytest.approx(3 * dx)
-    assert r["max_speed"][j, i] == pytest.approx(1.5)
-    assert np.count_nonzero(r["max_depth"]) == 1
+    assert r.max_depth[j, i] == pytest.approx(3 * dx)
+    assert r.max_speed[j, i] == pytest.approx(1.5)
+    assert np.count_nonzero(r.max_depth) == 1
     # the terrain is the DEM: the seawall crest (+3 m at x = 8) is in the raster's ground
-    assert r["z"].max() >= 2.0
+    assert r.z.max() >= 2.0
 
 
 def test_site_maxima_land_on_the_offshore_nodes_their_cells_fall_on():
-    site = {"x": np.array([1.0, 3.0, 49.0]), "y": np.array([0.0]),
-            "max_depth": np.array([[0.5, 1.2, 0.7]]), "max_speed": np.array([[1.0, 2.0, 3.0]])}
+    from cases.stage_context import MaximaMap
+    site = MaximaMap(np.array([1.0, 3.0, 49.0]), np.array([0.0]), np.zeros((1, 3)),
+                     np.array([[0.5, 1.2, 0.7]]), np.array([[1.0, 2.0, 3.0]]))
     x_off, y_off = np.array([-50.0, 0.0, 50.0, 100.0]), np.array([-50.0, 0.0, 50.0])
     mask, d, s = on_offshore_nodes(site, Frame((10.0, 0.0)), x_off, y_off)
     # cells at x = 11, 13 fall on the node x = 0; x = 59 on x = 50

@@ -162,7 +162,8 @@ def _synthetic_loads_stage(tmp_path, scene, set_forces):
                           window_mean=lambda *a, **k: np.zeros(0), close=lambda: None)
     mon = FrontFlowMonitor(scene, ["B1"])
     res = SimpleNamespace(probes=probes, particles=SimpleNamespace(faces=faces))
-    context = {"nearshore": {"result": res, "load_hooks": (rec, mon)}}
+    from cases.stage_context import NearshoreOutputs, StageContext
+    context = StageContext(nearshore=NearshoreOutputs(res, load_hooks=(rec, mon)))
     return run_loads_stage(scene, tmp_path, context, {})
 
 
