@@ -6,7 +6,7 @@ For each scene (bundled name or file; default: every bundled scene -- plant, dam
 and flood_building take many minutes each, cold) it runs ``sojo run`` twice in a fresh
 numba cache (``NUMBA_CACHE_DIR`` = an empty temporary folder): the first run compiles
 every kernel the scene needs ("cold", a fresh install), the second loads them ("warm").
-Before each run it asks the planner (``cases.planner.time_estimate``) with the same cache
+Before each run it asks the planner (``cases.plan_time.time_estimate``) with the same cache
 folder, so the planner sees the cache the run will see. It prints the planner's total and
 its parts (start-up, kernels, stages), the measured wall and CPU time (user + sys of the
 run's process) and their ratios, with the load average: on a shared machine the CPU time
@@ -106,8 +106,8 @@ def _run(scene: str, sets: list[str], cache: str, out: str) -> dict:
 
 
 def _plan(scene: str, sets: list[str], cache: str) -> dict:
-    code = ("import json, sys; from cases.cli import _scene; from cases.planner import make_plan, "
-            "time_estimate; s = _scene(sys.argv[1], sys.argv[2:]); "
+    code = ("import json, sys; from cases.cli import _scene; from cases.planner import make_plan; "
+            "from cases.plan_time import time_estimate; s = _scene(sys.argv[1], sys.argv[2:]); "
             "print(json.dumps(time_estimate(s, make_plan(s))))")
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
     p = subprocess.run([sys.executable, "-c", code, scene, *sets], env=env,

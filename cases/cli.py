@@ -52,7 +52,7 @@ def cmd_plan(args) -> int:
     print(f"duration {scene.duration:g} s; outputs: {', '.join(scene.outputs)}")
     for line in plan.lines():
         print(line)
-    from .planner import time_estimate
+    from .plan_time import time_estimate
     t = time_estimate(scene, plan)
     kern = (f"compiling {len(t['cold_kernels'])} of {t['kernels']} numba kernels (cold cache, "
             f"once) {t['compile_s']:.3g} s" + (f" + loading the rest {t['load_s']:.3g} s"

@@ -82,7 +82,7 @@ PNG_BYTES = 400e3                           # one figure (eta_max.png, front.png
 CHECKPOINT_BYTES_PER_PARTICLE = NEARSHORE_BYTES_PER_PARTICLE
 FEM_OUTPUT_BYTES_PER_BUILDING = 5e6        # loads.nc + structure_<b>.vtu + .png, order 2
 
-# -- start-up and numba kernels (`sojo plan`'s time: cases.planner.time_estimate) ----------
+# -- start-up and numba kernels (`sojo plan`'s time: cases.plan_time.time_estimate) ----------
 # Idle-machine seconds, measured on the shared machine and divided by its slowdown at the
 # time (benchmarks/bench_startup.slowdown: the fv2 throughput against the idle figure
 # above; imports by the wall-clock factor, kernels by the CPU-time factor), 2026-12-19.
@@ -125,7 +125,7 @@ KERNEL_COMPILE_S = {
     "coupling/inflow.py:_sink": 0.11, "nearshore/probes.py:_face_planes": 0.16,
     "nearshore/probes.py:_face_extents": 0.22, "nearshore/probes.py:_face_pressure_sums": 0.25,
 }
-# the kernels each part of a run (cases.planner.scene_parts) calls from its first steps on
+# the kernels each part of a run (cases.plan_time.scene_parts) calls from its first steps on
 # (the cache files a short cold run of it writes); kernels of rarer paths (a neighbour-list
 # overflow) are left out, so a warm cache is never taken for a cold one
 _FV2 = ("offshore/fv.py:load", "offshore/fv.py:store", "offshore/fv.py:stage",
@@ -160,7 +160,7 @@ STAGE_KERNELS = {
                         "coupling/inflow.py:_impose", "coupling/inflow.py:_trim",
                         "coupling/inflow.py:_sink", "nearshore/pressure.py:buffer_hydrostatic"),
 }
-# the converged start (cases.planner.converged_start_estimate): Jacobi sweeps ~ factor x
+# the converged start (cases.plan_time.converged_start_estimate): Jacobi sweeps ~ factor x
 # layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep
 START_SWEEPS_MAX = 20000
 # (2D: dam_break_2d at 0.01 m, 818 sweeps over 20 layers, 0.39 s of sweeps for 568 particles

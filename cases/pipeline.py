@@ -235,7 +235,7 @@ def _compile_first(scene, plan, stage: str, progress: bool, summary: dict) -> bo
     """Before a stage whose numba kernels are not cached: say so (how many, about how long,
     once) and run it without a progress bar -- its first step holds the compilation, and
     a bar would read that as the step rate and predict hours. Returns the progress flag."""
-    from .planner import compile_notice
+    from .plan_time import compile_notice
     note = compile_notice(scene, plan, stage)
     if note is None:
         return progress

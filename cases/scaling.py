@@ -60,7 +60,8 @@ def rank_plan(scene, ranks: int) -> dict:
     from nearshore.slicegrid import SliceGrid
 
     from . import costs
-    from .planner import converged_start_estimate, nearshore_estimate
+    from .plan_time import converged_start_estimate
+    from .planner import nearshore_estimate
     from .stage_nearshore import default_layout
     from .validation import SceneError
 

@@ -39,7 +39,8 @@ def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_s
     each side it shares (an outer piece one side, an inner piece two), and the memory is
     the import baseline + the particles' bytes (+ the start's linear solve on one rank)."""
     from cases import costs
-    from cases.planner import converged_start_estimate, nearshore_estimate
+    from cases.plan_time import converged_start_estimate
+    from cases.planner import nearshore_estimate
     from cases.scaling import rank_plan
     scene = load_scene(bundled_path("dam_break_3d")).with_values(**{"nearshore.spacing": 0.06})
     n = nearshore_estimate(scene)["particles"]

@@ -8,7 +8,9 @@ import sys
 import pytest
 
 from cases.bundled import bundled_scenes
-from cases.planner import compile_notice, kernel_is_cached, make_plan, nearshore_estimate, time_estimate
+from cases.kernel_cache import kernel_is_cached
+from cases.plan_time import compile_notice, time_estimate
+from cases.planner import make_plan, nearshore_estimate
 from cases.scene import load_scene
 
 KERNEL = '''
