@@ -4,13 +4,11 @@ Particles are binned into cubic cells of edge ``cell_size`` (= the kernel suppor
 2h) by a counting sort: ``cell_of[i]`` is the flat cell index, ``cell_start[c] ..
 cell_start[c+1]`` the range of ``sorted_idx`` holding the particles of cell c.  Every pair
 closer than the support lies in the same or an adjacent cell, so a gather loops over the
-3^dim cells around the receiving particle:
-
-    for i in prange(n):                    # receivers: no two threads write the same i
-        cx, cy, cz = cell of i
-        for each of the 3^dim cells c around (cx, cy, cz):
-            for k in range(cell_start[c], cell_start[c+1]):
-                j = sorted_idx[k]; ...accumulate into locals, write out[i] once
+3^dim cells around the receiving particle, in rows of x-adjacent cells (contiguous in
+``sorted_idx``): prange over receivers i, no two threads write the same i, and the
+neighbour loop every kernel uses is written once here (``cell_rows``/``cell_row``, and
+``neighbour_rows``/``row_span`` for the kernels that walk the density pass's list when it
+is on).
 
 Arrays are kept between builds and regrown only when too small (``CellList.build``).
 In 2D the third cell dimension has one cell (nc[2] = 1), so the same loops serve both.
@@ -43,6 +41,66 @@ def cell_coord(x, lo, inv_cs, nc):
     if c >= nc:
         return nc - 1
     return c
+
+
+@njit(cache=True, inline="always")
+def cells_of(x, i, dim, lo, inv_cs, nc, nr):
+    """Cell ranges [x0, x1) x [y0, y1) x [z0, z1) within nr cells of particle i's cell."""
+    cx = cell_coord(x[i, 0], lo[0], inv_cs, nc[0])
+    cy = cell_coord(x[i, 1], lo[1], inv_cs, nc[1])
+    zlo, zhi = 0, 1
+    if dim == 3:
+        cz = cell_coord(x[i, 2], lo[2], inv_cs, nc[2])
+        zlo, zhi = max(cz - nr, 0), min(cz + nr + 1, nc[2])
+    return (max(cx - nr, 0), min(cx + nr + 1, nc[0]), max(cy - nr, 0), min(cy + nr + 1, nc[1]),
+            zlo, zhi)
+
+
+# The neighbour loop, written once. A receiver i's candidates come in rows: one row of
+# x-adjacent cells per (y, z) cell row around it, each a contiguous range of the sorted ids
+# ``srt`` (cell_start[c] .. cell_start[c + x1 - x0]), or, with the density pass's list,
+# one row, its range nidx[nst[i] .. nst[i] + ncnt[i]]. Every kernel walks them as
+#
+#     rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
+#     ids = nidx if use_list else srt
+#     for row in range(rows[5]):
+#         k_lo, k_hi = row_span(i, row, rows, use_list, nst, ncnt, cs, nc)
+#         for kk in range(k_lo, k_hi):
+#             j = ids[kk]            # the kernel's pair physics
+#
+# (``cell_rows``/``cell_row`` for the kernels that have no list). The rows run z-major,
+# then y, as the nested cell loops did, so sums keep their order.
+
+@njit(cache=True, inline="always")
+def cell_rows(x, i, dim, lo, inv_cs, nc, nr):
+    """(x0, x1, y0, ny, z0, nrow): the cell rows within nr cells of particle i."""
+    x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
+    return x0, x1, y0, y1 - y0, z0, (z1 - z0) * (y1 - y0)
+
+
+@njit(cache=True, inline="always")
+def cell_row(row, rows, cs, nc):
+    """[k_lo, k_hi) of cell row ``row`` of ``rows`` (``cell_rows``) in the sorted ids."""
+    x0, x1, y0, ny, z0, _ = rows
+    cz = z0 + row // ny
+    c = x0 + nc[0] * (y0 + row % ny + nc[1] * cz)
+    return cs[c], cs[c + x1 - x0]
+
+
+@njit(cache=True, inline="always")
+def neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list):
+    """``cell_rows`` of particle i, or its one list row when ``use_list``."""
+    if use_list:
+        return 0, 0, 0, 1, 0, 1
+    return cell_rows(x, i, dim, lo, inv_cs, nc, nr)
+
+
+@njit(cache=True, inline="always")
+def row_span(i, row, rows, use_list, nst, ncnt, cs, nc):
+    """[k_lo, k_hi) of row ``row``: into the list (nidx) or into the sorted ids (srt)."""
+    if use_list:
+        return nst[i], nst[i] + ncnt[i]
+    return cell_row(row, rows, cs, nc)
 
 
 @njit(cache=True)
@@ -125,28 +183,20 @@ def count_neighbours(pos, n, dim, lo, inv_cs, nc, cell_start, sorted_idx, radius
     """out[i] = number of particles j != i with |r_i - r_j| < radius (the gather pattern)."""
     r2max = radius * radius
     for i in prange(n):
-        cx = cell_coord(pos[i, 0], lo[0], inv_cs, nc[0])
-        cy = cell_coord(pos[i, 1], lo[1], inv_cs, nc[1])
-        cz = 0
-        zlo, zhi = 0, 1
-        if dim == 3:
-            cz = cell_coord(pos[i, 2], lo[2], inv_cs, nc[2])
-            zlo, zhi = max(cz - 1, 0), min(cz + 2, nc[2])
+        rows = cell_rows(pos, i, dim, lo, inv_cs, nc, 1)
         cnt = 0
-        for z in range(zlo, zhi):
-            for y in range(max(cy - 1, 0), min(cy + 2, nc[1])):
-                for x in range(max(cx - 1, 0), min(cx + 2, nc[0])):
-                    c = x + nc[0] * (y + nc[1] * z)
-                    for k in range(cell_start[c], cell_start[c + 1]):
-                        j = sorted_idx[k]
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            dx = pos[i, d] - pos[j, d]
-                            r2 += dx * dx
-                        if r2 < r2max:
-                            cnt += 1
+        for row in range(rows[5]):
+            k_lo, k_hi = cell_row(row, rows, cell_start, nc)
+            for k in range(k_lo, k_hi):
+                j = sorted_idx[k]
+                if j == i:
+                    continue
+                r2 = 0.0
+                for d in range(dim):
+                    dx = pos[i, d] - pos[j, d]
+                    r2 += dx * dx
+                if r2 < r2max:
+                    cnt += 1
         out[i] = cnt
 
 

@@ -96,3 +96,19 @@ def test_density_pass_writes_the_brute_force_neighbour_sets():
     for i in range(n):
         got = nl.index[nl.start[i]: nl.start[i] + nl.count[i]]
         assert sorted(got.tolist()) == np.flatnonzero(near[i]).tolist()
+
+
+def test_the_neighbour_loop_is_written_once():
+    # every kernel walks its neighbours through nearshore.neighbours (cell_rows/cell_row,
+    # neighbour_rows/row_span): no module retypes the cell-range loop
+    import pathlib
+    import re
+
+    import nearshore
+    copied = re.compile(r"for c[zy] in range\(|cs\[c\w* \+ x1 - x0\]|cell_start\[c \+ 1\]")
+    here = pathlib.Path(nearshore.__file__).parent
+    found = {f.name: [n + 1 for n, ln in enumerate(f.read_text().splitlines()) if copied.search(ln)]
+             for f in sorted(here.glob("*.py")) if f.name != "neighbours.py"}
+    assert not {k: v for k, v in found.items() if v}, found
+    src = (here / "neighbours.py").read_text()
+    assert "def cell_rows(" in src and "def row_span(" in src
