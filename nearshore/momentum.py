@@ -56,37 +56,38 @@ def sps_viscosity(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, ki
         ui1 = vel[i, 1]
         ui2 = vel[i, 2] if dim == 3 else 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i:
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
-                if kind[j] == WALL:
-                    d0 = -ui0
-                    d1 = -ui1
-                    d2 = -ui2
-                else:
-                    d0 = vel[j, 0] - ui0
-                    d1 = vel[j, 1] - ui1
-                    d2 = vel[j, 2] - ui2 if dim == 3 else 0.0
-                g00 += f * d0 * e0
-                g01 += f * d0 * e1
-                g10 += f * d1 * e0
-                g11 += f * d1 * e1
-                if dim == 3:
-                    g02 += f * d0 * e2
-                    g12 += f * d1 * e2
-                    g20 += f * d2 * e0
-                    g21 += f * d2 * e1
-                    g22 += f * d2 * e2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
+                    if kind[j] == WALL:
+                        d0 = -ui0
+                        d1 = -ui1
+                        d2 = -ui2
+                    else:
+                        d0 = vel[j, 0] - ui0
+                        d1 = vel[j, 1] - ui1
+                        d2 = vel[j, 2] - ui2 if dim == 3 else 0.0
+                    g00 += f * d0 * e0
+                    g01 += f * d0 * e1
+                    g10 += f * d1 * e0
+                    g11 += f * d1 * e1
+                    if dim == 3:
+                        g02 += f * d0 * e2
+                        g12 += f * d1 * e2
+                        g20 += f * d2 * e0
+                        g21 += f * d2 * e1
+                        g22 += f * d2 * e2
         s01 = 0.5 * (g01 + g10)
         s02 = 0.5 * (g02 + g20)
         s12 = 0.5 * (g12 + g21)
@@ -135,52 +136,53 @@ def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho
         ui2 = vel[i, 2] if dim == 3 else 0.0
         nut_i = 0.5 * nut[i] * inv_k if sps else 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i:
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                fr = f_q(math.sqrt(r2) * ih, kid, sf)       # (dW/dr)/r
-                vj = mass[j] * irho0
-                a = 2.0 * vj * fr * r2 / (r2 + eta2)
-                if sps:
-                    a *= nu + nut_i + 0.5 * nut[j] * inv_k
-                wall_j = kind[j] == WALL
-                if av > 0.0:
-                    # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
-                    uj0 = 0.0
-                    uj1 = 0.0
-                    uj2 = 0.0
-                    if not wall_j:
-                        uj0 = vel[j, 0]
-                        uj1 = vel[j, 1]
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    fr = f_q(math.sqrt(r2) * ih, kid, sf)       # (dW/dr)/r
+                    vj = mass[j] * irho0
+                    a = 2.0 * vj * fr * r2 / (r2 + eta2)
+                    if sps:
+                        a *= nu + nut_i + 0.5 * nut[j] * inv_k
+                    wall_j = kind[j] == WALL
+                    if av > 0.0:
+                        # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
+                        uj0 = 0.0
+                        uj1 = 0.0
+                        uj2 = 0.0
+                        if not wall_j:
+                            uj0 = vel[j, 0]
+                            uj1 = vel[j, 1]
+                            if dim == 3:
+                                uj2 = vel[j, 2]
+                        ur = (ui0 - uj0) * e0 + (ui1 - uj1) * e1 + (ui2 - uj2) * e2
+                        if ur < 0.0:
+                            fa = vj * av * ur / (r2 + eta2) * fr
+                            v0 += fa * e0
+                            v1 += fa * e1
+                            v2 += fa * e2
+                    if wall_j:
+                        if r2 < dmin:
+                            dmin = r2
+                            jw = j
+                        l0 += a * ui0
+                        l1 += a * ui1
+                        l2 += a * ui2
+                    else:
+                        l0 += a * (ui0 - vel[j, 0])
+                        l1 += a * (ui1 - vel[j, 1])
                         if dim == 3:
-                            uj2 = vel[j, 2]
-                    ur = (ui0 - uj0) * e0 + (ui1 - uj1) * e1 + (ui2 - uj2) * e2
-                    if ur < 0.0:
-                        fa = vj * av * ur / (r2 + eta2) * fr
-                        v0 += fa * e0
-                        v1 += fa * e1
-                        v2 += fa * e2
-                if wall_j:
-                    if r2 < dmin:
-                        dmin = r2
-                        jw = j
-                    l0 += a * ui0
-                    l1 += a * ui1
-                    l2 += a * ui2
-                else:
-                    l0 += a * (ui0 - vel[j, 0])
-                    l1 += a * (ui1 - vel[j, 1])
-                    if dim == 3:
-                        l2 += a * (ui2 - vel[j, 2])
+                            l2 += a * (ui2 - vel[j, 2])
         cv = 1.0 if sps else nu     # sps: the pair viscosities are inside l already
         us[i, 0] = ui0 + dt * (cv * l0 + g[0] + v0)
         us[i, 1] = ui1 + dt * (cv * l1 + g[1] + v1)
@@ -272,41 +274,42 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, nr, cs, srt,
         # around i (ranges of srt) when the list is off
         rows = neighbour_rows(xs, i, dim, lo, inv_cs, nc, nr, use_list)
         ids = nidx if use_list else srt
-        for row in range(rows[5]):
-            k_lo, k_hi = row_span(i, row, rows, use_list, nst, ncnt, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = ids[kk]
-                if j == i:
-                    continue
-                e0 = xi0 - xs[j, 0]
-                e1 = xi1 - xs[j, 1]
-                e2 = xi2 - xs[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                q = math.sqrt(r2) * ih
-                fg = mass[j] * irho0 * f_q(q, kid, sf)     # V_j (dW/dr)/r
-                if form == 7:
-                    f = fg * (p[j] - p_i)
-                    gam0 += fg * e0
-                    gam1 += fg * e1
-                    gam2 += fg * e2
-                    if free[j] == 1:
-                        wv = w_q(q, kid, sg)
-                        sws += wv
-                        sps += wv * p[j]
-                elif form == 1:
-                    rj = rho[j] if kind[j] != WALL else rho0
-                    f = rho0 * rho0 * fg * (pi_ + p[j] / (rj * rj))
-                elif form == 3:
-                    f = fg * p[j]
-                elif form == 4:
-                    f = fg * (p[j] + p_i)
-                else:
-                    f = fg * (p[j] - p_i)
-                g0 += f * e0
-                g1 += f * e1
-                g2 += f * e2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - xs[j, 0]
+                    e1 = xi1 - xs[j, 1]
+                    e2 = xi2 - xs[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    q = math.sqrt(r2) * ih
+                    fg = mass[j] * irho0 * f_q(q, kid, sf)     # V_j (dW/dr)/r
+                    if form == 7:
+                        f = fg * (p[j] - p_i)
+                        gam0 += fg * e0
+                        gam1 += fg * e1
+                        gam2 += fg * e2
+                        if free[j] == 1:
+                            wv = w_q(q, kid, sg)
+                            sws += wv
+                            sps += wv * p[j]
+                    elif form == 1:
+                        rj = rho[j] if kind[j] != WALL else rho0
+                        f = rho0 * rho0 * fg * (pi_ + p[j] / (rj * rj))
+                    elif form == 3:
+                        f = fg * p[j]
+                    elif form == 4:
+                        f = fg * (p[j] + p_i)
+                    else:
+                        f = fg * (p[j] - p_i)
+                    g0 += f * e0
+                    g1 += f * e1
+                    g2 += f * e2
         if form == 7 and sws > 0.0:
             # ghosts at p = -p_s fill the cut support: sum_ghost V grad W = -gamma_i
             q = p_i + sps / sws
@@ -366,22 +369,23 @@ def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, k
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i:
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
-                g0 += f * e0
-                g1 += f * e1
-                g2 += f * e2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
+                    g0 += f * e0
+                    g1 += f * e1
+                    g2 += f * e2
         c = -coef * h * h
         out[i, 0] = min(dmax, max(-dmax, c * g0))
         out[i, 1] = min(dmax, max(-dmax, c * g1))

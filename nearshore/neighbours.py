@@ -57,50 +57,51 @@ def cells_of(x, i, dim, lo, inv_cs, nc, nr):
 
 
 # The neighbour loop, written once. A receiver i's candidates come in rows: one row of
-# x-adjacent cells per (y, z) cell row around it, each a contiguous range of the sorted ids
+# x-adjacent cells per (z, y) cell row around it, each a contiguous range of the sorted ids
 # ``srt`` (cell_start[c] .. cell_start[c + x1 - x0]), or, with the density pass's list,
 # one row, its range nidx[nst[i] .. nst[i] + ncnt[i]]. Every kernel walks them as
 #
 #     rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
 #     ids = nidx if use_list else srt
-#     for row in range(rows[5]):
-#         k_lo, k_hi = row_span(i, row, rows, use_list, nst, ncnt, cs, nc)
-#         for kk in range(k_lo, k_hi):
-#             j = ids[kk]            # the kernel's pair physics
+#     for rz in range(rows[5]):
+#         for ry in range(rows[3]):
+#             k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
+#             for kk in range(k_lo, k_hi):
+#                 j = ids[kk]            # the kernel's pair physics
 #
-# (``cell_rows``/``cell_row`` for the kernels that have no list). The rows run z-major,
-# then y, as the nested cell loops did, so sums keep their order.
+# (``cell_rows``/``cell_row`` for the kernels that have no list). z-major then y, as the
+# nested cell loops ran, so sums keep their order.
 
 @njit(cache=True, inline="always")
 def cell_rows(x, i, dim, lo, inv_cs, nc, nr):
-    """(x0, x1, y0, ny, z0, nrow): the cell rows within nr cells of particle i."""
+    """(x0, x1, y0, ny, z0, nz): the nz x ny cell rows within nr cells of particle i, each
+    the cells x0 .. x1 - 1 of one (z, y)."""
     x0, x1, y0, y1, z0, z1 = cells_of(x, i, dim, lo, inv_cs, nc, nr)
-    return x0, x1, y0, y1 - y0, z0, (z1 - z0) * (y1 - y0)
+    return x0, x1, y0, y1 - y0, z0, z1 - z0
 
 
 @njit(cache=True, inline="always")
-def cell_row(row, rows, cs, nc):
-    """[k_lo, k_hi) of cell row ``row`` of ``rows`` (``cell_rows``) in the sorted ids."""
-    x0, x1, y0, ny, z0, _ = rows
-    cz = z0 + row // ny
-    c = x0 + nc[0] * (y0 + row % ny + nc[1] * cz)
+def cell_row(rz, ry, rows, cs, nc):
+    """[k_lo, k_hi) in the sorted ids of the cell row (rz, ry) of ``rows`` (``cell_rows``)."""
+    x0, x1, y0, _, z0, _ = rows
+    c = x0 + nc[0] * (y0 + ry + nc[1] * (z0 + rz))
     return cs[c], cs[c + x1 - x0]
 
 
 @njit(cache=True, inline="always")
 def neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list):
-    """``cell_rows`` of particle i, or its one list row when ``use_list``."""
+    """``cell_rows`` of particle i, or its one list row (1 x 1) when ``use_list``."""
     if use_list:
         return 0, 0, 0, 1, 0, 1
     return cell_rows(x, i, dim, lo, inv_cs, nc, nr)
 
 
 @njit(cache=True, inline="always")
-def row_span(i, row, rows, use_list, nst, ncnt, cs, nc):
-    """[k_lo, k_hi) of row ``row``: into the list (nidx) or into the sorted ids (srt)."""
+def row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc):
+    """[k_lo, k_hi) of row (rz, ry): into the list (nidx) or into the sorted ids (srt)."""
     if use_list:
         return nst[i], nst[i] + ncnt[i]
-    return cell_row(row, rows, cs, nc)
+    return cell_row(rz, ry, rows, cs, nc)
 
 
 @njit(cache=True)
@@ -185,18 +186,19 @@ def count_neighbours(pos, n, dim, lo, inv_cs, nc, cell_start, sorted_idx, radius
     for i in prange(n):
         rows = cell_rows(pos, i, dim, lo, inv_cs, nc, 1)
         cnt = 0
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cell_start, nc)
-            for k in range(k_lo, k_hi):
-                j = sorted_idx[k]
-                if j == i:
-                    continue
-                r2 = 0.0
-                for d in range(dim):
-                    dx = pos[i, d] - pos[j, d]
-                    r2 += dx * dx
-                if r2 < r2max:
-                    cnt += 1
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cell_start, nc)
+                for k in range(k_lo, k_hi):
+                    j = sorted_idx[k]
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        dx = pos[i, d] - pos[j, d]
+                        r2 += dx * dx
+                    if r2 < r2max:
+                        cnt += 1
         out[i] = cnt
 
 

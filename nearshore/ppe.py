@@ -69,17 +69,18 @@ def row_counts(x, kind, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, walls_solv
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i or (k == WALL and kind[j] != FLUID):
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                if e0 * e0 + e1 * e1 + e2 * e2 < r2max:
-                    m += 1
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    if j == i or (k == WALL and kind[j] != FLUID):
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    if e0 * e0 + e1 * e1 + e2 * e2 < r2max:
+                        m += 1
         cnt[i] = m
 
 
@@ -135,70 +136,12 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
         if wall_row:
             sws = 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i or (wall_row and kind[j] != FLUID):
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                q = math.sqrt(r2) * ih
-                col[m] = j
-                aux[m] = 0.0
-                val_c[m] = 0.0
-                if fluid_row:
-                    f = mass[j] * irho0 * f_q(q, kid, sf)
-                    a = 2.0 * f * r2 / (r2 + eta2)
-                    aii += a
-                    kj = kind[j]
-                    unknown = kj == FLUID and free[j] != 2 or (kj == WALL and walls_solved)
-                    if unknown:
-                        val[m] = -a
-                    else:
-                        val[m] = 0.0
-                        known += a * (0.0 if (kj == FLUID) else p[j])
-                    if free_virtual == 3 and free[j] == 1:
-                        wv = w_q(q, kid, sg)
-                        sws += wv
-                        if unknown:
-                            aux[m] = wv
-                        else:
-                            kflag += wv * p[j]
-                    du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
-                    if dim == 3:
-                        du += (us[j, 2] - ui2) * e2
-                    div += f * du
-                else:
-                    # wall_extrapolate's sum over fluid j: W (p_j + rho0/dt ud)
-                    wv = w_q(q, kid, sg)
-                    uj0 = us[j, 0]
-                    uj1 = us[j, 1]
-                    uj2 = us[j, 2] if dim == 3 else 0.0
-                    ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                    if adami == 0:
-                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                              + (uj2 - g2 * dt) * n2)
-                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
-                    aii += wv
-                    val[m] = -wv
-                    known += wv * rdt * ud
-                    if free[j] == 1:
-                        sws += wv
-                        aux[m] = wv
-                m += 1
-        if wall_row:
-            # wall_extrapolate also reads kinematic (buffer) neighbours at their known p
-            for row in range(rows[5]):
-                k_lo, k_hi = cell_row(row, rows, cs, nc)
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
                 for kk in range(k_lo, k_hi):
                     j = srt[kk]
-                    kj = kind[j]
-                    if kj == FLUID or kj == WALL:
+                    if j == i or (wall_row and kind[j] != FLUID):
                         continue
                     e0 = xi0 - x[j, 0]
                     e1 = xi1 - x[j, 1]
@@ -206,17 +149,77 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
                     if r2 >= r2max:
                         continue
-                    wv = w_q(math.sqrt(r2) * ih, kid, sg)
-                    ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                    if adami == 0:
-                        ud += (us[j, 0] * n0 + us[j, 1] * n1
-                               + (us[j, 2] * n2 if dim == 3 else 0.0)) * (
-                                   n0 * e0 + n1 * e1 + n2 * e2)
-                    aii += wv
-                    known += wv * (p[j] + rdt * ud)
-                    if free[j] == 1:
-                        sws += wv
-                        kflag += wv * p[j]
+                    q = math.sqrt(r2) * ih
+                    col[m] = j
+                    aux[m] = 0.0
+                    val_c[m] = 0.0
+                    if fluid_row:
+                        f = mass[j] * irho0 * f_q(q, kid, sf)
+                        a = 2.0 * f * r2 / (r2 + eta2)
+                        aii += a
+                        kj = kind[j]
+                        unknown = kj == FLUID and free[j] != 2 or (kj == WALL and walls_solved)
+                        if unknown:
+                            val[m] = -a
+                        else:
+                            val[m] = 0.0
+                            known += a * (0.0 if (kj == FLUID) else p[j])
+                        if free_virtual == 3 and free[j] == 1:
+                            wv = w_q(q, kid, sg)
+                            sws += wv
+                            if unknown:
+                                aux[m] = wv
+                            else:
+                                kflag += wv * p[j]
+                        du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
+                        if dim == 3:
+                            du += (us[j, 2] - ui2) * e2
+                        div += f * du
+                    else:
+                        # wall_extrapolate's sum over fluid j: W (p_j + rho0/dt ud)
+                        wv = w_q(q, kid, sg)
+                        uj0 = us[j, 0]
+                        uj1 = us[j, 1]
+                        uj2 = us[j, 2] if dim == 3 else 0.0
+                        ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
+                        if adami == 0:
+                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                                  + (uj2 - g2 * dt) * n2)
+                            ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                        aii += wv
+                        val[m] = -wv
+                        known += wv * rdt * ud
+                        if free[j] == 1:
+                            sws += wv
+                            aux[m] = wv
+                    m += 1
+        if wall_row:
+            # wall_extrapolate also reads kinematic (buffer) neighbours at their known p
+            for rz in range(rows[5]):
+                for ry in range(rows[3]):
+                    k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                    for kk in range(k_lo, k_hi):
+                        j = srt[kk]
+                        kj = kind[j]
+                        if kj == FLUID or kj == WALL:
+                            continue
+                        e0 = xi0 - x[j, 0]
+                        e1 = xi1 - x[j, 1]
+                        e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                        r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if r2 >= r2max:
+                            continue
+                        wv = w_q(math.sqrt(r2) * ih, kid, sg)
+                        ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
+                        if adami == 0:
+                            ud += (us[j, 0] * n0 + us[j, 1] * n1
+                                   + (us[j, 2] * n2 if dim == 3 else 0.0)) * (
+                                       n0 * e0 + n1 * e1 + n2 * e2)
+                        aii += wv
+                        known += wv * (p[j] + rdt * ud)
+                        if free[j] == 1:
+                            sws += wv
+                            kflag += wv * p[j]
             if aii > 0.0:
                 inv = 1.0 / aii
                 for kk in range(k0 + 1, m):

@@ -56,30 +56,31 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
         room = nst[i + 1] - k0 if use_list else 0
         m = 0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                a0 = xi0 - x[j, 0]
-                a1 = xi1 - x[j, 1]
-                a2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = a0 * a0 + a1 * a1 + a2 * a2
-                if r2 < r2max:
-                    if use_list and j != i and not (wall_i and kind[j] == WALL):
-                        if m < room:
-                            nidx[k0 + m] = j
-                        m += 1
-                    q = math.sqrt(r2) * ih
-                    s += mass[j] * w_q(q, kid, sg)
-                    if wc and r2 > 0.0:
-                        f = -mass[j] * irho0 * f_q(q, kid, sf)
-                        c00 += f * a0 * a0
-                        c01 += f * a0 * a1
-                        c11 += f * a1 * a1
-                        if dim == 3:
-                            c02 += f * a0 * a2
-                            c12 += f * a1 * a2
-                            c22 += f * a2 * a2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max:
+                        if use_list and j != i and not (wall_i and kind[j] == WALL):
+                            if m < room:
+                                nidx[k0 + m] = j
+                            m += 1
+                        q = math.sqrt(r2) * ih
+                        s += mass[j] * w_q(q, kid, sg)
+                        if wc and r2 > 0.0:
+                            f = -mass[j] * irho0 * f_q(q, kid, sf)
+                            c00 += f * a0 * a0
+                            c01 += f * a0 * a1
+                            c11 += f * a1 * a1
+                            if dim == 3:
+                                c02 += f * a0 * a2
+                                c12 += f * a1 * a2
+                                c22 += f * a2 * a2
         if use_list:
             ncnt[i] = m
         s *= inv_lat
@@ -136,17 +137,18 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                a0 = xi0 - x[j, 0]
-                a1 = xi1 - x[j, 1]
-                a2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = a0 * a0 + a1 * a1 + a2 * a2
-                if r2 < r2max and j != i and not (wall_i and kind[j] == WALL):
-                    nidx[k0 + c_] = j
-                    c_ += 1
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    a0 = xi0 - x[j, 0]
+                    a1 = xi1 - x[j, 1]
+                    a2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 < r2max and j != i and not (wall_i and kind[j] == WALL):
+                        nidx[k0 + c_] = j
+                        c_ += 1
 
 
 
@@ -205,49 +207,50 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
         # around i (ranges of srt) when the list is off
         rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
         ids = nidx if use_list else srt
-        for row in range(rows[5]):
-            k_lo, k_hi = row_span(i, row, rows, use_list, nst, ncnt, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = ids[kk]
-                if kind[j] == WALL:
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                uj0 = us[j, 0]
-                uj1 = us[j, 1]
-                uj2 = us[j, 2] if dim == 3 else 0.0
-                gt = g[0] * e0 + g[1] * e1 + g2 * e2
-                ud = gt * dt
-                if not adami:
-                    if kind[j] == FLUID:
-                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                              + (uj2 - g2 * dt) * n2)
-                    else:
-                        # kinematic (buffer) j: u* is the imposed velocity, no g dt
-                        # in it, so nothing to take off (else the wall loses its
-                        # hydrostatic increment g.(r_w - r_j) under the strip)
-                        un = uj0 * n0 + uj1 * n1 + uj2 * n2
-                    ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
-                wv = w_q(math.sqrt(r2) * ih, kid, sg)
-                sw += wv
-                sp += wv * (p[j] + rdt * ud)
-                # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2,
-                # from the water on the wall's own side (n.(r_j - r_w) >= 0): a wall
-                # thinner than the support 2h has the other side's water in reach
-                if n0 * e0 + n1 * e1 + n2 * e2 <= 0.0 or no_normal:
-                    swl += wv
-                    sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1
-                                                               + g2 * n2)))
-                if free[j] == 1:
-                    sws += wv
-                    sps += wv * p[j]
-                u0 += wv * uj0
-                u1 += wv * uj1
-                u2 += wv * uj2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if kind[j] == WALL:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    uj0 = us[j, 0]
+                    uj1 = us[j, 1]
+                    uj2 = us[j, 2] if dim == 3 else 0.0
+                    gt = g[0] * e0 + g[1] * e1 + g2 * e2
+                    ud = gt * dt
+                    if not adami:
+                        if kind[j] == FLUID:
+                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                                  + (uj2 - g2 * dt) * n2)
+                        else:
+                            # kinematic (buffer) j: u* is the imposed velocity, no g dt
+                            # in it, so nothing to take off (else the wall loses its
+                            # hydrostatic increment g.(r_w - r_j) under the strip)
+                            un = uj0 * n0 + uj1 * n1 + uj2 * n2
+                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                    wv = w_q(math.sqrt(r2) * ih, kid, sg)
+                    sw += wv
+                    sp += wv * (p[j] + rdt * ud)
+                    # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2,
+                    # from the water on the wall's own side (n.(r_j - r_w) >= 0): a wall
+                    # thinner than the support 2h has the other side's water in reach
+                    if n0 * e0 + n1 * e1 + n2 * e2 <= 0.0 or no_normal:
+                        swl += wv
+                        sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1
+                                                                   + g2 * n2)))
+                    if free[j] == 1:
+                        sws += wv
+                        sps += wv * p[j]
+                    u0 += wv * uj0
+                    u1 += wv * uj1
+                    u2 += wv * uj2
         if sw > 0.0:
             # walls above the water hold the mirror value -p_s of the surface ghosts (a
             # wall next to the top layer must look like the ghosts beside it); elsewhere
@@ -411,31 +414,32 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
         # around i (ranges of srt) when the list is off
         rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
         ids = nidx if use_list else srt
-        for row in range(rows[5]):
-            k_lo, k_hi = row_span(i, row, rows, use_list, nst, ncnt, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = ids[kk]
-                if j == i:
-                    continue
-                e0 = xi0 - x[j, 0]
-                e1 = xi1 - x[j, 1]
-                e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                q = math.sqrt(r2) * ih
-                f = mass[j] * irho0 * f_q(q, kid, sf)      # V_j (dW/dr)/r
-                a = 2.0 * f * r2 / (r2 + eta2)
-                aii += a
-                s += a * p_old[j]
-                if free_virtual == 3 and free[j] == 1:
-                    wv = w_q(q, kid, sg)
-                    sws += wv
-                    sps += wv * p_old[j]
-                du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
-                if dim == 3:
-                    du += (us[j, 2] - ui2) * e2
-                div += f * du
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = ids[kk]
+                    if j == i:
+                        continue
+                    e0 = xi0 - x[j, 0]
+                    e1 = xi1 - x[j, 1]
+                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    q = math.sqrt(r2) * ih
+                    f = mass[j] * irho0 * f_q(q, kid, sf)      # V_j (dW/dr)/r
+                    a = 2.0 * f * r2 / (r2 + eta2)
+                    aii += a
+                    s += a * p_old[j]
+                    if free_virtual == 3 and free[j] == 1:
+                        wv = w_q(q, kid, sg)
+                        sws += wv
+                        sps += wv * p_old[j]
+                    du = (us[j, 0] - ui0) * e0 + (us[j, 1] - ui1) * e1
+                    if dim == 3:
+                        du += (us[j, 2] - ui2) * e2
+                    div += f * du
         if free_virtual == 3:
             # surface mirror: the support the free surface cuts off holds p = -p_s, p_s the
             # W-weighted pressure of the flagged (top-layer) particles around i: the

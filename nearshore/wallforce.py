@@ -169,21 +169,22 @@ def face_fluid_forces(x, p, mass, rho, kind, free, n_owned, dim, lo, inv_cs, nc,
             if free[i] == 1:
                 sws = w0
                 sps = w0 * p_i
-            for row in range(rows[5]):
-                k_lo, k_hi = cell_row(row, rows, cs, nc)
-                for kk in range(k_lo, k_hi):
-                    j = srt[kk]
-                    if j == i or free[j] != 1:
-                        continue
-                    e0 = x[i, 0] - x[j, 0]
-                    e1 = x[i, 1] - x[j, 1]
-                    e2 = x[i, 2] - x[j, 2] if dim == 3 else 0.0
-                    r2 = e0 * e0 + e1 * e1 + e2 * e2
-                    if r2 >= r2max:
-                        continue
-                    wv = w_q(math.sqrt(r2) * ih, kid, sg)
-                    sws += wv
-                    sps += wv * p[j]
+            for rz in range(rows[5]):
+                for ry in range(rows[3]):
+                    k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                    for kk in range(k_lo, k_hi):
+                        j = srt[kk]
+                        if j == i or free[j] != 1:
+                            continue
+                        e0 = x[i, 0] - x[j, 0]
+                        e1 = x[i, 1] - x[j, 1]
+                        e2 = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                        r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if r2 >= r2max:
+                            continue
+                        wv = w_q(math.sqrt(r2) * ih, kid, sg)
+                        sws += wv
+                        sps += wv * p[j]
             if sws > 0.0:
                 band = True
                 ps = sps / sws
@@ -191,38 +192,39 @@ def face_fluid_forces(x, p, mass, rho, kind, free, n_owned, dim, lo, inv_cs, nc,
             form = free_form
         pi_rho = p_i / (rho[i] * rho[i])
         ci = mass[i] * irho0 * inv_m
-        for row in range(rows[5]):
-            k_lo, k_hi = cell_row(row, rows, cs, nc)
-            for kk in range(k_lo, k_hi):
-                j = srt[kk]
-                if j == i or kind[j] != WALL:
-                    continue
-                e0 = x[i, 0] - x[j, 0]
-                e1 = x[i, 1] - x[j, 1]
-                e2 = x[i, 2] - x[j, 2] if dim == 3 else 0.0
-                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                if r2 >= r2max:
-                    continue
-                if band:
-                    cij = p[j] + ps
-                elif free_form == 7:
-                    cij = p[j] + p_i if form_id == 4 else p[j] - p_i
-                elif form == 1:
-                    cij = rho0 * rho0 * (pi_rho + p[j] * irho0 * irho0)
-                elif form == 3:
-                    cij = p[j]
-                elif form == 4:
-                    cij = p[j] + p_i
-                else:
-                    cij = p[j] - p_i
-                f = ci * mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf) * cij
-                for t in range(nt):
-                    if front[t] and _member(x, j, t, dim, group, tgroup, tnormal, ttop,
-                                            tlo, thi, half_dx, reach, tflat):
-                        out[t, 0] += f * e0
-                        out[t, 1] += f * e1
-                        if dim == 3:
-                            out[t, 2] += f * e2
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    j = srt[kk]
+                    if j == i or kind[j] != WALL:
+                        continue
+                    e0 = x[i, 0] - x[j, 0]
+                    e1 = x[i, 1] - x[j, 1]
+                    e2 = x[i, 2] - x[j, 2] if dim == 3 else 0.0
+                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                    if r2 >= r2max:
+                        continue
+                    if band:
+                        cij = p[j] + ps
+                    elif free_form == 7:
+                        cij = p[j] + p_i if form_id == 4 else p[j] - p_i
+                    elif form == 1:
+                        cij = rho0 * rho0 * (pi_rho + p[j] * irho0 * irho0)
+                    elif form == 3:
+                        cij = p[j]
+                    elif form == 4:
+                        cij = p[j] + p_i
+                    else:
+                        cij = p[j] - p_i
+                    f = ci * mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf) * cij
+                    for t in range(nt):
+                        if front[t] and _member(x, j, t, dim, group, tgroup, tnormal, ttop,
+                                                tlo, thi, half_dx, reach, tflat):
+                            out[t, 0] += f * e0
+                            out[t, 1] += f * e1
+                            if dim == 3:
+                                out[t, 2] += f * e2
 
 
 def solver_forms(solver=None):
