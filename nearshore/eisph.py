@@ -90,11 +90,7 @@ wall (|n_w . g| < |g|/2) with top-layer fluid around it
 Why: this is the discrete Neumann condition dp/dn = rho0/dt (u* - u_w^{n+1}).n of the
 projection method, exactly hydrostatic at rest (u* = g dt), and it removes in one step the
 normal velocity of fluid running into a wall, so no particle crosses a wall (the hard cases
-of the tests).  Variants measured and rejected: "adami_div" (no dt term, u*_w = 0 in the
-divergence; the PPE alone must stop the water) and "projection" (the same with the wall
-moving as water at rest would): both let the one-sweep pressure arrive too late -- the
-tank's floor pressure drifts 10% ("adami_div") and water goes through a 3 dx building wall
-("projection").  The price of the dt term is that a wall particle's own pressure at an
+of the tests; the variants measured and rejected are in docs/eisph_findings.md).  The price of the dt term is that a wall particle's own pressure at an
 impact is a contact impulse ~ rho0 u_n d/dt (20 rho0 g H at Kleefsman's box), not the
 pressure the water feels; pressure sensors therefore read the fluid (probes.Probes), as
 the Kleefsman check does.  Walls are extrapolated from p^n before the sweep and again from
@@ -242,8 +238,8 @@ class EISPHParams:
     ~24 neighbours in 2D and ~92 in 3D, a kernel-sum density within 0.7% on a lattice, 3 wall
     layers, and -- unlike 1.3 -- a square lattice that is stable under the symmetric
     pressure gradient (module docstring, findings).  alpha = ALPHA_MAX holds the tank's mean
-    density; wall_pressure "kinematic" (alternatives "adami", "adami_div", "projection" are
-    the rejected variants, kept for the record); free_surface "surface_mirror".
+    density; wall_pressure "kinematic" (the one model: the variants measured and rejected
+    are in docs/eisph_findings.md); free_surface "surface_mirror".
     sps: the Smagorinsky SPS eddy viscosity in the predictor, C_s = sps_cs in (0, 0.5]
     (module docstring).  neighbour_list: the density pass stores each particle's
     neighbours for the wall, sweep and corrector passes (False: they search the cells
@@ -685,10 +681,10 @@ class EISPH:
                           f"(asked {START_TOL} rho0 g dx); the run goes on from there")
 
     def _wall_args(self) -> tuple:
-        """wall_extrapolate's arguments after dt: gravity, wall model, normals, suction,
+        """wall_extrapolate's arguments after dt: gravity, normals, suction,
         flags, the wall pressure p_w (in place) and the load pressure (P.load_pressure)."""
         P, prm = self.p, self.prm
-        return (self.gvec, WALL_PRESSURE_FORMS[prm.wall_pressure], P.normal, 1 if prm.side_wall_mirror else 0,
+        return (self.gvec, P.normal, 1 if prm.side_wall_mirror else 0,
                 self.free, P.pressure, 0.5 * prm.spacing, P.load_pressure)
 
     def _converging(self) -> bool:

@@ -8,6 +8,6 @@ the pressure sweep, pressure-gradient form in the corrector). ``WALL_PRESSURE_FO
 """
 FREE_SURFACE_FORMS = {"mirror": (1, 2, 4), "virtual": (1, 1, 3), "dirichlet": (2, 0, 1),
                       "surface_mirror": (1, 3, 7)}
-WALL_PRESSURE_FORMS = {"kinematic": 0, "adami": 1, "adami_div": 2, "projection": 3}
+WALL_PRESSURE_FORMS = {"kinematic": 0}     # the rejected variants: docs/eisph_findings.md
 GRADIENT_FORMS = {"corrected": 0, "symmetric": 1, "difference": 2, "virtual": 3,
                   "symmetric_rho0": 4}

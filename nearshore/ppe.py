@@ -87,7 +87,7 @@ def row_counts(x, kind, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, walls_solv
 @njit(cache=True, parallel=True)
 def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, cs, srt,
              h, kid, rho0, alpha, eta2, dt, inv_m, lat_k, a_full, free_virtual, g,
-             adami, walls_solved, wall_suction, rowptr, col, val, aux, rhs, val_c, rhs_c):
+             walls_solved, wall_suction, rowptr, col, val, aux, rhs, val_c, rhs_c):
     """CSR rows (rowptr from row_counts), each scaled by its diagonal so that the diagonal
     is 1: the fluid rows of the sweep's equation, the wall rows of the extrapolation, the
     identity elsewhere (module docstring).  val_c, rhs_c: the same rows where the sweep's
@@ -182,10 +182,9 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                         uj1 = us[j, 1]
                         uj2 = us[j, 2] if dim == 3 else 0.0
                         ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                        if adami == 0:
-                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                                  + (uj2 - g2 * dt) * n2)
-                            ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                              + (uj2 - g2 * dt) * n2)
+                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
                         aii += wv
                         val[m] = -wv
                         known += wv * rdt * ud
@@ -211,10 +210,9 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                             continue
                         wv = w_q(math.sqrt(r2) * ih, kid, sg)
                         ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                        if adami == 0:
-                            ud += (us[j, 0] * n0 + us[j, 1] * n1
-                                   + (us[j, 2] * n2 if dim == 3 else 0.0)) * (
-                                       n0 * e0 + n1 * e1 + n2 * e2)
+                        ud += (us[j, 0] * n0 + us[j, 1] * n1
+                               + (us[j, 2] * n2 if dim == 3 else 0.0)) * (
+                                   n0 * e0 + n1 * e1 + n2 * e2)
                         aii += wv
                         known += wv * (p[j] + rdt * ud)
                         if free[j] == 1:
@@ -275,7 +273,7 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     clipped rows no longer changes (a few rounds: the clips sit in the top layers and on
     the walls above the water)."""
     import scipy.sparse as sp
-    from .forms import FREE_SURFACE_FORMS, WALL_PRESSURE_FORMS
+    from .forms import FREE_SURFACE_FORMS
 
     t0 = time.perf_counter()
     s, P, prm = solver, solver.p, solver.prm
@@ -293,7 +291,7 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     assemble(s.xs, s.us, P.pressure, P.kind, P.mass, P.density, s.free, P.normal, n, dim,
              lo, inv_cs, nc, nr, cs, srt, s.h, s.kid, prm.rho0, s.alpha_step, s.eta2,
              dt, 1.0 / s.lattice_m, s.lattice_k, s.lattice_a,
-             FREE_SURFACE_FORMS[prm.free_surface][1], s.gvec, WALL_PRESSURE_FORMS[prm.wall_pressure], walls_solved,
+             FREE_SURFACE_FORMS[prm.free_surface][1], s.gvec, walls_solved,
              bool(prm.side_wall_mirror), rowptr, col, val, aux, rhs, val_c, rhs_c)
     row_of = np.repeat(np.arange(n), cnt)
     A_n = sp.csr_matrix((val, col, rowptr), shape=(n, n))

@@ -155,7 +155,7 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx
 @njit(cache=True, parallel=True, fastmath=_FM)
 def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                      nst, ncnt, nidx, use_list, h, kid, rho0, dt,
-                     g, adami, nrm, wall_suction, free, p_out, half_dx, p_load):
+                     g, nrm, wall_suction, free, p_out, half_dx, p_load):
     """Wall pressure and velocity from the fluid around each wall particle w
     (Adami et al. 2012 with the required acceleration (u*_f - u_w^{n+1})/dt in place of
     g - a_w, u_w^{n+1} = 0 for fixed walls):
@@ -225,16 +225,15 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     uj2 = us[j, 2] if dim == 3 else 0.0
                     gt = g[0] * e0 + g[1] * e1 + g2 * e2
                     ud = gt * dt
-                    if not adami:
-                        if kind[j] == FLUID:
-                            un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                                  + (uj2 - g2 * dt) * n2)
-                        else:
-                            # kinematic (buffer) j: u* is the imposed velocity, no g dt
-                            # in it, so nothing to take off (else the wall loses its
-                            # hydrostatic increment g.(r_w - r_j) under the strip)
-                            un = uj0 * n0 + uj1 * n1 + uj2 * n2
-                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                    if kind[j] == FLUID:
+                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
+                              + (uj2 - g2 * dt) * n2)
+                    else:
+                        # kinematic (buffer) j: u* is the imposed velocity, no g dt
+                        # in it, so nothing to take off (else the wall loses its
+                        # hydrostatic increment g.(r_w - r_j) under the strip)
+                        un = uj0 * n0 + uj1 * n1 + uj2 * n2
+                    ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
@@ -264,21 +263,10 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
             p_out[i] = max(fl, sp / sw)
             p_load[i] = max(0.0, sl / swl) if swl > 0.0 else 0.0
-            if adami != 2:
-                us[i, 0] = u0 / sw
-                us[i, 1] = u1 / sw
-                if dim == 3:
-                    us[i, 2] = u2 / sw
-            if adami == 3:
-                # the wall moves, in the PPE, normal to itself as water at rest would
-                # (u* = g dt): only the dynamic normal velocity of the water is a source
-                un = 0.0
-                gn = 0.0
-                for d in range(dim):
-                    un += us[i, d] * nrm[i, d]
-                    gn += g[d] * dt * nrm[i, d]
-                for d in range(dim):
-                    us[i, d] += (gn - un) * nrm[i, d]
+            us[i, 0] = u0 / sw
+            us[i, 1] = u1 / sw
+            if dim == 3:
+                us[i, 2] = u2 / sw
         else:
             p_out[i] = 0.0
             p_load[i] = 0.0

@@ -89,3 +89,12 @@ def test_sweep_over_the_neighbour_list_equals_the_sweep_over_the_cells():
     L.rho[:] = rho0
     p = 1.0e3 * rng.random(L.n)
     assert np.array_equal(_sweep(L, p, use_list=0), _sweep(L, p, use_list=1))
+
+
+@pytest.mark.parametrize("rejected", ["adami", "adami_div", "projection"])
+def test_the_rejected_wall_pressure_variants_are_refused_naming_the_one_model(rejected):
+    # measured and removed from the code (docs/eisph_findings.md): only "kinematic" stays
+    from nearshore.eisph import EISPHParams
+    with pytest.raises(ValueError, match=r"wall_pressure.*kinematic"):
+        EISPHParams(dim=2, spacing=0.01, wall_pressure=rejected)
+    assert EISPHParams(dim=2, spacing=0.01).wall_pressure == "kinematic"
