@@ -120,9 +120,9 @@ KERNEL_COMPILE_S = {
     "nearshore/neighbours.py:build_cells": 0.34, "nearshore/neighbours.py:_plan": 0.08,
     "nearshore/neighbours.py:_overflow": 0.1, "nearshore/probes.py:_point_partials": 0.72,
     "nearshore/probes.py:_point_finish": 0.66, "nearshore/expanding.py:_mark_candidates": 0.64,
-    "coupling/inflow.py:_classify": 0.12, "coupling/inflow.py:_measure": 0.22,
-    "coupling/inflow.py:_impose": 0.24, "coupling/inflow.py:_trim": 0.23,
-    "coupling/inflow.py:_sink": 0.11, "nearshore/probes.py:_face_planes": 0.16,
+    "coupling/inflow_kernels.py:_classify": 0.12, "coupling/inflow_kernels.py:_measure": 0.22,
+    "coupling/inflow_kernels.py:_impose": 0.24, "coupling/inflow_kernels.py:_trim": 0.23,
+    "coupling/inflow_kernels.py:_sink": 0.11, "nearshore/probes.py:_face_planes": 0.16,
     "nearshore/probes.py:_face_extents": 0.22, "nearshore/probes.py:_face_pressure_sums": 0.25,
 }
 # the kernels each part of a run (cases.plan_time.scene_parts) calls from its first steps on
@@ -156,9 +156,9 @@ STAGE_KERNELS = {
     "nearshore:expanding": ("nearshore/expanding.py:_mark_candidates",),
     "nearshore:force": ("nearshore/probes.py:_face_planes", "nearshore/probes.py:_face_extents",
                         "nearshore/probes.py:_face_pressure_sums"),
-    "coupling:inflow": ("coupling/inflow.py:_classify", "coupling/inflow.py:_measure",
-                        "coupling/inflow.py:_impose", "coupling/inflow.py:_trim",
-                        "coupling/inflow.py:_sink", "nearshore/pressure.py:buffer_hydrostatic"),
+    "coupling:inflow": ("coupling/inflow_kernels.py:_classify", "coupling/inflow_kernels.py:_measure",
+                        "coupling/inflow_kernels.py:_impose", "coupling/inflow_kernels.py:_trim",
+                        "coupling/inflow_kernels.py:_sink", "nearshore/pressure.py:buffer_hydrostatic"),
 }
 # the converged start (cases.plan_time.converged_start_estimate): Jacobi sweeps ~ factor x
 # layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep

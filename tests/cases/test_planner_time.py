@@ -88,3 +88,22 @@ def test_the_estimate_adds_up_its_parts():
     # a released column: on one rank its start is a linear solve over every particle
     assert t["converged_start_method"] == "linear solve"
     assert t["converged_start_unknowns"] == nearshore_estimate(scene)["particles"] > 0
+
+
+def test_every_kernel_the_planner_names_is_defined_where_it_says():
+    # costs.py names kernels by "path:function" (their cache files and compile times): a
+    # kernel moved to another module must be renamed there too, or the compile notice and
+    # the planner's time count it as never cached
+    import pathlib
+    import re
+
+    from cases import costs
+    root = pathlib.Path(costs.__file__).resolve().parents[1]
+    named = {k for ks in costs.STAGE_KERNELS.values() for k in ks} | set(costs.KERNEL_COMPILE_S)
+    missing = []
+    for k in sorted(named):
+        rel, fn = k.split(":")
+        src = root / rel
+        if not src.exists() or not re.search(rf"^def {fn}\(", src.read_text(), re.M):
+            missing.append(k)
+    assert named and not missing, missing
