@@ -295,7 +295,7 @@ def test_the_wall_pressure_stream_cut_back_at_a_checkpoint_goes_on_as_the_unbrok
     the unbroken run's bit for bit."""
     import h5py
 
-    from cases.stage_loads import WallPressureRecorder
+    from cases.load_recorders import WallPressureRecorder
     P = _building_particles()
     solver = _Solver() if distributed else None
     walls = np.flatnonzero(P.face[:P.n] >= 0)
@@ -346,7 +346,7 @@ def test_the_wall_pressure_stream_cut_back_at_a_checkpoint_goes_on_as_the_unbrok
 def test_the_wall_pressure_window_mean_is_the_mean_of_the_recorded_steps(tmp_path):
     """window_mean read back from the stream, chunk by chunk, against the mean of the
     pressures handed to it, kept here in memory."""
-    from cases.stage_loads import WallPressureRecorder
+    from cases.load_recorders import WallPressureRecorder
     P = _building_particles()
     rec = WallPressureRecorder(P, ["B1"], path=tmp_path / "w.h5")
     rec.FLUSH, rec.READ_CHUNK = 300, 2 * rec.ids.size + 1    # two steps a read
@@ -368,7 +368,7 @@ def test_the_wall_pressure_window_mean_is_the_mean_of_the_recorded_steps(tmp_pat
 
 def test_the_front_flow_and_site_inundation_maxima_go_through_a_checkpoint_exactly(tmp_path):
     from cases.site_inundation import SiteInundation
-    from cases.stage_loads import FrontFlowMonitor
+    from cases.load_recorders import FrontFlowMonitor
     from nearshore.particles import Particles
     scene = _scene()
     mon = FrontFlowMonitor(scene, ["B1"])

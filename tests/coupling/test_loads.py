@@ -145,7 +145,8 @@ def _synthetic_loads_stage(tmp_path, scene, set_forces):
     (``set_forces(probes, t)``) and no recorded wall pressures."""
     from types import SimpleNamespace
 
-    from cases.stage_loads import FrontFlowMonitor, run_loads_stage
+    from cases.load_recorders import FrontFlowMonitor
+    from cases.stage_loads import run_loads_stage
     from nearshore.probes import Probes
     faces = [{"name": f"B1.{s}.{h}", "building": "B1", "side": s, "half": h,
               "normal": _face_normal(f"B1.{s}.{h}").tolist(), "area_per_particle": 1e-4}
