@@ -23,7 +23,7 @@
    4a x 2a x 3a tank) on 2 ranks, once per mode ``BALANCE:CLOCK[:DAMPING[:LEAD]][:PLACEMENT]`` (default
    off:cpu, count:cpu, time:wall, time:cpu, time:model); per balancing round it prints the
    imbalance max(T)/mean(T) - 1 of the step kernels' CPU time, their wall time, the work
-   (per-particle costs fitted to all rounds' CPU times, :func:`nearshore.distributed.fit_step_costs`)
+   (per-particle costs fitted to all rounds' CPU times, :func:`nearshore.balance_round.fit_step_costs`)
    and the particle count. ``--still`` puts a layer at rest over the whole floor instead:
    every cut is balanced, so what the clocks show there is their noise floor. Numbers go to
    DIR/balance_front.json.
@@ -195,7 +195,7 @@ def worker_front(dim, ratio, steps, balance, clock, every, damping=0.0, lead=0.0
                             comm=c, decomposition=(c.size, 1), balance=balance, balance_every=every,
                             balance_clock=clock, balancer_options=opts)
     imb = lambda rows: [bal.imbalance(r) for r in rows]
-    from nearshore.distributed import fit_step_costs
+    from nearshore.balance_round import fit_step_costs
     # the work imbalance: per-piece times from per-particle costs (fluid, wall, ghost) fitted
     # to every round's measured CPU times of this run, noise-free where the clocks are not
     feats = np.asarray(res.round_feats)

@@ -36,8 +36,8 @@ next step (its owned count changed). When the balancer moves the bounds, the own
 candidates go to their new owners (``migrate``) and the band's copies are made again
 (``halo_exchange``), the particles' own two steps.
 
-:func:`covered_box` is the plan box of the water plus the margin: the region the slice
-grid needs to cover, growing as the water spreads.
+``nearshore.balance_round.covered_box`` is the plan box of the water plus the margin: the
+region the slice grid needs to cover, growing as the water spreads.
 """
 from __future__ import annotations
 
@@ -515,18 +515,3 @@ def walls_near_water(particles, radius) -> int:
         return 0
     d, _ = cKDTree(f).query(w, k=1, distance_upper_bound=radius)
     return int(np.count_nonzero(d < radius))
-
-
-def covered_box(particles, margin, comm=None):
-    """(min, max) of the fluid's positions grown by ``margin``, over all ranks: the region
-    the slice grid must cover (it grows as the water spreads)."""
-    P = particles
-    n = P.n_owned
-    x = P.position[:n][P.kind[:n] == FLUID]
-    v = np.full(2 * P.dim, -math.inf)
-    if x.shape[0]:
-        v[:P.dim] = -x.min(axis=0)
-        v[P.dim:] = x.max(axis=0)
-    if comm is not None and comm.size > 1:
-        v = np.asarray(_mpi.allreduce_max(v, comm))
-    return -v[:P.dim] - margin, v[P.dim:] + margin

@@ -47,10 +47,10 @@ import numpy as np
 from . import checkpoint as ckpt
 from . import mpi as _mpi
 from .balance import CountBalancer, TimeBalancer, imbalance
+from .balance_round import cost_map_round, fit_step_costs, fluid_work, grow_outer_bounds
 from .distributed import (BALANCE_CLOCKS, BALANCE_MODES, MAP_MIN_ROUNDS, MODEL_ROUNDS,
-                          PRIOR_STEP_COSTS, Halo, _cost_map_round, _fluid_work, distribute,
-                          fit_step_costs, global_counts, grow_outer_bounds, make_grid, owned_only,
-                          rank_path, renumber_new)
+                          PRIOR_STEP_COSTS, Halo, distribute, global_counts, make_grid,
+                          owned_only, rank_path, renumber_new)
 from .eisph import EISPH, InstabilityError
 from .output import DEFAULT_FIELDS, SnapshotWriter
 from .probes import Probes
@@ -358,7 +358,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
     ``balance_every`` steps. ``balance_clock="model"`` (default) balances T_r = f_r . c, the
     counts f_r (owned fluid weighted by its support's fill rho_i / rho0, the other owned
     particles, ghosts) times per-particle costs c fitted to the last ``MODEL_ROUNDS``
-    rounds' measured CPU times (:func:`nearshore.distributed.fit_step_costs`), and places
+    rounds' measured CPU times (:func:`nearshore.balance_round.fit_step_costs`), and places
     the bounds on the cost map of the particles predicted half a window ahead
     (``placement="map"``, :func:`nearshore.balance.cost_map_bounds`; the prior
     ``PRIOR_STEP_COSTS`` before ``MAP_MIN_ROUNDS``). Why: on a shared core a rank's CPU time
@@ -577,7 +577,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             load_cpu = (_time.process_time() - c0) - (halo.sync_cpu - sc0)
             load = load_wall if balance_clock == "wall" else load_cpu   # "model" fits to CPU
             if many:
-                nf, wf = _fluid_work(P.kind, P.density, no, 1.0 / P.rho0)
+                nf, wf = fluid_work(P.kind, P.density, no, 1.0 / P.rho0)
                 books.win.append((load, load_wall, load_cpu, wf, no - nf, P.n - no))
             t = target if lands else t + dt
             id0 = P.next_id
@@ -685,7 +685,7 @@ def _balance_round(books, grid, P, halo, balancer, balance, balance_clock, windo
         elif balance_clock == "model" and balancer.placement == "map":
             # two ranks give one ratio per round: three costs need a few rounds
             use = books.costs if len(books.round_feats) >= MAP_MIN_ROUNDS else PRIOR_STEP_COSTS
-            xb, yb = _cost_map_round(grid, P, use, balancer, window_s, comm)
+            xb, yb = cost_map_round(grid, P, use, balancer, window_s, comm)
             balancer.place(xb, yb, model)
         else:
             balancer.update(model if balance_clock == "model" else times)

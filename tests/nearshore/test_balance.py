@@ -123,7 +123,7 @@ def test_step_cost_fit_recovers_the_cost_ratio_of_a_drifting_machine():
     """fit_step_costs fits each round's split only: a machine whose speed drifts by 2x between
     rounds (a shared machine) and 3 % noise per rank still gives the per-particle cost ratio
     of wall to fluid (1 : 8) to 10 % and every rank's share of the round to 3 %."""
-    from nearshore.distributed import fit_step_costs
+    from nearshore.balance_round import fit_step_costs
     rng = np.random.default_rng(3)
     c_true = np.array([8e-6, 1e-6, 0.5e-6])
     rounds, ranks = 8, 4

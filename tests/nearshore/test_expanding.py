@@ -30,7 +30,8 @@ import numpy as np
 import pytest
 
 from cases.checks.expanding import fluid_by_id, run_up_pair
-from nearshore.expanding import ExpandingWalls, covered_box, walls_near_water
+from nearshore.balance_round import covered_box
+from nearshore.expanding import ExpandingWalls, walls_near_water
 from nearshore.particles import WALL
 
 DX = 0.01
