@@ -1,5 +1,8 @@
 """Scene files: TOML parsed into typed, immutable objects, every key checked before anything runs.
 
+Size (~850 lines): the whole scene vocabulary in one module, each section's dataclass beside
+its parser, so that a key's type, default and refusal are read together (DESIGN.md §3).
+
 The vocabulary is DESIGN.md §3. `load_scene(path)` returns a frozen `Scene`; any problem raises
 `SceneError` whose message names the key path, the bad value and what is allowed. Files a scene
 names (DEMs, initial conditions) are opened here too, so a missing file, a missing variable or

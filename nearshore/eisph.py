@@ -1,5 +1,9 @@
 """Stabilized explicit incompressible SPH (EISPH): Asai et al. (2012), Ogasawara et al. (2017).
 
+Size (~800 lines): this docstring states the method's equations and the reason for each
+choice, and the module holds the one step that applies them and its parameters; the loops
+are in ``pressure``, ``momentum`` and ``ppe``, the findings and timings in docs/eisph_findings.md.
+
 Symbols: r_i, u_i particle position and velocity, m_j mass, rho0 reference density,
 W_ij = W(|r_ij|, h) with r_ij = r_i - r_j, V_j = m_j/rho0, nu kinematic viscosity, g gravity,
 alpha the density-relaxation coefficient, eta = eta_factor h the Laplacian regulariser,

@@ -1,5 +1,9 @@
 r"""Numba kernels of the second-order, well-balanced, positivity-preserving finite-volume scheme.
 
+Size (~650 lines): one scheme's kernels -- reconstruction, HLL fluxes, the RK stage with its
+boundary ghosts, load and store -- which share their inlined helpers; split, the parts would
+only import each other. The Python side is ``offshore.scheme_fv2``.
+
 Equations (conservative form, bed z(x, y) fixed, depth h, momenta q_x = h u, q_y = h v):
 
     h_t + (h u)_x + (h v)_y = 0
