@@ -22,6 +22,8 @@ import time
 import numpy as np
 from numba import njit
 
+from nearshore.neighbours import cell_row, cell_rows
+
 CASES = {
     "2d": dict(dim=2, spacing=0.02, domain=([0, 0], [4.0, 2.5]), fluid=([0, 0], [1.0, 2.0])),
     "3d": dict(dim=3, spacing=0.04, domain=([0, 0, 0], [3.22, 1.0, 1.0]),
@@ -32,8 +34,6 @@ CASES["3d+list"] = dict(CASES["3d"], params={"neighbour_list": True})
 
 
 def run_case(name, steps):
-    import numpy as np
-
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.particles import FLUID
     from nearshore.setup import build_particles
@@ -92,32 +92,26 @@ def _pair_counts(x, kind, n, dim, lo, inv_cs, nc, nr, cs, srt, r2max, cand, cand
     """Per particle i: search candidates (cells within nr), the non-wall ones, neighbours
     j != i within the support, and of them the non-wall ones."""
     for i in range(n):
-        c0 = int((x[i, 0] - lo[0]) * inv_cs)
-        c1 = int((x[i, 1] - lo[1]) * inv_cs)
-        c2 = int((x[i, 2] - lo[2]) * inv_cs) if dim == 3 else 0
-        c0 = min(max(c0, 0), nc[0] - 1)
-        c1 = min(max(c1, 0), nc[1] - 1)
-        c2 = min(max(c2, 0), nc[2] - 1)
+        rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
         a = b = f = af = 0
-        for cz in range(max(c2 - nr, 0), min(c2 + nr + 1, nc[2]) if dim == 3 else 1):
-            for cy in range(max(c1 - nr, 0), min(c1 + nr + 1, nc[1])):
-                for cx in range(max(c0 - nr, 0), min(c0 + nr + 1, nc[0])):
-                    c = cx + nc[0] * (cy + nc[1] * cz)
-                    for k in range(cs[c], cs[c + 1]):
-                        j = srt[k]
-                        a += 1
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for k in range(k_lo, k_hi):
+                    j = srt[k]
+                    a += 1
+                    if kind[j] != 1:
+                        af += 1
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        t = x[i, d] - x[j, d]
+                        r2 += t * t
+                    if r2 < r2max:
+                        b += 1
                         if kind[j] != 1:
-                            af += 1
-                        if j == i:
-                            continue
-                        r2 = 0.0
-                        for d in range(dim):
-                            t = x[i, d] - x[j, d]
-                            r2 += t * t
-                        if r2 < r2max:
-                            b += 1
-                            if kind[j] != 1:
-                                f += 1
+                            f += 1
         cand[i], candf[i], nb[i], nbf[i] = a, af, b, f
 
 

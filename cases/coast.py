@@ -10,7 +10,7 @@ import numpy as np
 
 from coupling.site import Frame
 
-from .handover_site import nearshore_bed
+from .site import site_bed
 
 
 def offshore_bed_held(scene, world) -> np.ndarray:
@@ -94,7 +94,7 @@ def coast_mismatch(scene, points_per_axis=121) -> dict:
     else:
         z_off = offshore_bed_held(scene, frame.to_offshore(plan))
         dxo = float(off.dx)
-    terr = nearshore_bed(near)
+    terr = site_bed(near)
     xy = plan[:, :1] if near.dimension == 2 else plan
     z_near = terr(xy) if terr is not None else np.full(plan.shape[0], lo[-1])
     rise = z_near - z_off

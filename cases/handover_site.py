@@ -1,30 +1,12 @@
 """A scene's hand-over as the coupling takes it (``coupling.site``): the coupling line and
 frame, the nearshore face with its bed z_b(xy), the offshore grid's extent and cell, and the
-end of the nearshore window. The coupling package reads no scene; this is where one is read."""
+end of the nearshore window. The coupling package reads no scene; this is where one is read
+(the terrain through ``cases.site.site_bed``, as the walls and probes read it)."""
 from __future__ import annotations
 
 from coupling.site import HandoverLine, HandoverSite, NearshoreFace
 
-
-def nearshore_bed(near):
-    """The nearshore terrain z_t(xy) (xy of shape (k, dim-1)) of a scene's [nearshore], or None
-    for a flat floor."""
-    terr = near.terrain
-    if terr is not None and "slope" in terr:
-        from nearshore.walls import terrain_height
-        return terrain_height(dict(terr), near.dimension)
-    if terr is not None and "file" in terr:
-        import xarray as xr
-
-        from nearshore.walls import terrain_height
-        with xr.open_dataset(terr["file"]) as ds:
-            dem = {"x": ds["x"].values, "z": ds[terr["variable"]].values}
-            if near.dimension == 3:
-                dem["y"] = ds["y"].values
-            else:
-                dem["z"] = dem["z"].reshape(-1) if dem["z"].ndim == 1 else dem["z"][0]
-        return terrain_height(dem, near.dimension)
-    return None
+from .site import site_bed
 
 
 def handover_line(scene) -> HandoverLine:
@@ -41,7 +23,7 @@ def handover_site(scene, bed: bool = True) -> HandoverSite:
     near, off = scene.nearshore, scene.offshore
     face = NearshoreFace(dimension=int(near.dimension), domain_min=tuple(near.domain_min),
                          domain_max=tuple(near.domain_max), spacing=float(near.spacing),
-                         open=tuple(near.open), bed=nearshore_bed(near) if bed else None,
+                         open=tuple(near.open), bed=site_bed(near) if bed else None,
                          bed_follows=near.terrain is not None and near.terrain_walls == "following")
     return HandoverSite(line=handover_line(scene), near=face, offshore_extent=tuple(off.extent),
                         offshore_dx=float(off.dx), end_time=float(scene.duration))

@@ -25,14 +25,19 @@ def site_geometry(near) -> dict:
                 open=near.open, terrain_walls=near.terrain_walls)
 
 
-def site_solids(near):
-    """The scene's solids as nearshore.probes reads them, and its terrain as z_t(xy)."""
+def site_bed(near):
+    """The [nearshore] terrain as a function z_t(xy) of plan points (k, dim-1), or None for a
+    flat floor."""
     from nearshore.walls import terrain_height
     terrain = site_terrain(near)
+    return terrain_height(terrain, near.dimension) if terrain else None
+
+
+def site_solids(near):
+    """The scene's solids as nearshore.probes reads them, and its terrain as z_t(xy)."""
     return dict(dim=near.dimension, domain_min=near.domain_min, domain_max=near.domain_max,
                 obstacles=[{"min": list(lo), "max": list(hi)} for lo, hi in near.obstacles],
-                buildings=[b.as_dict() for b in near.buildings],
-                terrain=terrain_height(terrain, near.dimension) if terrain else None)
+                buildings=[b.as_dict() for b in near.buildings], terrain=site_bed(near))
 
 
 def check_probe_sites(near, table=None) -> None:

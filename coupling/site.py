@@ -61,10 +61,6 @@ class HandoverLine:
     def frame(self) -> Frame:
         return Frame(self.origin, self.rotation)
 
-    @property
-    def array(self) -> np.ndarray:
-        return np.asarray(self.points, dtype=float)
-
 
 @dataclass(frozen=True)
 class NearshoreFace:

@@ -147,21 +147,21 @@ def _boxes(grid: SliceGrid):
     return (grid.x_bounds[c], grid.x_bounds[c + 1], grid.y_bounds[c, p], grid.y_bounds[c, p + 1], c, p)
 
 
-def _raster_piece_times(grid: SliceGrid, scene: RasterScene, cost: CostModel) -> dict:
-    size, h = grid.size, grid.halo
+def _raster_piece_times(grid: SliceGrid, points: RasterScene, cost: CostModel) -> dict:
+    h = grid.halo
     x0, x1, y0, y1, c, p = _boxes(grid)
-    sat_w = scene._sat(scene.counts @ cost.per_class())
-    compute = scene.integral(sat_w, x0, x1, y0, y1)
-    count = scene.integral(scene._sat_n, x0, x1, y0, y1)
+    sat_w = points._sat(points.counts @ cost.per_class())
+    compute = points.integral(sat_w, x0, x1, y0, y1)
+    count = points.integral(points._sat_n, x0, x1, y0, y1)
     # a side has a neighbour unless it is the grid's outer edge
     west, east = c > 0, c < grid.nx - 1
     south, north = p > 0, p < grid.ny - 1
     gx0, gx1 = np.where(west, x0 - h, x0), np.where(east, x1 + h, x1)
     gy0, gy1 = np.where(south, y0 - h, y0), np.where(north, y1 + h, y1)
-    recv = scene.integral(scene._sat_n, gx0, gx1, gy0, gy1) - count
+    recv = points.integral(points._sat_n, gx0, gx1, gy0, gy1) - count
     sx0, sx1 = np.where(west, x0 + h, x0), np.where(east, x1 - h, x1)
     sy0, sy1 = np.where(south, y0 + h, y0), np.where(north, y1 - h, y1)
-    sent = count - scene.integral(scene._sat_n, sx0, np.maximum(sx1, sx0), sy0, np.maximum(sy1, sy0))
+    sent = count - points.integral(points._sat_n, sx0, np.maximum(sx1, sx0), sy0, np.maximum(sy1, sy0))
     # partners: pieces whose box meets the grown box
     meet = ((x0[None, :] < gx1[:, None]) & (x1[None, :] > gx0[:, None])
             & (y0[None, :] < gy1[:, None]) & (y1[None, :] > gy0[:, None]))
@@ -172,18 +172,18 @@ def _raster_piece_times(grid: SliceGrid, scene: RasterScene, cost: CostModel) ->
             "imbalance": imbalance(total), "time_per_step": float(total.max())}
 
 
-def piece_times(grid: SliceGrid, scene: Scene, cost: CostModel) -> dict:
+def piece_times(grid: SliceGrid, points: Scene, cost: CostModel) -> dict:
     """Predicted compute, communication and total time per rank, and particles (``count``)
     and ghosts received (``ghosts``) per rank."""
-    if isinstance(scene, RasterScene):
-        return _raster_piece_times(grid, scene, cost)
+    if isinstance(points, RasterScene):
+        return _raster_piece_times(grid, points, cost)
     size = grid.size
-    owner = grid.owner(scene.positions)
-    n_i = scene.counts.sum(axis=1)
-    work = scene.counts @ cost.per_class()
+    owner = grid.owner(points.positions)
+    n_i = points.counts.sum(axis=1)
+    work = points.counts @ cost.per_class()
     compute = np.bincount(owner, weights=work, minlength=size)
     count = np.bincount(owner, weights=n_i, minlength=size)
-    offsets, ranks = grid.halo_targets(scene.positions)
+    offsets, ranks = grid.halo_targets(points.positions)
     src = np.repeat(np.arange(owner.shape[0]), np.diff(offsets))
     sent = np.bincount(owner[src], weights=n_i[src], minlength=size)
     recv = np.bincount(ranks, weights=n_i[src], minlength=size)
@@ -195,9 +195,9 @@ def piece_times(grid: SliceGrid, scene: Scene, cost: CostModel) -> dict:
             "imbalance": imbalance(total), "time_per_step": float(total.max())}
 
 
-def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str = "time",
+def run_balancer(grid: SliceGrid, points: Scene, cost: CostModel, balancer: str = "time",
                  rounds: int = 20, damping: float | None = None) -> dict:
-    """Run ``rounds`` balancing rounds on a static scene (the grid is changed in place).
+    """Run ``rounds`` balancing rounds on static points (the grid is changed in place).
 
     ``balancer``: ``"time"`` (the secant fed T_r), ``"count"`` (fed particle counts) or
     ``"map"``, the run loop's default with the model clock: bounds on the cost map of the
@@ -211,11 +211,11 @@ def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str =
         raise ValueError(f"rounds={rounds!r}: must be an integer >= 0")
     if balancer == "map":
         from nearshore.balance import cost_map_bounds
-        if not isinstance(scene, Scene):
-            raise ValueError("balancer='map' needs a Scene of points (a raster scene has no positions)")
+        if not isinstance(points, Scene):
+            raise ValueError("balancer='map' needs a Scene of points (a raster points has no positions)")
         b = TimeBalancer(grid)
-        w = scene.counts @ cost.per_class()
-        x, y = scene.positions[:, 0], scene.positions[:, 1]
+        w = points.counts @ cost.per_class()
+        x, y = points.positions[:, 0], points.positions[:, 1]
 
         def act(t):
             b.place(*cost_map_bounds(grid, x, y, w, lambda a: a, b.min_width), t["total"])
@@ -227,7 +227,7 @@ def run_balancer(grid: SliceGrid, scene: Scene, cost: CostModel, balancer: str =
             b.update(t["total"] if balancer == "time" else t["count"])
     imb, tps = [], []
     for _ in range(rounds + 1):
-        t = piece_times(grid, scene, cost)
+        t = piece_times(grid, points, cost)
         imb.append(t["imbalance"])
         tps.append(t["time_per_step"])
         if len(imb) <= rounds:

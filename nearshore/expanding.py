@@ -99,9 +99,12 @@ def _bounds_key(grid):
     return (grid.x_bounds[1:-1].copy(), grid.y_bounds[:, 1:-1].copy(), float(grid.halo))
 
 
-def _same_bounds(a, b) -> bool:
-    return (a is not None and b is not None and a[2] == b[2] and np.array_equal(a[0], b[0])
-            and np.array_equal(a[1], b[1]))
+def _cut_for(grid, held) -> bool:
+    """Whether ``held`` (a :func:`_bounds_key`, or None) is ``grid``'s now (no copy: this runs
+    every step)."""
+    return (held is not None and held[2] == float(grid.halo)
+            and np.array_equal(grid.x_bounds[1:-1], held[0])
+            and np.array_equal(grid.y_bounds[:, 1:-1], held[1]))
 
 
 class ExpandingWalls:
@@ -184,6 +187,7 @@ class ExpandingWalls:
         self.done = np.ascontiguousarray(done[order])        # candidates made
         self.own = np.ascontiguousarray(own[order])          # this rank's (made here)
         self._by_key = np.argsort(self.key, kind="stable")
+        self._sorted_keys = self.key[self._by_key]
         ntile = int(self.nt.prod())
         self.start = np.zeros(ntile + 1, dtype=np.int64)
         np.cumsum(np.bincount(tid, minlength=ntile), out=self.start[1:])
@@ -261,8 +265,7 @@ class ExpandingWalls:
         it owns and those within :meth:`band` of its piece -- handing the owned ones to
         their new owners (``migrate``) and the band's copies to their holders
         (``halo_exchange``); a no-op while the grid's bounds are those it was cut for."""
-        key = _bounds_key(grid)
-        if _same_bounds(key, self._held_for):
+        if _cut_for(grid, self._held_for):
             return
         from .exchange import halo_exchange, migrate
         wide = self._wide(grid)
@@ -285,12 +288,12 @@ class ExpandingWalls:
             self._index(*(np.concatenate([rows[f], ghosts[f]]) for f in ("pos", "face", "normal", "key")),
                         np.concatenate([rows["done"], ghosts["done"]]).view(bool),
                         np.arange(m + ghosts["key"].shape[0]) < m)
-        self._held_for = key
+        self._held_for = _bounds_key(grid)
         self.cuts += 1
 
     def _held_with(self, keys) -> np.ndarray:
         """Indices (ascending) of the held candidates whose keys are among ``keys``."""
-        sk = self.key[self._by_key]
+        sk = self._sorted_keys
         at = np.searchsorted(sk, keys)
         hit = at < sk.size
         hit[hit] = sk[at[hit]] == keys[hit]

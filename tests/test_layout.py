@@ -171,16 +171,13 @@ def test_no_function_reads_a_global_its_module_lacks():
 
 def scene_takers(package):
     """(module, function) of the functions and methods of ``package`` with a parameter named
-    ``scene``: a solver or the coupling reading a cases.scene.Scene by duck typing. A module
-    with a Scene class of its own (nearshore.balance_sim's point sets) may take that one."""
+    ``scene``: a solver or the coupling reading a cases.scene.Scene by duck typing."""
     out = []
     for m in sorted(_modules()):
         if _top(m) != package:
             continue
-        mod = importlib.import_module(m)
-        own = inspect.isclass(getattr(mod, "Scene", None)) and mod.Scene.__module__ == m
-        for label, f in _functions(mod):
-            if "scene" in inspect.signature(f).parameters and not own:
+        for label, f in _functions(importlib.import_module(m)):
+            if "scene" in inspect.signature(f).parameters:
                 out.append((m, label))
     return out
 
