@@ -129,7 +129,7 @@ def scene_against_plan(name, sets, ranks, steps):
     from cases.planner import nearshore_estimate
     from cases.scaling import rank_plan
     scene = _scene(name, sets)
-    dt = nearshore_estimate(scene)["dt"]
+    dt = nearshore_estimate(scene).dt
     sets = [*sets, f"scene.duration={steps * dt!r}", 'scene.outputs=["probes"]']
     scene = _scene(name, sets)
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="rank_memory_"))

@@ -323,35 +323,35 @@ def section_planner(scene, folder, offshore=True):
     from cases import costs
     from cases.planner import make_plan
     plan = make_plan(scene)
-    st = plan.stages["nearshore"]
+    st = plan.nearshore.estimate
     near = scene.nearshore
     dp = near.spacing
     print(f"\nA. The planner (cases.planner.make_plan): {near.domain_max[0] - near.domain_min[0]:g} m "
           f"x {near.domain_max[1] - near.domain_min[1]:g} m x "
           f"{near.domain_max[2] - near.domain_min[2]:g} m at {dp:g} m (counted on the builder's "
-          f"particles at {st['counted_at_spacing']:.3g} m, scaled back)")
-    rows = [["fluid at the start", _m(st["fluid_particles"]), _m(SEED["water"]), "planned"],
-            ["wall", _m(st["wall_particles"]), _m(SEED["wall"]), "planned"],
-            ["total at the start", _m(st["particles"]), _m(SEED["total"]), "planned"],
-            ["memory, whole set", f"{st['memory_mb']:,.0f} MB", "",
-             f"planned ({st['memory_mb'] * 1e6 / st['particles']:.0f} B a particle)"],
-            ["ranks for an hour", st["ranks_for_1h"], f"{SEED['domains']} domains / {SEED['nodes']} nodes",
+          f"particles at {st.counted_at_spacing:.3g} m, scaled back)")
+    rows = [["fluid at the start", _m(st.fluid_particles), _m(SEED["water"]), "planned"],
+            ["wall", _m(st.wall_particles), _m(SEED["wall"]), "planned"],
+            ["total at the start", _m(st.particles), _m(SEED["total"]), "planned"],
+            ["memory, whole set", f"{st.memory_mb:,.0f} MB", "",
+             f"planned ({st.memory_mb * 1e6 / st.particles:.0f} B a particle)"],
+            ["ranks for an hour", st.ranks_for_1h, f"{SEED['domains']} domains / {SEED['nodes']} nodes",
              "planned"],
-            ["memory per rank at ranks_for_1h", f"{st['memory_mb_per_rank']:,.1f} MB", "", "planned"],
-            ["SPH window, dt, steps", f"{st['window_s']:.1f} s, {st['dt']:.3g} s, {st['steps']:,}", "",
-             f"planned (start ~{st['estimated_start_s']:.0f} s)"],
-            ["stage wall time, one core", f"{st['estimated_wall_s']:.3g} s", "", "planned"]]
+            ["memory per rank at ranks_for_1h", f"{st.memory_mb_per_rank:,.1f} MB", "", "planned"],
+            ["SPH window, dt, steps", f"{st.window_s:.1f} s, {st.dt:.3g} s, {st.steps:,}", "",
+             f"planned (start ~{st.estimated_start_s:.0f} s)"],
+            ["stage wall time, one core", f"{st.estimated_wall_s:.3g} s", "", "planned"]]
     res = {"plan": st, "inflow": None}
     if offshore:
         inf = inflow_estimate(scene, folder)
         res["inflow"] = inf
         for part in ("in", "net"):
-            n = st["particles"] + inf[part] / dp ** 3
+            n = st.particles + inf[part] / dp ** 3
             rows.append([f"total with inflow ({part})", _m(n), "~" + _m(SEED["with_inflow"]),
                          f"estimated: + {inf[part]:,.0f} m3 / dx^3"])
         # the planner's hour, with the window the offshore stage gave (its threshold time)
-        steps = math.ceil((scene.duration - inf["start"]) / st["dt"])
-        wall = st["particles"] * steps / costs.NEARSHORE_PARTICLE_STEPS_PER_S[3]
+        steps = math.ceil((scene.duration - inf["start"]) / st.dt)
+        wall = st.particles * steps / costs.NEARSHORE_PARTICLE_STEPS_PER_S[3]
         ranks = math.ceil(wall / (costs.RANK_TARGET_WALL_S * costs.NEARSHORE_PARALLEL_EFFICIENCY))
         rows.append(["ranks for an hour, measured start", ranks, "",
                      f"planned, window {scene.duration - inf['start']:.1f} s from the offshore "
@@ -363,7 +363,7 @@ def section_planner(scene, folder, offshore=True):
                "was reused from the work folder's offshore/boundary.nc")
         print(f"  inflow: the offshore stage {ran}; the series at x = 90 "
               f"crosses the threshold at {inf['start']:.1f} s (the planner guessed "
-              f"{st['estimated_start_s']:.0f} s); over {inf['start']:.1f}-{inf['end']:.0f} s it "
+              f"{st.estimated_start_s:.0f} s); over {inf['start']:.1f}-{inf['end']:.0f} s it "
               f"carries {inf['in']:,.0f} m3 shoreward and {inf['out']:,.0f} m3 back over the line's "
               f"{inf['width']:.0f} m ({inf['in'] / inf['width']:.0f} m3 per metre of coast in). "
               f"An estimate: the particles that come in and stay; the SPH site reflects part of "
@@ -463,11 +463,11 @@ def section_pieces(scene, folder, ranks, layout, pieces, jobs, planned, sets=())
           f"above the {min(base1):.0f} MB of imports and scene)")
     plan = planned["plan"]
     _table(["particles at the start", "exact (lattice)", "planned", "planned / exact", "seed"],
-           [["fluid", _m(n_fluid), _m(plan["fluid_particles"]),
+           [["fluid", _m(n_fluid), _m(plan.fluid_particles),
              f"{plan['fluid_particles'] / n_fluid:.2f}", _m(SEED["water"])],
-            ["wall", _m(n_wall), _m(plan["wall_particles"]),
+            ["wall", _m(n_wall), _m(plan.wall_particles),
              f"{plan['wall_particles'] / n_wall:.2f}", _m(SEED["wall"])],
-            ["total", _m(n_fluid + n_wall), _m(plan["particles"]),
+            ["total", _m(n_fluid + n_wall), _m(plan.particles),
              f"{plan['particles'] / (n_fluid + n_wall):.2f}", _m(SEED["total"])]])
     # 2. the first grid (build_particles_on_ranks's pass 2, the same arithmetic) and every
     # rank's exact count
@@ -661,7 +661,7 @@ def section_front(scene, ranks, layout, frame_dp, halo):
     cost = CostModel(fluid=c_f, surface=c_f * surf, near_wall=c_f, wall_wet=c_w, wall_dry=c_w,
                      ghost=0.5 * c_g)
     est = nearshore_estimate(scene)
-    window = near.decomposition.balance_every * est["dt"]
+    window = near.decomposition.balance_every * est.dt
     u = 2.0 * math.sqrt(9.81 * (FLOOD_LEVEL - 2.0))
     step = u * window
     r_front = 2.8 * frame_dp
@@ -704,7 +704,7 @@ def section_front(scene, ranks, layout, frame_dp, halo):
           f"nearshore.balance_sim: the flood (water to +{FLOOD_LEVEL:g} m) and the still water "
           f"built at {frame_dp:g} m ({n:,} particles, classes and build {build_s:.0f} s), scaled "
           f"x {s_fluid:.3g} fluid, x {s_wall:.3g} walls; the front moves {step:.2f} m a round "
-          f"(u = {u:.2f} m/s x {near.decomposition.balance_every} steps x dt {est['dt']:.3g} s); "
+          f"(u = {u:.2f} m/s x {near.decomposition.balance_every} steps x dt {est.dt:.3g} s); "
           f"costs (us per particle-step, measured: nearshore.distributed.PRIOR_STEP_COSTS): "
           f"fluid {1e6 * c_f:.2f}, surface {1e6 * cost.surface:.2f} (x the class's mean fill "
           f"{surf:.2f}), wall {1e6 * c_w:.2f}, ghost {1e6 * c_g:.2f} per ghost received; "

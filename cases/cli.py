@@ -7,7 +7,6 @@ traceback; a run that goes unstable prints its diagnosis and exits with status 3
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 

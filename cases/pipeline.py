@@ -257,13 +257,13 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
     summary: dict[str, Any] = {
         "scene": scene.name, "scene_file": str(scene.path) if scene.path else None,
         "duration": scene.duration, "outputs": list(scene.outputs), "stages": {},
-        "effects": plan.effects, "checks": {},
+        "effects": plan.effects_record(), "checks": {},
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                     "numba_threads": _numba_threads(),
                     "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
                     "mpi_ranks": 1 if comm is None else comm.size},
     }
-    warnings = [f"{name}: {st['warning']}" for name, st in plan.stages.items() if "warning" in st]
+    warnings = [f"{name}: {st.warning}" for name, st in plan.stages.items() if st.warning]
     room = _room_warning(scene, plan, out) if root else None
     if room:
         import sys
@@ -277,10 +277,10 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
         head = read_header(ck)
         summary["restart"] = {"checkpoint": ck.name, "time": head["time"], "step": head["step"]}
     for name, st in plan.stages.items():
-        if not st["run"]:
-            summary["stages"][name] = {"ran": False, "reason": st["reason"],
-                                       **({"estimated_saving_s": st["estimated_saving_s"]}
-                                          if "estimated_saving_s" in st else {})}
+        if not st.run:
+            summary["stages"][name] = {"ran": False, "reason": st.reason,
+                                       **({"estimated_saving_s": st.estimated_saving_s}
+                                          if st.estimated_saving_s is not None else {})}
     t_all = time.perf_counter()
     context = StageContext(restart=bool(restart))
     stage = None            # the stage running now: the failed block names it
@@ -334,7 +334,7 @@ def _run_stages(scene, out, progress, from_boundary, plan, comm, restart=False) 
             if kept:
                 summary["failed"]["last_good"] = kept
         for name, st in plan.stages.items():
-            if st["run"] and name not in summary["stages"]:
+            if st.run and name not in summary["stages"]:
                 summary["stages"][name] = {"ran": False, "reason": f"not completed: "
                                            f"{type(err).__name__}: {err}"}
         summary["wall_s"] = time.perf_counter() - t_all

@@ -26,6 +26,7 @@ outside the nest and just inside it:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,21 +38,41 @@ STEEP = 0.25
 SHALLOW_AMPLITUDES = 10.0
 
 
-def nest_estimates(scene, base: dict, amplitude: float, seconds_per_update: float | None = None) -> dict:
-    """The offshore estimate's nested figures: ``levels`` (one dict per level) and the totals
-    (cells, memory, wall time over all levels), and ``warnings`` (see the module docstring).
-    ``base``: the planner's single-grid estimate (cells, steps, dt); ``seconds_per_update``: its
-    wall seconds per cell update (default: the fv2 rate of ``cases.costs``)."""
+@dataclass(frozen=True)
+class LevelEstimate:
+    """One level's size and cost (base first): its cells, CFL step ``dt`` and the steps it
+    takes per parent step (the sub-cycling), steps over the run, memory and wall time."""
+    name: str
+    parent: str | None
+    ratio: int
+    dx: float
+    cells: int
+    shape: tuple[int, int]
+    extent: tuple[float, ...]
+    max_depth_m: float
+    dt: float
+    steps_per_parent_step: int
+    steps: int
+    memory_mb: float
+    estimated_wall_s: float
+
+
+def nest_estimates(scene, dt_base: float, steps_base: int, amplitude: float,
+                   seconds_per_update: float | None = None) -> tuple[tuple[LevelEstimate, ...], list[str]]:
+    """Each level's estimate, and the warnings on where a nest's edge lies badly (module
+    docstring). ``dt_base``, ``steps_base``: the planner's single-grid step and steps;
+    ``seconds_per_update``: its wall seconds per cell update (default: the fv2 rate of
+    ``cases.costs``)."""
 
     off = scene.offshore
     _, beds = level_beds(scene)
     a0 = amplitude if math.isfinite(amplitude) else 0.0
     hmax = [max(float(np.max(-z)), 0.0) for _, z, _ in beds]
     c = [math.sqrt(G * (h + a0)) for h in hmax]
-    dt_cfl = [base["dt"] * (g.dx / off.dx) * (c[0] / max(ck, 1e-9))
+    dt_cfl = [dt_base * (g.dx / off.dx) * (c[0] / max(ck, 1e-9))
               for (g, _, _), ck in zip(beds, c)]
-    dt = [base["dt"]]
-    steps = [base["steps"]]
+    dt = [dt_base]
+    steps = [steps_base]
     per = [1]
     spu = seconds_per_update or 1.0 / costs.OFFSHORE_CELL_UPDATES_PER_S["fv2"]
     bytes_per = costs.OFFSHORE_BYTES_PER_CELL + 16        # + the two face-flux records
@@ -65,15 +86,13 @@ def nest_estimates(scene, base: dict, amplitude: float, seconds_per_update: floa
     levels = []
     for k, (g, _, _) in enumerate(beds):
         wall = g.cells * steps[k] * spu + (STEP_OVERHEAD_S * steps[k] if len(beds) > 1 else 0)
-        levels.append({"name": g.name, "parent": None if g.parent is None else beds[g.parent][0].name,
-                       "ratio": g.ratio, "dx": g.dx, "cells": g.cells, "shape": [g.ny, g.nx],
-                       "extent": list(g.cell_extent), "max_depth_m": hmax[k], "dt": dt[k],
-                       "steps_per_parent_step": per[k], "steps": steps[k],
-                       "memory_mb": g.cells * bytes_per / 1e6, "estimated_wall_s": wall})
-    return {"levels": levels, "cells": int(sum(lv["cells"] for lv in levels)),
-            "memory_mb": sum(lv["memory_mb"] for lv in levels),
-            "estimated_wall_s": sum(lv["estimated_wall_s"] for lv in levels),
-            "warnings": edge_warnings(beds, a0)}
+        levels.append(LevelEstimate(
+            name=g.name, parent=None if g.parent is None else beds[g.parent][0].name,
+            ratio=g.ratio, dx=g.dx, cells=g.cells, shape=(g.ny, g.nx),
+            extent=tuple(g.cell_extent), max_depth_m=hmax[k], dt=dt[k],
+            steps_per_parent_step=per[k], steps=steps[k], memory_mb=g.cells * bytes_per / 1e6,
+            estimated_wall_s=wall))
+    return tuple(levels), edge_warnings(beds, a0)
 
 
 def edge_warnings(beds, a0: float) -> list[str]:

@@ -7,7 +7,8 @@ import math
 
 from . import costs
 from .kernel_cache import kernel_is_cached
-from .planner import nearshore_estimate, offshore_terms
+from .plan_effects import offshore_terms
+from .planner import nearshore_estimate
 from .scene import Scene
 
 
@@ -61,7 +62,7 @@ def converged_start_estimate(scene: Scene, ranks: int = 1) -> dict:
     near = scene.nearshore
     if near is None or not near.fluid:
         return {"method": None, "sweeps": 0, "unknowns": 0, "seconds": 0.0}
-    n = nearshore_estimate(scene)["particles"]
+    n = nearshore_estimate(scene).particles
     sweep_s = n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]
     if ranks == 1:
         return {"method": "linear solve", "sweeps": 2, "unknowns": n,
@@ -88,8 +89,7 @@ def time_estimate(scene: Scene, plan) -> dict:
     startup = sum(costs.IMPORT_S.get(p, 0.0) for p in parts)
     if "offshore" in parts and "nearshore" in parts:
         startup -= costs.IMPORT_SHARED_S
-    stages = {name: st.get("estimated_wall_s", 0.0) for name, st in plan.stages.items()
-              if st["run"]}
+    stages = {name: st.estimated_wall_s for name, st in plan.stages.items() if st.run}
     start = converged_start_estimate(scene) if plan.runs("nearshore") else {
         "method": None, "sweeps": 0, "unknowns": 0, "seconds": 0.0}
     figures = figure_count(scene, plan) * costs.FIGURE_S

@@ -8,11 +8,14 @@ benchmarks (`cases/costs.py`), not guesses.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from offshore.cfl import stable_dt, uses_y
 
 from . import costs
+from .plan_effects import (EFFECT_FIGURES, Effect, max_depth, offshore_effects, offshore_terms,
+                           source_amplitude, source_depth)
+from .plan_nests import LevelEstimate, nest_estimates
 from .scene import Scene
 
 G = 9.81
@@ -20,92 +23,126 @@ OFFSHORE_OUTPUTS = {"snapshots", "maxima", "gauges", "boundary", "inundation", "
 NEARSHORE_OUTPUTS = {"particles", "probes", "inundation", "loads", "report"}
 
 
-@dataclass
+@dataclass(frozen=True)
+class OffshoreEstimate:
+    """The offshore stage's size and cost: ``cells`` (over every level), its CFL step ``dt``
+    (s) and ``steps`` (the base grid's), ``memory_mb``, ``estimated_wall_s``, and with nests
+    each level's figures (``levels``, cases.plan_nests)."""
+    cells: int
+    shape: tuple[int, int]
+    dt: float
+    steps: int
+    memory_mb: float
+    estimated_wall_s: float
+    levels: tuple[LevelEstimate, ...] = ()
+
+
+@dataclass(frozen=True)
+class NearshoreEstimate:
+    """The nearshore stage's size and cost: its particles at the start (fluid and wall;
+    ``counted_at_spacing``: the coarser spacing a large site was counted at, None when counted
+    at its own), the window it runs (from ``estimated_start_s``, the wave's arrival at the
+    coupling line, to scene.duration), its step ``dt`` and ``steps``, memory and wall time on
+    one rank, and the ranks that bring it under an hour."""
+    particles: int
+    fluid_particles: int
+    wall_particles: int
+    counted_at_spacing: float | None
+    window_s: float
+    estimated_start_s: float
+    dt: float
+    steps: int
+    memory_mb: float
+    estimated_wall_s: float
+    ranks_for_1h: int
+    memory_mb_per_rank: float
+
+
+@dataclass(frozen=True)
+class LoadsEstimate:
+    """The loads stage's wall time (loads_estimate)."""
+    estimated_wall_s: float
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """One stage's decision: whether it ``run``s and the ``reason`` (the criterion that
+    decided it); for a stage that runs, its ``estimate``; for one that does not, the
+    ``estimated_saving_s`` of not running it, where the scene could have run it; a
+    ``warning`` on what may stop it later."""
+    run: bool
+    reason: str
+    estimate: OffshoreEstimate | NearshoreEstimate | LoadsEstimate | None = None
+    estimated_saving_s: float | None = None
+    warning: str | None = None
+
+    @property
+    def estimated_wall_s(self) -> float:
+        return self.estimate.estimated_wall_s if self.run and self.estimate is not None else 0.0
+
+
+# the estimate figures `sojo plan` prints under a stage, in this order
+STAGE_FIGURES = ("cells", "particles", "estimated_start_s", "window_s", "steps", "dt",
+                 "memory_mb", "estimated_wall_s", "ranks_for_1h", "memory_mb_per_rank")
+
+
+@dataclass(frozen=True)
 class Plan:
-    stages: dict = field(default_factory=dict)      # name -> {"run": bool, "reason": str, ...}
-    effects: dict = field(default_factory=dict)     # name -> {"on": bool, "reason": str}
+    """What a run of a scene does: each stage's decision (``offshore``, ``nearshore``,
+    ``loads``) and each offshore effect's (``effects``, cases.plan_effects)."""
+    offshore: StagePlan
+    nearshore: StagePlan
+    loads: StagePlan
+    effects: dict[str, Effect] = field(default_factory=dict)
+
+    @property
+    def stages(self) -> dict[str, StagePlan]:
+        """The stages by name, in the order they run."""
+        return {"offshore": self.offshore, "nearshore": self.nearshore, "loads": self.loads}
 
     def runs(self, stage: str) -> bool:
-        return self.stages.get(stage, {}).get("run", False)
+        return self.stages[stage].run
+
+    def effects_record(self) -> dict[str, dict]:
+        """The effects as summary.json writes them."""
+        return {name: ef.as_dict() for name, ef in self.effects.items()}
 
     def lines(self) -> list[str]:
         out = ["stages:"]
         for name, st in self.stages.items():
-            mark = "run " if st["run"] else "skip"
-            out.append(f"  [{mark}] {name:10s} {st['reason']}")
-            for key in ("cells", "particles", "estimated_start_s", "window_s", "steps", "dt",
-                        "memory_mb", "estimated_wall_s", "ranks_for_1h", "memory_mb_per_rank"):
-                if key in st:
-                    v = st[key]
-                    out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
-                               else f"           {key:17s} {v}")
-            for lv in st.get("levels", ()):
-                out.append(f"           level {lv['name']:9s} dx {lv['dx']:.4g} m, {lv['cells']} "
-                           f"cells, {lv['steps_per_parent_step']} step(s) per parent step, "
-                           f"{lv['steps']} steps, {lv['memory_mb']:.3g} MB, "
-                           f"~{lv['estimated_wall_s']:.3g} s")
-            if "warning" in st:
-                out.append(f"           warning: {st['warning']}")
+            mark = "run " if st.run else "skip"
+            out.append(f"  [{mark}] {name:10s} {st.reason}")
+            est = st.estimate
+            for key in STAGE_FIGURES:
+                if hasattr(est, key):
+                    out.append(_figure(key, getattr(est, key)))
+            for lv in getattr(est, "levels", ()):
+                out.append(f"           level {lv.name:9s} dx {lv.dx:.4g} m, {lv.cells} "
+                           f"cells, {lv.steps_per_parent_step} step(s) per parent step, "
+                           f"{lv.steps} steps, {lv.memory_mb:.3g} MB, "
+                           f"~{lv.estimated_wall_s:.3g} s")
+            if st.warning:
+                out.append(f"           warning: {st.warning}")
         out.append("effects:")
         for name, ef in self.effects.items():
-            out.append(f"  [{'on ' if ef['on'] else 'off'}] {name:13s} {ef['reason']}")
-            if "criterion" in ef:
-                out.append(f"           criterion         {ef['criterion']}")
+            out.append(f"  [{'on ' if ef.on else 'off'}] {name:13s} {ef.reason}")
+            if ef.criterion is not None:
+                out.append(f"           criterion         {ef.criterion}")
             for key in EFFECT_FIGURES:
-                if key in ef:
-                    v = ef[key]
-                    out.append(f"           {key:17s} {v:.4g}" if isinstance(v, float)
-                               else f"           {key:17s} {v}")
+                if getattr(ef, key) is not None:
+                    out.append(_figure(key, getattr(ef, key)))
         return out
 
 
-EFFECT_FIGURES = ("threshold_depth_m", "fraction_cells", "leapfrog_fraction_cells",
-                  "rossby_radius_m", "domain_over_rossby", "coriolis_f", "estimated_saving_s",
-                  "estimated_cost_s")
-
-
-def _max_depth(scene: Scene) -> float:
-    b = scene.offshore.bathymetry
-    if b.kind == "file":
-        import xarray as xr
-        with xr.open_dataset(b["file"]) as ds:
-            return max(float(-ds[b["variable"]].min()), 0.0)
-    src = scene.offshore.source
-    if src.kind == "dam_break":
-        return max(src["h_left"], src["h_right"], b.get("depth") or b.get("h0") or 0.0)
-    return float(b.get("depth") or b.get("h0") or 1.0)
-
-
-def _amplitude(scene: Scene) -> float:
-    s = scene.offshore.source
-    if s.kind == "solitary":
-        return s["height"]
-    if s.kind == "gaussian":
-        return abs(s["amplitude"])
-    if s.kind == "dam_break":
-        return abs(s["h_left"] - s["h_right"])
-    if s.kind == "okada":
-        return max(f["slip"] for f in s["faults"]) * 0.5   # uplift is at most ~slip/2 for a thrust
-    return float("nan")
-
-
-def _source_width(scene: Scene) -> float:
-    s = scene.offshore.source
-    if s.kind == "okada":
-        return min(min(f["width"], f["length"]) for f in s["faults"])
-    if s.kind == "gaussian":
-        return 2 * s["radius"]
-    if s.kind == "solitary":
-        d = _max_depth(scene)
-        return 2 * math.pi / math.sqrt(3 * s["height"] / (4 * d ** 3))   # 2 pi / k
-    return float("inf")
+def _figure(key: str, v) -> str:
+    return f"           {key:17s} {v:.4g}" if isinstance(v, float) else f"           {key:17s} {v}"
 
 
 def _updates(scene: Scene) -> tuple[int, int, float]:
     """(cells, time steps, dt) of the offshore run at the planner's CFL step dt."""
     off = scene.offshore
-    depth = _max_depth(scene)
-    a = _amplitude(scene)
+    depth = max_depth(scene)
+    a = source_amplitude(scene)
     speed = math.sqrt(G * (depth + (a if math.isfinite(a) else 0))) + (
         math.sqrt(G * depth) if off.source.kind == "dam_break" else 0.0)
     # the scheme's own rule (offshore.cfl: fv2 sums the x and y rates, leapfrog adds them in
@@ -118,20 +155,26 @@ def _updates(scene: Scene) -> tuple[int, int, float]:
     return off.cells, steps, dt
 
 
-def offshore_estimate(scene: Scene) -> dict:
+def offshore_estimate(scene: Scene) -> OffshoreEstimate:
+    return _offshore_sized(scene)[0]
+
+
+def _offshore_sized(scene: Scene) -> tuple[OffshoreEstimate, str | None]:
+    """The offshore estimate, and the warning on where a nest's edge lies badly (None when
+    none does or there are no nests)."""
     off = scene.offshore
     cells, steps, dt = _updates(scene)
-    terms = offshore_terms(scene)
-    est = {"cells": cells, "shape": list(off.shape), "dt": dt, "steps": steps, "memory_mb": cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
-           "estimated_wall_s": cells * steps * _seconds_per_update(off.scheme, terms)}
-    if off.nests:       # nested grids: every level sized (cases.plan_nests)
-        from .plan_nests import nest_estimates
-        n = nest_estimates(scene, est, _amplitude(scene), _seconds_per_update(off.scheme, terms))
-        est.update(cells=n["cells"], memory_mb=n["memory_mb"],
-                   estimated_wall_s=n["estimated_wall_s"], levels=n["levels"])
-        if n["warnings"]:
-            est["warning"] = "; ".join(n["warnings"])
-    return est
+    per_update = _seconds_per_update(off.scheme, offshore_terms(scene))
+    est = OffshoreEstimate(cells=cells, shape=tuple(off.shape), dt=dt, steps=steps,
+                           memory_mb=cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
+                           estimated_wall_s=cells * steps * per_update)
+    if not off.nests:
+        return est, None
+    levels, warnings = nest_estimates(scene, dt, steps, source_amplitude(scene), per_update)
+    return replace(est, cells=sum(lv.cells for lv in levels),
+                   memory_mb=sum(lv.memory_mb for lv in levels),
+                   estimated_wall_s=sum(lv.estimated_wall_s for lv in levels),
+                   levels=levels), "; ".join(warnings) or None
 
 
 def _seconds_per_update(scheme: str, terms: dict) -> float:
@@ -170,7 +213,7 @@ def _lead(scene: Scene) -> float:
     s, c = scene.offshore.source, scene.coupling
     thr = c.threshold if c is not None else scene.offshore.arrival_threshold
     if s.kind == "solitary" and s["height"] > thr:
-        d = _source_depth(scene)
+        d = source_depth(scene)
         return math.acosh(math.sqrt(s["height"] / thr)) / math.sqrt(3 * s["height"] / (4 * d ** 3))
     if s.kind == "gaussian" and abs(s["amplitude"]) > thr:
         return s["radius"] * math.sqrt(math.log(abs(s["amplitude"]) / thr))
@@ -219,7 +262,7 @@ def _plain_box(near) -> bool:
     return bool(near.fluid) and not (near.terrain or near.obstacles or near.buildings)
 
 
-def nearshore_estimate(scene: Scene) -> dict:
+def nearshore_estimate(scene: Scene) -> NearshoreEstimate:
     near = scene.nearshore
     dim, dp = near.dimension, near.spacing
     ext = [b - a for a, b in zip(near.domain_min, near.domain_max)]
@@ -257,11 +300,11 @@ def nearshore_estimate(scene: Scene) -> dict:
     # ranks that bring the stage under an hour, one thread each, at the parallel efficiency
     # measured 1 -> 2 ranks (bench_scaling.py); more ranks lose more, so this is a lower bound
     ranks = max(1, math.ceil(wall / (costs.RANK_TARGET_WALL_S * costs.NEARSHORE_PARALLEL_EFFICIENCY)))
-    return {"particles": int(n), "fluid_particles": int(n_fluid), "wall_particles": int(n_wall),
-            "counted_at_spacing": counted_at, "window_s": window, "estimated_start_s": start,
-            "dt": dt, "steps": steps, "memory_mb": n * costs.RUN_BYTES_PER_PARTICLE / 1e6,
-            "estimated_wall_s": wall, "ranks_for_1h": ranks,
-            "memory_mb_per_rank": n * costs.RUN_BYTES_PER_PARTICLE / 1e6 / ranks}
+    return NearshoreEstimate(
+        particles=int(n), fluid_particles=int(n_fluid), wall_particles=int(n_wall),
+        counted_at_spacing=counted_at, window_s=window, estimated_start_s=start, dt=dt,
+        steps=steps, memory_mb=n * costs.RUN_BYTES_PER_PARTICLE / 1e6, estimated_wall_s=wall,
+        ranks_for_1h=ranks, memory_mb_per_rank=n * costs.RUN_BYTES_PER_PARTICLE / 1e6 / ranks)
 
 
 _FIELD_BYTES = {"position": 4, "velocity": 4, "pressure": 4, "density": 4, "mass": 4,
@@ -281,9 +324,8 @@ def _snapshots(window: float, every: float | None) -> int:
 def output_bytes(scene: Scene, plan: "Plan") -> dict:
     """Bytes each planned output takes on disk (upper bounds, cases/costs.py), by file."""
     want, out = set(scene.outputs), {}
-    off = plan.stages.get("offshore", {})
     if plan.runs("offshore"):
-        cells, steps = off["cells"], off["steps"]
+        cells, steps = plan.offshore.estimate.cells, plan.offshore.estimate.steps
         if {"snapshots", "maxima", "report"} & want:
             n = _snapshots(scene.duration, scene.offshore.snapshot_every)
             out["offshore.nc"] = cells * (n * costs.OFFSHORE_SNAPSHOT_BYTES_PER_CELL
@@ -299,14 +341,14 @@ def output_bytes(scene: Scene, plan: "Plan") -> dict:
         if "inundation" in want:
             out["inundation.nc"] = cells * costs.INUNDATION_BYTES_PER_CELL
     if plan.runs("nearshore"):
-        st, near = plan.stages["nearshore"], scene.nearshore
-        n = st["particles"]
+        st, near = plan.nearshore.estimate, scene.nearshore
+        n = st.particles
         if "particles" in want:
             per = sum(_FIELD_BYTES[f] * (near.dimension if f in _VECTORS else 1)
                       for f in near.fields)
-            out["particles/"] = _snapshots(st["window_s"], near.snapshot_every) * n * per
+            out["particles/"] = _snapshots(st.window_s, near.snapshot_every) * n * per
         if near.probes and "probes" in want:
-            out["probes.nc"] = st["steps"] * len(near.probes) * 2 * 8
+            out["probes.nc"] = st.steps * len(near.probes) * 2 * 8
         out["checkpoint_last_good.h5 (if it fails)"] = n * costs.CHECKPOINT_BYTES_PER_PARTICLE
     if plan.runs("loads"):
         out["loads.nc, structure_*.vtu"] = (costs.FEM_OUTPUT_BYTES_PER_BUILDING
@@ -360,279 +402,69 @@ def handover_warning(scene: Scene, arrival: float) -> str | None:
 
 
 def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
-    p = Plan()
+    """What a run of ``scene`` does (``from_boundary``: the nearshore stage is fed from a
+    saved boundary.nc): each stage's decision and estimate, and the offshore effects."""
     want = set(scene.outputs)
     near_wanted = bool(scene.nearshore) and bool(want & NEARSHORE_OUTPUTS)
     coupled = scene.coupling is not None and near_wanted
+    off = _offshore_stage(scene, want, coupled, from_boundary)
+    near = _nearshore_stage(scene, want, near_wanted, coupled)
+    effects = {}
+    if off.run:
+        # the base grid's updates: the effects are the base grid's terms
+        effects = offshore_effects(scene, scene.offshore.cells, off.estimate.steps)
+    return Plan(off, near, _loads_stage(scene, want, near.run), effects)
 
-    # offshore
+
+def _offshore_stage(scene: Scene, want: set, coupled: bool, from_boundary: bool) -> StagePlan:
     if scene.offshore is None:
-        p.stages["offshore"] = {"run": False, "reason": "the scene has no [offshore] section"}
-    elif from_boundary and coupled:
-        p.stages["offshore"] = {"run": False, "reason": "--from: the nearshore stage is fed from a "
-                                "saved boundary.nc"}
-    elif not (want & OFFSHORE_OUTPUTS) and not coupled:
-        p.stages["offshore"] = {"run": False, "reason": "no requested output needs it (outputs = "
-                                f"{sorted(want)})", "estimated_saving_s":
-                                offshore_estimate(scene)["estimated_wall_s"]}
-    else:
-        why = sorted(want & OFFSHORE_OUTPUTS) + (["the coupling to nearshore"] if coupled else [])
-        p.stages["offshore"] = {"run": True, "reason": "needed for " + ", ".join(why),
-                                **offshore_estimate(scene)}
+        return StagePlan(False, "the scene has no [offshore] section")
+    if from_boundary and coupled:
+        return StagePlan(False, "--from: the nearshore stage is fed from a saved boundary.nc")
+    if not (want & OFFSHORE_OUTPUTS) and not coupled:
+        return StagePlan(False, f"no requested output needs it (outputs = {sorted(want)})",
+                         estimated_saving_s=offshore_estimate(scene).estimated_wall_s)
+    why = sorted(want & OFFSHORE_OUTPUTS) + (["the coupling to nearshore"] if coupled else [])
+    est, warning = _offshore_sized(scene)
+    return StagePlan(True, "needed for " + ", ".join(why), est, warning=warning)
 
-    # nearshore
+
+def _nearshore_stage(scene: Scene, want: set, wanted: bool, coupled: bool) -> StagePlan:
     if scene.nearshore is None:
-        p.stages["nearshore"] = {"run": False, "reason": "the scene has no [nearshore] section"}
-    elif not near_wanted:
-        p.stages["nearshore"] = {"run": False, "reason": "no requested output needs it (outputs = "
-                                 f"{sorted(want)})", "estimated_saving_s":
-                                 nearshore_estimate(scene)["estimated_wall_s"]}
-    else:
-        why = sorted(want & NEARSHORE_OUTPUTS)
-        src = " fed through [coupling]" if coupled else " from its own initial water blocks"
-        p.stages["nearshore"] = {"run": True, "reason": "needed for " + ", ".join(why) + src,
-                                 **nearshore_estimate(scene)}
-        if coupled and scene.offshore is not None:
-            from .coast import coast_warning
-            warns = [w for w in (coast_warning(scene), handover_warning(scene,
-                     p.stages["nearshore"]["estimated_start_s"])) if w]
-            if warns:
-                p.stages["nearshore"]["warning"] = "; ".join(warns)
+        return StagePlan(False, "the scene has no [nearshore] section")
+    if not wanted:
+        return StagePlan(False, f"no requested output needs it (outputs = {sorted(want)})",
+                         estimated_saving_s=nearshore_estimate(scene).estimated_wall_s)
+    why = sorted(want & NEARSHORE_OUTPUTS)
+    src = " fed through [coupling]" if coupled else " from its own initial water blocks"
+    est, warning = nearshore_estimate(scene), None
+    if coupled and scene.offshore is not None:
+        from .coast import coast_warning
+        warning = "; ".join(w for w in (coast_warning(scene),
+                                        handover_warning(scene, est.estimated_start_s)) if w)
+    return StagePlan(True, "needed for " + ", ".join(why) + src, est, warning=warning or None)
 
-    # loads
+
+def _loads_stage(scene: Scene, want: set, nearshore_runs: bool) -> StagePlan:
     if scene.loads is None:
-        p.stages["loads"] = {"run": False, "reason": "the scene has no [loads] section"}
-    elif "loads" not in want:
-        p.stages["loads"] = {"run": False, "reason": "'loads' is not among scene.outputs",
-                             "estimated_saving_s": loads_estimate(scene)}
-    elif not p.runs("nearshore"):
-        p.stages["loads"] = {"run": False, "reason": "the nearshore stage does not run"}
-    else:
-        p.stages["loads"] = {"run": True, "reason": "[loads] names " + ", ".join(scene.loads.buildings),
-                             "estimated_wall_s": loads_estimate(scene)}
-        thin = [f"{b.name} ({b.wall / scene.nearshore.spacing:.2g} spacings)"
-                for b in scene.nearshore.buildings
-                if b.name in scene.loads.buildings and b.wall < 2 * scene.nearshore.spacing]
-        if thin:
-            # a wall one particle thick has one pressure for both sides: its particles are
-            # tagged outer or inner by position alone, so the per-face split is not physical
-            p.stages["loads"]["warning"] = (
-                "walls thinner than 2 particle spacings: " + ", ".join(thin) + "; the split of "
-                "the wall pressure into outer and inner faces is not resolved (refine "
-                "nearshore.spacing)")
-
-    if p.runs("offshore"):
-        p.effects.update(offshore_effects(scene))
-    return p
+        return StagePlan(False, "the scene has no [loads] section")
+    if "loads" not in want:
+        return StagePlan(False, "'loads' is not among scene.outputs",
+                         estimated_saving_s=loads_estimate(scene))
+    if not nearshore_runs:
+        return StagePlan(False, "the nearshore stage does not run")
+    thin = [f"{b.name} ({b.wall / scene.nearshore.spacing:.2g} spacings)"
+            for b in scene.nearshore.buildings
+            if b.name in scene.loads.buildings and b.wall < 2 * scene.nearshore.spacing]
+    # a wall one particle thick has one pressure for both sides: its particles are tagged
+    # outer or inner by position alone, so the per-face split is not physical
+    warning = ("walls thinner than 2 particle spacings: " + ", ".join(thin) + "; the split of "
+               "the wall pressure into outer and inner faces is not resolved (refine "
+               "nearshore.spacing)") if thin else None
+    return StagePlan(True, "[loads] names " + ", ".join(scene.loads.buildings),
+                     LoadsEstimate(loads_estimate(scene)), warning=warning)
 
 
-def _source_point(scene: Scene) -> tuple[float, float] | None:
-    s, (_, _, y0, y1) = scene.offshore.source, scene.offshore.extent
-    if s.kind == "okada":
-        f = max(s["faults"], key=lambda f: f["slip"])
-        return f["x"], f["y"]
-    if s.kind == "gaussian":
-        return s["x0"], s["y0"]
-    if s.kind == "solitary":
-        return s["x0"], 0.5 * (y0 + y1)
-    return None
-
-
-def _source_depth(scene: Scene) -> float:
-    """Still depth h0 under the source (the deepest water when the source has no one point)."""
-    pt = _source_point(scene)
-    if pt is not None:
-        from offshore.bathymetry import bed_at
-        z = bed_at(scene.offshore.bathymetry.as_dict(), [pt[0]], [pt[1]],
-                   base_dir=str(scene.base_dir))
-        if -z[0] > 0:
-            return float(-z[0])
-    return _max_depth(scene)
-
-
-def _still_depths(scene: Scene, max_points: int = 250_000):
-    """Still depths max(0, -z) on the grid's nodes, every s-th node in x and y so that at most
-    ``max_points`` are read (the fractions of cells below are those of this sample)."""
-    import numpy as np
-
-    from offshore.bathymetry import bed_at
-    off = scene.offshore
-    ny, nx = off.shape
-    step = max(1, math.ceil(math.sqrt(ny * nx / max_points)))
-    x0, _, y0, _ = off.extent
-    xs = x0 + off.dx * np.arange(0, nx, step)
-    ys = y0 + off.dx * np.arange(0, ny, step)
-    X, Y = np.meshgrid(xs, ys)
-    z = bed_at(off.bathymetry.as_dict(), X.ravel(), Y.ravel(), base_dir=str(scene.base_dir))
-    return np.maximum(-z, 0.0)
-
-
-def _depth_setting(value, auto: float) -> float:
-    if value == "auto":
-        return auto
-    return math.inf if value == "everywhere" else float(value)
-
-
-def offshore_terms(scene: Scene) -> dict:
-    """Which terms the offshore solver runs, and where (criteria: ``offshore.effects``).
-
-    Returns the solver's switches, ``coriolis_f`` (s^-1, 0 = off), ``nonlinear_depth`` h_nl and
-    ``friction_depth`` h_f (m, inf = everywhere; applied by the ``nonlinear`` scheme only), and
-    the figures behind them: source amplitude a0, its still depth h0, wavenumber k0 = 2 pi /
-    (source length scale), the auto thresholds, the fractions of cells under each (land
-    included), the Rossby radius."""
-    from offshore import effects as fx
-
-    off = scene.offshore
-    depth, a0, width = _max_depth(scene), _amplitude(scene), _source_width(scene)
-    h0 = _source_depth(scene)
-    k0 = 2 * math.pi / width if math.isfinite(width) and width > 0 else float("nan")
-    # fractions over all cells: land cells count as nonlinear (their faces run the wet/dry rule)
-    d = _still_depths(scene)
-
-    f = fx.coriolis_parameter(off.latitude)
-    x0, x1, y0, y1 = off.extent
-    size = max(x1 - x0, y1 - y0)
-    rossby = fx.rossby_radius(max(depth, 1e-9), f)
-    ratio_c = size / rossby
-    cor_on = ratio_c > fx.EPS_CORIOLIS if off.coriolis == "auto" else bool(off.coriolis)
-
-    h_nl_auto = fx.nonlinear_depth(a0, h0)
-    h_nl = _depth_setting(off.nonlinear_depth, h_nl_auto)
-    h_f_auto = fx.friction_depth(a0, h0, k0, off.manning_n)
-    h_f = _depth_setting(off.friction_depth, h_f_auto) if off.manning_n > 0 else 0.0
-    # what the leapfrog would run nonlinear (fv2, linear: reported, not applied)
-    leap_nl = float((d <= h_nl).mean())
-    regions = off.scheme == "nonlinear"
-    nl_frac = {"linear": 0.0, "fv2": 1.0}.get(off.scheme, leap_nl)
-    fr_frac = (float((d < h_f).mean()) if regions else 1.0) if off.manning_n > 0 else 0.0
-    # dispersion: the long-wave phase-speed error at the source's length scale
-    from offshore.effects import dispersion_matters
-    measurable = math.isfinite(width) and width > 0 and depth > 0
-    kh = 2 * math.pi * depth / width if measurable else 0.0
-    disp_matters, disp_err = dispersion_matters(depth, width) if measurable else (False, 0.0)
-    disp_on = ((disp_matters and off.scheme != "fv2") if off.dispersion == "auto"
-               else bool(off.dispersion))
-    ny, nx = off.shape
-    return {"dispersion": disp_on, "dispersion_error": disp_err, "kh": kh,
-            "dispersion_matters": disp_matters, "dispersion_kind": "1d" if ny <= 2 else "2d",
-            "coriolis_f": f if cor_on else 0.0, "coriolis_on": cor_on, "latitude": off.latitude,
-            "f_at_latitude": f, "rossby_radius_m": rossby, "domain_m": size,
-            "domain_over_rossby": ratio_c,
-            "nonlinear_depth": h_nl if regions else math.inf,
-            "friction_depth": (h_f if regions else math.inf) if off.manning_n > 0 else math.inf,
-            "h_nl": h_nl, "h_nl_auto": h_nl_auto, "h_f": h_f, "h_f_auto": h_f_auto,
-            "a0": a0, "h0": h0, "k0": k0, "nonlinear_fraction": nl_frac,
-            "leapfrog_nonlinear_fraction": leap_nl, "friction_fraction": fr_frac}
-
-
-def _m(v: float) -> str:
-    return "everywhere (inf)" if v == math.inf else f"{v:.3g} m"
-
-
-def offshore_effects(scene: Scene) -> dict:
-    off = scene.offshore
-    depth, a, width = _max_depth(scene), _amplitude(scene), _source_width(scene)
-    t = offshore_terms(scene)
-    cells, steps, _ = _updates(scene)
-    rate = costs.OFFSHORE_CELL_UPDATES_PER_S[off.scheme]
-    wall = cells * steps / rate            # the scheme with every term everywhere
-    eff = {}
-    ratio = a / depth if depth > 0 else float("inf")
-    nl_crit = (f"a(h)/h > 0.01 with Green's law a(h) = a0 (h0/h)^(1/4), a0 = {a:.3g} m at "
-               f"h0 = {t['h0']:.3g} m: h < h_nl = (100 a0 h0^(1/4))^(4/5) = {_m(t['h_nl_auto'])}")
-    if off.scheme == "linear":
-        eff["nonlinearity"] = {"on": False, "reason": f"scheme = linear (a/h = {ratio:.3g}; the "
-                               "linear long-wave equations are accurate for a/h << 0.1)"}
-    elif off.scheme == "fv2":
-        eff["nonlinearity"] = {"on": True, "reason": f"scheme = fv2: every cell (a conservative "
-                               f"Riemann solver has no linear region); a/h = {ratio:.3g}; the "
-                               f"nonlinear leapfrog would run nonlinear in "
-                               f"{100 * t['leapfrog_nonlinear_fraction']:.3g}% of the cells",
-                               "fraction_cells": 1.0,
-                               "leapfrog_fraction_cells": t["leapfrog_nonlinear_fraction"]}
-    else:
-        phi = t["nonlinear_fraction"]
-        saved = cells * steps * (1 - phi) * (
-            1 / rate - 1 / costs.OFFSHORE_MASKED_LINEAR_CELL_UPDATES_PER_S)
-        setting = ("auto" if off.nonlinear_depth == "auto" else
-                   f"nonlinear_depth = {off.nonlinear_depth}")
-        eff["nonlinearity"] = {"on": phi > 0, "reason": f"scheme = nonlinear, {setting}: "
-                               f"nonlinear terms in {100 * phi:.3g}% of the cells (still "
-                               f"depth <= {_m(t['h_nl'])}), linear long-wave update deeper",
-                               "threshold_depth_m": t["h_nl"], "fraction_cells": phi,
-                               "estimated_saving_s": saved}
-    if math.isfinite(t["h_nl_auto"]) or off.scheme != "linear":
-        eff["nonlinearity"]["criterion"] = nl_crit
-
-    fr_over = costs.OFFSHORE_FRICTION_OVERHEAD[off.scheme]
-    if off.manning_n <= 0:
-        eff["friction"] = {"on": False, "reason": "manning_n = 0", "estimated_saving_s":
-                           wall * fr_over}
-    else:
-        phi = t["friction_fraction"]
-        crit = (f"g n^2 a(h) c / (w h^(7/3)) > 0.01 (Manning against the inertia, w = k0 "
-                f"sqrt(g h0) kept, k0 = {t['k0']:.3g} 1/m from the source's length scale): h < "
-                f"h_f = (g n^2 a0 / (0.01 k0 h0^(1/4)))^(12/25) = {_m(t['h_f_auto'])}")
-        if off.scheme == "nonlinear":
-            eff["friction"] = {"on": phi > 0, "reason": f"manning_n = {off.manning_n:g}, in "
-                               f"{100 * phi:.3g}% of the cells (still depth < "
-                               f"{_m(t['h_f'])})", "threshold_depth_m": t["h_f"],
-                               "fraction_cells": phi,
-                               "estimated_saving_s": wall * fr_over * (1 - phi)}
-        else:
-            eff["friction"] = {"on": True, "reason": f"manning_n = {off.manning_n:g}, every "
-                               f"cell (scheme = {off.scheme} has no friction regions)",
-                               "fraction_cells": 1.0}
-        eff["friction"]["criterion"] = crit
-    if off.source.kind == "okada":
-        on = off.source["kajiura"]
-        eff["kajiura_filter"] = {"on": on, "reason": ("kajiura = true" if on else "kajiura = false")
-                                 + f"; source width / depth = {width / max(depth, 1e-9):.3g} "
-                                 "(the filter matters below ~10)"}
-        eff["horizontal_uplift"] = {"on": off.source["horizontal"],
-                                    "reason": f"horizontal = {str(off.source['horizontal']).lower()} "
-                                    "(Tanioka & Satake: u_h . grad H)"}
-    lat = f"{abs(off.latitude):g} {'N' if off.latitude >= 0 else 'S'}"
-    ratio_c, rossby = t["domain_over_rossby"], t["rossby_radius_m"]
-    crit = (f"L / R > 0.1, R = sqrt(g H)/|f|, f = 2 Omega sin(latitude): L = "
-            f"{t['domain_m'] / 1e3:.3g} km, R = {rossby / 1e3:.3g} km at {lat} "
-            f"(H = {depth:.3g} m): L/R = {ratio_c:.2g}")
-    c_over = costs.OFFSHORE_CORIOLIS_OVERHEAD[off.scheme]
-    why = ("coriolis = auto: " + ("L/R > 0.1, rotation matters" if ratio_c > 0.1 else
-                                  "L/R <= 0.1, negligible") if off.coriolis == "auto"
-           else f"coriolis = {str(off.coriolis).lower()}")
-    eff["coriolis"] = {"on": t["coriolis_on"], "reason": why, "criterion": crit,
-                       "coriolis_f": t["coriolis_f"], "latitude": off.latitude,
-                       "rossby_radius_m": rossby, "domain_over_rossby": ratio_c}
-    if t["coriolis_on"]:
-        eff["coriolis"]["estimated_cost_s"] = wall * c_over
-    else:
-        eff["coriolis"]["estimated_saving_s"] = wall * c_over
-    kh, err = t["kh"], t["dispersion_error"]
-    d_cost = cells * steps * costs.OFFSHORE_DISPERSION_S_PER_CELL[t["dispersion_kind"]]
-    crit = (f"1 - sqrt(tanh(kH)/kH) >= 2% (Airy's phase speed against the long-wave sqrt(gH)): "
-            f"kH = {kh:.3g} for the source's length scale at H = {depth:.3g} m, error "
-            f"{100 * err:.2g}%")
-    if t["dispersion"]:
-        why = ("dispersion = auto: the long-wave error >= 2%" if off.dispersion == "auto"
-               else "dispersion = true") + " (linear Boussinesq, offshore.dispersion)"
-        eff["dispersion"] = {"on": True, "reason": why, "criterion": crit,
-                             "estimated_cost_s": d_cost}
-    elif t["dispersion_matters"] and off.scheme == "fv2":
-        eff["dispersion"] = {"on": False, "reason": "scheme = fv2 has no dispersive form, but the "
-                             f"long-wave phase speed is {100 * err:.2g}% off (>= 2%): scheme = "
-                             "'nonlinear' with dispersion = true would add it; treat arrival "
-                             "times with care", "criterion": crit, "estimated_cost_s": d_cost}
-    else:
-        why = ("dispersion = auto: the long-wave error < 2%, negligible"
-               if off.dispersion == "auto" else "dispersion = false")
-        eff["dispersion"] = {"on": False, "reason": why, "criterion": crit,
-                             "estimated_saving_s": d_cost}
-    return eff
-
-
-# -- the real time: start-up, numba kernels, the stages ---------------------------------
 def loads_estimate(scene: Scene) -> float:
     """Seconds of the loads stage: per loaded building, the FEM at the plant's measured time
     scaled by its dofs (3 x the order-2 hexahedra's nodes: vertices, edges, faces, cells of

@@ -201,8 +201,8 @@ def _fig_forces(scene, out, summary):
             ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
-    cap = (f"probes.nc force(time, face), one panel per building; dashed: quasi-static load, "
-           f"dotted: raw peak (loads.nc)." + (f" {quiet} face(s) never loaded are not drawn."
+    cap = ("probes.nc force(time, face), one panel per building; dashed: quasi-static load, "
+           "dotted: raw peak (loads.nc)." + (f" {quiet} face(s) never loaded are not drawn."
                                               if quiet else ""))
     return [Figure("forces", "Force histories per wall", cap, _png(fig))]
 

@@ -70,7 +70,7 @@ def rank_plan(scene, ranks: int) -> dict:
     if ranks < 1:
         raise SceneError(f"--ranks {ranks}: must be >= 1")
     near = scene.nearshore
-    est = nearshore_estimate(scene)["particles"]
+    est = nearshore_estimate(scene).particles
     factor = max(1.0, (est / MAX_BUILD) ** (1.0 / near.dimension))
     dp = near.spacing * factor
     particles = build_at(scene, dp)

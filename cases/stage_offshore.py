@@ -9,7 +9,8 @@ import numpy as np
 
 from .jsonio import jsonable
 from .plan_nests import level_beds
-from .planner import make_plan, offshore_terms
+from .plan_effects import offshore_terms
+from .planner import make_plan
 from .scene import Scene
 from .stage_context import MaximaMap, StageContext
 
@@ -88,7 +89,7 @@ def build_offshore(scene: Scene):
                    at="node", clobber=True)
     grid.add_field("surface_water__y_velocity", np.broadcast_to(v, (ny, nx)).reshape(-1).copy(),
                    at="node", clobber=True)
-    # the terms the planner's criteria ask for (cases.planner.offshore_terms)
+    # the terms the planner's criteria ask for (cases.plan_effects.offshore_terms)
     terms = offshore_terms(scene)
     kw = {"scheme": off.scheme, "manning_n": off.manning_n, "boundaries": dict(off.boundaries),
           "coriolis_f": terms["coriolis_f"], "nonlinear_depth": terms["nonlinear_depth"],

@@ -83,8 +83,7 @@ def warm_up(variants, out: pathlib.Path) -> None:
     import shutil
     from .planner import make_plan
     def estimate(sc):
-        return sum(st.get("estimated_wall_s", 0.0) for st in make_plan(sc).stages.values()
-                   if st["run"])
+        return sum(st.estimated_wall_s for st in make_plan(sc).stages.values())
     cheapest = min((sc for _, sc in variants), key=estimate)
     if estimate(cheapest) > WARM_UP_LIMIT_S:
         return

@@ -32,15 +32,15 @@ def test_planner_skips_stages_no_requested_output_needs():
     no_loads = scene.with_values(**{"scene.outputs": ["particles"]})
     plan = make_plan(no_loads)
     assert plan.runs("nearshore") and not plan.runs("loads")
-    assert "'loads' is not among scene.outputs" in plan.stages["loads"]["reason"]
+    assert "'loads' is not among scene.outputs" in plan.loads.reason
 
 
 def test_planner_reports_friction_and_linearity_by_the_scene_settings():
     scene = load_scene(bundled_scenes()["okada_coast"])
-    assert not make_plan(scene).effects["friction"]["on"]
+    assert not make_plan(scene).effects["friction"].on
     rough = scene.with_values(**{"offshore.manning_n": 0.025, "offshore.scheme": "linear"})
     eff = make_plan(rough).effects
-    assert eff["friction"]["on"] and not eff["nonlinearity"]["on"]
+    assert eff["friction"].on and not eff["nonlinearity"].on
 
 
 def test_study_writes_table_and_loglog_plot_with_error_falling_with_dx(tmp_path):

@@ -47,16 +47,16 @@ def test_offshore_cells_are_the_grids_nodes(name):
     """Every level's grid: the base and, in a nested scene, each nest (their sum the total)."""
     est, sw = offshore_estimate(_scene(name)), _solver(name)
     grids = [lev.sw.grid for lev in sw.levels] if hasattr(sw, "levels") else [sw.grid]
-    assert est["cells"] == sum(g.number_of_nodes for g in grids)
-    if "levels" in est:
-        assert [lv["cells"] for lv in est["levels"]] == [g.number_of_nodes for g in grids]
+    assert est.cells == sum(g.number_of_nodes for g in grids)
+    if est.levels:
+        assert [lv.cells for lv in est.levels] == [g.number_of_nodes for g in grids]
 
 
 @pytest.mark.parametrize("name", [n for n in OFFSHORE if n != "dam_break_1d"])
 def test_offshore_time_step_is_the_solvers_first_step(name):
     """The planned dt against ShallowWater.calc_time_step() on the initial state: the same
     CFL limit, within 10 % (the planner's wave speed adds the source amplitude to the depth)."""
-    assert offshore_estimate(_scene(name))["dt"] == pytest.approx(_solver(name).calc_time_step(),
+    assert offshore_estimate(_scene(name)).dt == pytest.approx(_solver(name).calc_time_step(),
                                                                   rel=0.10)
 
 
@@ -78,7 +78,7 @@ def test_offshore_memory_per_cell_covers_what_the_solver_holds():
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    per_cell = peak / offshore_estimate(sc)["cells"]
+    per_cell = peak / offshore_estimate(sc).cells
     assert 0.7 * costs.OFFSHORE_BYTES_PER_CELL <= per_cell <= costs.OFFSHORE_BYTES_PER_CELL, per_cell
 
 
@@ -99,10 +99,10 @@ def test_nearshore_fluid_particles_and_first_time_step_are_the_solvers(name):
     from nearshore.particles import FLUID
     sc, P, s = _built(name)
     est = nearshore_estimate(sc)
-    assert est["fluid_particles"] == pytest.approx(P.count(FLUID), rel=0.05)
+    assert est.fluid_particles == pytest.approx(P.count(FLUID), rel=0.05)
     dt, which = s.stable_dt()
     assert which == "pressure"
-    assert est["dt"] == pytest.approx(dt, rel=0.05)
+    assert est.dt == pytest.approx(dt, rel=0.05)
 
 
 @pytest.mark.parametrize("name", ["dam_break_2d", "dam_break_3d"])
@@ -113,7 +113,7 @@ def test_nearshore_wall_particles_are_the_solvers(name):
     builder (6481 and 6481)."""
     from nearshore.particles import WALL
     sc, P, _ = _built(name)
-    assert nearshore_estimate(sc)["wall_particles"] == pytest.approx(P.count(WALL), rel=0.25)
+    assert nearshore_estimate(sc).wall_particles == pytest.approx(P.count(WALL), rel=0.25)
 
 
 @pytest.mark.parametrize("name", sorted(NEARSHORE))

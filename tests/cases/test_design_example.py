@@ -89,7 +89,7 @@ def test_the_design_example_runs_every_stage(example, tmp_path):
     from cases.cli import _scene
     from cases.planner import make_plan
     planned = make_plan(_scene(str(example), [a for a in COARSE if a != "--set"]))
-    assert planned.stages["nearshore"]["estimated_start_s"] == pytest.approx(start, rel=0.15)
+    assert planned.nearshore.estimate.estimated_start_s == pytest.approx(start, rel=0.15)
     # the front's tail only: 0.6 s of a 1e-3 m rise moves less than one spacing of water in
     assert summary["coupling"]["volume_through_line"] > 0
     for name in ("gauges.nc", "boundary.nc", "inundation.nc", "loads.nc"):

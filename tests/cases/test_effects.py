@@ -128,9 +128,9 @@ def test_loads_on_walls_one_particle_thick_carry_a_warning():
     """A wall one particle thick has one pressure for both sides: the plan says so."""
     from cases.planner import make_plan
     plan = make_plan(scene("plant"))
-    assert "walls thinner than 2 particle spacings: main" in plan.stages["loads"]["warning"]
+    assert "walls thinner than 2 particle spacings: main" in plan.loads.warning
     fine = make_plan(scene("plant", **{"nearshore.spacing": 0.5}))
-    assert "warning" not in fine.stages["loads"]
+    assert fine.loads.warning is None
 
 
 def test_auto_coriolis_follows_the_rossby_criterion():
@@ -139,16 +139,16 @@ def test_auto_coriolis_follows_the_rossby_criterion():
     0.15, the 20 km plant over 400 m 0.03; on the equator f = 0 and R is infinite."""
     from cases.planner import make_plan
     coast = make_plan(scene("okada_coast")).effects["coriolis"]
-    assert coast["on"] and coast["domain_over_rossby"] > 0.1
-    assert coast["coriolis_f"] == pytest.approx(2 * 7.2921e-5 * math.sin(math.radians(38.0)))
-    assert "L / R > 0.1" in coast["criterion"] and "estimated_cost_s" in coast
+    assert coast.on and coast.domain_over_rossby > 0.1
+    assert coast.coriolis_f == pytest.approx(2 * 7.2921e-5 * math.sin(math.radians(38.0)))
+    assert "L / R > 0.1" in coast.criterion and coast.estimated_cost_s is not None
     plant = make_plan(scene("plant")).effects["coriolis"]
-    assert not plant["on"] and plant["domain_over_rossby"] < 0.1 and plant["coriolis_f"] == 0.0
-    assert plant["estimated_saving_s"] > 0
+    assert not plant.on and plant.domain_over_rossby < 0.1 and plant.coriolis_f == 0.0
+    assert plant.estimated_saving_s > 0
     equator = make_plan(scene("okada_coast", **{"offshore.latitude": 0.0})).effects["coriolis"]
-    assert not equator["on"] and equator["domain_over_rossby"] == 0.0
+    assert not equator.on and equator.domain_over_rossby == 0.0
     forced = make_plan(scene("plant", **{"offshore.coriolis": True})).effects["coriolis"]
-    assert forced["on"] and forced["reason"] == "coriolis = true"
+    assert forced.on and forced.reason == "coriolis = true"
 
 
 def _gauges(out):
@@ -242,4 +242,4 @@ def test_dispersion_switch_runs_the_boussinesq_term_on_the_leapfrog(tmp_path):
     assert 0.5 * d_p * t_travel <= delay <= 3.0 * d_p * t_travel, (delay, d_p * t_travel)
     assert 0.0 < 1.0 - a["eta"][i_on, k] / b["eta"][i_off, k] < 0.2
     fv2 = make_plan(scene("okada_coast")).effects["dispersion"]
-    assert not fv2["on"] and "fv2 has no dispersive form" in fv2["reason"]
+    assert not fv2.on and "fv2 has no dispersive form" in fv2.reason

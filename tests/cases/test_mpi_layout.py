@@ -43,7 +43,7 @@ def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_s
     from cases.planner import nearshore_estimate
     from cases.scaling import rank_plan
     scene = load_scene(bundled_path("dam_break_3d")).with_values(**{"nearshore.spacing": 0.06})
-    n = nearshore_estimate(scene)["particles"]
+    n = nearshore_estimate(scene).particles
     one, four = rank_plan(scene, 1), rank_plan(scene, 4)
     assert one["owned"].sum() == pytest.approx(n, rel=1e-9)
     assert four["owned"].sum() == pytest.approx(n, rel=1e-9)

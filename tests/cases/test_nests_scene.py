@@ -67,20 +67,20 @@ def test_overlapping_siblings_and_the_leapfrog_schemes_are_refused():
 
 def test_plan_sizes_every_level_and_warns_where_an_edge_crosses_the_coast():
     plan = make_plan(parse_scene(SCENE))
-    st = plan.stages["offshore"]
-    names = [lv["name"] for lv in st["levels"]]
+    st = plan.offshore.estimate
+    names = [lv.name for lv in st.levels]
     assert names == ["base", "bay"]
-    bay = st["levels"][1]
-    assert bay["dx"] == pytest.approx(20.0 / 3) and bay["cells"] == 66 * 39
-    assert bay["steps"] == st["levels"][0]["steps"] * bay["steps_per_parent_step"]
-    assert st["cells"] == sum(lv["cells"] for lv in st["levels"])
+    bay = st.levels[1]
+    assert bay.dx == pytest.approx(20.0 / 3) and bay.cells == 66 * 39
+    assert bay.steps == st.levels[0].steps * bay.steps_per_parent_step
+    assert st.cells == sum(lv.cells for lv in st.levels)
     # its south and north edges run from the wall across the beach onto the sea
-    assert "nest 'bay': its south edge crosses the coast" in st["warning"]
+    assert "nest 'bay': its south edge crosses the coast" in plan.offshore.warning
     lines = "\n".join(plan.lines())
     assert "level bay" in lines and "step(s) per parent step" in lines
     # a nest out at sea, in water of one depth: nothing to warn about
     deep = parse_scene(_scene(extent=[560.0, 880.0, 100.0, 300.0]))
-    assert "warning" not in make_plan(deep).stages["offshore"]
+    assert make_plan(deep).offshore.warning is None
 
 
 def test_a_nested_run_writes_each_level_in_the_form_of_offshore_nc(tmp_path):

@@ -83,7 +83,7 @@ def test_plan_adds_up_the_outputs_and_says_when_the_disk_lacks_room(tmp_path):
     files = output_bytes(scene, plan)
     cells, snaps = scene.offshore.cells, 6          # snapshot_every = 1 s over 5 s: 0..5
     assert files["offshore.nc"] == cells * (snaps * 4 + 3 * 4)
-    assert files["gauges.nc"] == plan.stages["offshore"]["steps"] * 2 * 3 * 8
+    assert files["gauges.nc"] == plan.offshore.estimate.steps * 2 * 3 * 8
     free, warn = disk_room(tmp_path / "not" / "yet", 1.0)
     assert free > 1 and warn is None
     free, warn = disk_room(tmp_path, 2 * free)

@@ -32,9 +32,9 @@ def test_coupled_beachs_planned_particles_are_the_builders():
     scene = load_scene(bundled_scenes()["coupled_beach"])
     n, fluid, wall = _built(scene)
     est = nearshore_estimate(scene)
-    assert est["particles"] == pytest.approx(n, rel=0.10)
-    assert est["fluid_particles"] == pytest.approx(fluid, rel=0.10)
-    assert est["wall_particles"] == pytest.approx(wall, rel=0.10)
+    assert est.particles == pytest.approx(n, rel=0.10)
+    assert est.fluid_particles == pytest.approx(fluid, rel=0.10)
+    assert est.wall_particles == pytest.approx(wall, rel=0.10)
 
 
 def test_a_large_site_is_counted_coarser_and_scaled_back(monkeypatch):
@@ -45,17 +45,17 @@ def test_a_large_site_is_counted_coarser_and_scaled_back(monkeypatch):
     n, fluid, wall = _built(scene)
     monkeypatch.setattr(counts, "MAX_PLAN_LATTICE", 3_000)
     est = nearshore_estimate(scene)
-    assert est["counted_at_spacing"] >= 4 * scene.nearshore.spacing
-    assert est["particles"] == pytest.approx(n, rel=0.10)
-    assert est["fluid_particles"] == pytest.approx(fluid, rel=0.10)
-    assert est["wall_particles"] == pytest.approx(wall, rel=0.10)
+    assert est.counted_at_spacing >= 4 * scene.nearshore.spacing
+    assert est.particles == pytest.approx(n, rel=0.10)
+    assert est.fluid_particles == pytest.approx(fluid, rel=0.10)
+    assert est.wall_particles == pytest.approx(wall, rel=0.10)
 
 
 @pytest.mark.parametrize("name", NOT_BOXES)
 def test_every_bundled_site_beyond_a_box_is_counted_as_built(name):
     scene = load_scene(bundled_scenes()[name])
     n, _, _ = _built(scene)
-    assert nearshore_estimate(scene)["particles"] == pytest.approx(n, rel=0.10)
+    assert nearshore_estimate(scene).particles == pytest.approx(n, rel=0.10)
 
 
 def test_counting_the_particles_loads_no_kernels_and_no_plotting():

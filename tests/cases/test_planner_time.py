@@ -87,7 +87,7 @@ def test_the_estimate_adds_up_its_parts():
     assert t["total_s"] == pytest.approx(parts, rel=1e-12)
     # a released column: on one rank its start is a linear solve over every particle
     assert t["converged_start_method"] == "linear solve"
-    assert t["converged_start_unknowns"] == nearshore_estimate(scene)["particles"] > 0
+    assert t["converged_start_unknowns"] == nearshore_estimate(scene).particles > 0
 
 
 def test_every_kernel_the_planner_names_is_defined_where_it_says():

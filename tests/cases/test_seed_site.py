@@ -45,14 +45,14 @@ def test_the_scene_loads_and_nothing_refuses_it(seed_site, folder):
     for stage in ("offshore", "nearshore", "loads"):
         assert plan.runs(stage), plan.stages[stage]
     # no thin-wall warning on the loaded building at 0.30 m (1.2 m walls = 4 particles)
-    assert "warning" not in plan.stages["loads"]
+    assert plan.loads.warning is None
     # the seed's 100 domains: not refused, and a 10 x 10 grid of near-square pieces
     assert mpi_refusal(scene, plan, None, 100) is None
     assert mpi_layout(scene, 100) == (10, 10)
     # the planner's sizing: millions of particles, a cluster's worth of ranks
-    st = plan.stages["nearshore"]
-    assert 5e6 < st["particles"] < 5e7
-    assert st["ranks_for_1h"] > 10
+    st = plan.nearshore.estimate
+    assert 5e6 < st.particles < 5e7
+    assert st.ranks_for_1h > 10
 
 
 def test_planner_counts_within_a_stated_factor_of_the_builder(seed_site, folder):
@@ -64,11 +64,11 @@ def test_planner_counts_within_a_stated_factor_of_the_builder(seed_site, folder)
     over 45-98 k with the counting spacing, the lattice's staircase on a 1:25 bed)."""
     scene = seed_site.load(folder, ["nearshore.spacing=0.9"])
     plan = nearshore_estimate(scene)
-    assert plan["counted_at_spacing"] > 3.0
+    assert plan.counted_at_spacing > 3.0
     built = built_counts(scene, max_points=1_000_000)
     assert built["spacing"] < 2.5
-    assert plan["wall_particles"] == pytest.approx(built["wall"], rel=0.10)
+    assert plan.wall_particles == pytest.approx(built["wall"], rel=0.10)
     total = built["wall"] + built["fluid"]
-    assert plan["particles"] == pytest.approx(total, rel=0.10)
-    ratio = plan["fluid_particles"] / built["fluid"]
+    assert plan.particles == pytest.approx(total, rel=0.10)
+    ratio = plan.fluid_particles / built["fluid"]
     assert 1 / 2.5 < ratio < 2.5

@@ -155,9 +155,9 @@ def test_the_plan_warns_when_the_offshore_grid_misses_the_nearshore_coast():
     m = coast_mismatch(plant)
     assert 3.0 < m["max_rise_m"] < 3.5          # the seawall (+3 m) over the 50 m bed's ramp
     assert [n for n, _ in m["buildings"]] == ["main", "turbine", "pump_house"]
-    warn = make_plan(plant).stages["nearshore"]["warning"]
+    warn = make_plan(plant).nearshore.warning
     assert "does not see the nearshore's coast" in warn and "main" in warn
     # coupled_beach's slope is the offshore plane itself: no warning
     beach = load_scene(resolve("coupled_beach"))
     assert abs(coast_mismatch(beach)["max_rise_m"]) < 1e-9
-    assert "warning" not in make_plan(beach).stages["nearshore"]
+    assert make_plan(beach).nearshore.warning is None
