@@ -64,16 +64,11 @@ One step (DESIGN.md §1.2):
    Inflow buffer (kind 2, kinematic: coupling.inflow): not solved but hydrostatic,
    p_i = rho0 g (z_top,i - z_i) + rho0 g dx/2 on r* (buffer_hydrostatic; z_top,i the top
    fluid or buffer particle of i's spacing-wide bin in x (and y), as
-   setup.hydrostatic_pressure starts the water), set before the wall extrapolation.  Solved,
-   its support cut off at the outer face (kernel sum 0.77 rho0 on the outer column, which
-   is then flagged a free surface, 0.99 on the next; tank at rest) made p fall from
-   hydrostatic at the inner face to ~0.1 rho0 g h at the outer one; with the bed under the
-   strip extrapolated from it, the fluid at the inner face sank through the bed
-   (coupled_beach at dx = 0.005 m: 882 particles lost, now 0, run-up at dx = 0.01 m 0.0453
-   -> 0.0534 m against 0.0554 offshore; tests/nearshore/test_buffer_pressure.py).
-   Left: the fluid's own discrete equilibrium sits 0.04-0.09 rho0 g dx above the analytic
-   profile, so still water beside the strip keeps a bounded circulation of ~4e-3 sqrt(g H)
-   (a closed tank: 7e-4).
+   setup.hydrostatic_pressure starts the water), set before the wall extrapolation.  Why:
+   solved, its support cut off at the outer face, p falls to ~0.1 rho0 g h there, and the
+   fluid at the inner face sinks through the bed extrapolated from it
+   (tests/nearshore/test_buffer_pressure.py; the figures, and the small circulation still
+   water beside the strip keeps, in docs/eisph_findings.md).
 4. corrector   u_i^{n+1} = u*_i - dt/rho0 <grad p>_i / M with the symmetric, momentum-
                conserving <grad p>_i = sum_j V_j (p_i + p_j) grad W_ij ("symmetric_rho0",
                default); in the surface band the ghosts at -p_s add (p_i + p_s) gamma_i - 2
@@ -137,12 +132,11 @@ symbol -G(k).  With pi = D dt^2 p/rho0 and phi = dt theta the step reads
 so the amplification matrix depends on L/D, G/D and alpha only: dt drops out.  Its spectral
 radius over the lattice modes (checks.sweep_amplification; Wendland C2, h = 1.4 dx, 2D) is 1
 (neutral: the sweep is a lossless wave system) for alpha = 0, exceeds 1 by < 1e-5 per step
-for alpha <= 1e-3 (1 + 1e-8 at 1e-3, 1 + 2.8e-4 at 5e-3; at h = 1.3 dx: 4e-4 at 3e-3,
-2e-3 at 7e-3): alpha above
-ALPHA_MAX = 1e-3 is refused (ValueError).  The lagged sweep is not a
-solver but a wave system.  Pressure news travels one kernel radius 2h per step, so the
-coupled (p, u) update behaves like a compressible fluid with the effective sound speed
-c_e = kappa h / dt (kappa = O(1), set by the largest eigenvalue of the sweep).  Gravity drives
+for alpha <= 1e-3 (1 + 1e-8 at 1e-3, 1 + 2.8e-4 at 5e-3; the radii at h = 1.3 dx in
+docs/eisph_findings.md): alpha above ALPHA_MAX = 1e-3 is refused (ValueError).  The lagged
+sweep is not a solver but a wave system.  Pressure news travels one kernel radius 2h per
+step, so the coupled (p, u) update behaves like a compressible fluid with the effective sound
+speed c_e = kappa h / dt (kappa = O(1), set by the largest eigenvalue of the sweep).  Gravity drives
 it with the hydrostatic head g H of the deepest water H; the lagged pressure stays bounded
 and the flow stays nearly incompressible (density error ~ (sqrt(g H)/c_e)^2) only while
 c_e >= c_min sqrt(g H), i.e.
@@ -248,11 +242,9 @@ class EISPHParams:
     (module docstring).  neighbour_list: the density pass stores each particle's
     neighbours for the wall, sweep and corrector passes (False: they search the cells
     again; both give the same numbers bit for bit).  It costs ~1.1 x 4 bytes a neighbour
-    of a fluid particle: ~90 bytes in 2D, ~150 in 3D (77 neighbours), so None (default)
-    means on in 2D (2.2x the old step; 1.3x searching) and in 3D (2.8x the old step, 1.7x
-    searching; 332 instead of 188 bytes a particle on the 3D benchmark: 1.46x the
-    particle-steps/s at 1 thread, 1.44-1.55x at 2, measured side by side on a loaded
-    machine, 1.8x quiet; bench_nearshore.py).  False trades that speed for the memory.
+    of a fluid particle: ~90 bytes in 2D, ~150 in 3D (77 neighbours), and the step is
+    faster than searching again in both, so None (default) means on in 2D and 3D (the
+    timings: docs/eisph_findings.md).  False trades that speed for the memory.
     """
     dim: int
     spacing: float
@@ -349,8 +341,8 @@ def check_spacing(particles, spacing, rtol=1e-6) -> None:
 
 
 ALPHA_MAX = 1.0e-3
-# search grid: cells of edge 2h / GRID_REACH, GRID_REACH cells either side (measured in 3D:
-# reach 1 (2h cells) 209 ms, 2: 189 ms, 3: 188 ms a step before the other changes)
+# search grid: cells of edge 2h / GRID_REACH, GRID_REACH cells either side; 2 was faster
+# than 1 (2h cells) and 3 no faster than 2 (the 3D timings: docs/eisph_findings.md)
 GRID_REACH = 2
 C_PRESSURE = 0.1
 #: start_pressure = "converged": the first step's sweep (a Jacobi iteration of the pressure

@@ -201,8 +201,9 @@ def dam_break_2d(a=0.2, spacing=None, t_end_T=MARTIN_MOYCE_T_MAX,
     from T = 2 on within ``speed_tolerance`` and, after one time shift of 0 .. MAX_SHIFT_T
     (the experiment's release; the gate's lifting is not in the model), every point within
     ``tolerance`` (``error``); never ahead of Ritter's 2 sqrt(g H) t (H = 2a), no leak.  The
-    unshifted largest error is reported as ``error_unshifted`` (16.5 % at T = 1.22, a/20);
-    the result also carries ``front_against_martin_moyce``'s lag, time shift and speed."""
+    unshifted largest error is reported as ``error_unshifted`` (a figure measured with it:
+    docs/eisph_findings.md); the result also carries ``front_against_martin_moyce``'s lag,
+    time shift and speed."""
     t0 = time.time()
     dx = spacing or a / 40
     s = _released_column(a, dx)
