@@ -25,9 +25,8 @@ alone, so each boundary is a 1D root find:
 
 Optionally (``lead`` > 0) the target is extrapolated ahead along the last change of the
 balanced estimate b*, for a load that moves between the window it was measured over and the
-window the bounds act on. Measured on the 3D dam break (benchmarks/bench_scaling.py
---front) it overshoots and oscillates (imbalance mean 12 % against 8-10 % without), so
-it is off by default.
+window the bounds act on. It is off by default: on the 3D dam break's moving front it
+overshoots and oscillates, a larger imbalance than without it (docs/balance_findings.md).
 
 With the model clock (``nearshore.distributed``, ``balance_clock="model"``, the default) the
 run loop knows a cost per particle (fluid by its support's fill, wall: fitted to the
@@ -36,9 +35,9 @@ only at the current boundaries: :func:`cost_map_bounds` solves F(b_k) = k/m dire
 binned cost map (``placement="map"``, default) at the particles' positions predicted half a
 window ahead, x + u tau -- no damping and no round of lag behind a moving front.
 ``placement="secant"`` keeps the damped secant update on the modelled times (the update the
-measured clocks, ``"cpu"`` and ``"wall"``, always use). Measured on the 3D dam break
-(benchmarks/bench_scaling.py --front, 2 ranks, every 20 steps): the secant's modelled work
-imbalance after the first rounds was 7-10 % mean and up to 16 %; the map's ~1 %.
+measured clocks, ``"cpu"`` and ``"wall"``, always use). The map is the default because on
+the 3D dam break's front it balanced the modelled work to ~1 % where the secant left several
+times that (docs/balance_findings.md).
 
 The measure of balance is ``imbalance(T) = max(T) / mean(T) - 1``; :class:`TimeBalancer`
 keeps its history (one value per round, for summary.json). :class:`CountBalancer` runs the

@@ -105,15 +105,11 @@ def cost_map_round(grid, P, costs, balancer, window_s, comm):
     positions predicted ``balancer.map_lead`` of the next window ahead, x + u tau (the
     window's mean load, for a front that moves across pieces within a window).
 
-    The ghosts were first left out as a per-boundary overhead alike on both sides of a cut;
-    but an end piece has one cut and an inner piece two, and at 100 domains on the seed-size
-    site they are 14-25 % of a piece's modelled time: the map alone left 8-26 % imbalance
-    (benchmarks/seed_site.py, section D).
-
-    Measured per-piece corrections (each piece's costs times its median measured/modelled
-    ratio of the last rounds) were tried and dropped: on this project's shared 2-core
-    machine one rank's CPU clock runs up to 40 % slow for several windows at a time, and
-    the correction moved the bounds of a still, balanced layer by 8 %."""
+    Why the ghosts are in the map: an end piece has one cut and an inner piece two, so the
+    ghosts a piece receives are not an overhead alike on every piece. Why no per-piece
+    correction by the measured/modelled time ratio: a rank's CPU clock on a shared machine
+    can run slow for several windows, and the correction then moves balanced bounds. The
+    measurements behind both: docs/balance_findings.md."""
     from .balance import cost_map_bounds
     no = P.n_owned
     c_fluid, c_wall = float(costs[0]), float(costs[1])
