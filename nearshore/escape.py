@@ -17,22 +17,19 @@ has left the model, and is removed at the end of the step in which it got there:
   Taking it out changes no force on the water inside.
 * An open top is the exception (with g > 0): water thrown over it is a splash in flight,
   and it falls back -- into the box, or beyond a side, where it is taken out then (booked
-  on the top: it went over the wall, not through it; below).  Measured on the dam_break_2d
-  scene (dx = 0.005 m, 0.6 s): the run-up jet on the east wall throws water up to 0.21 m
-  over the top (0.3 m); at 0.6 s 35 of the 800 particles are over it, all over the tank
-  (x < 0.6 m) and falling back in.  Taken out at top + 4 dx, 25 (3 % of the water) were
-  lost.  Its height is bounded by its speed, v^2 / 2g, and enters H only while it flies
-  (there 0.51 m against the column's 0.2 m: dt 1.6x smaller for that while).
+  on the top: it went over the wall, not through it; below).  Taken out at the top, a
+  dam break's run-up jet over the tank would lose water that was falling back in (the
+  measurement: docs/escape_findings.md).  Its height is bounded by its speed, v^2 / 2g, and
+  enters H only while it flies.
 
-Left in, such a particle falls for ever: before this module one reached z = -136 m, the fluid's height H
-behind the pressure step dt = C_p h / sqrt(g H) (``EISPH.dt_pressure_limit``, H = max z -
-min z of the fluid) made dt 13x smaller, the search grid (``CellList.build`` spans every
-particle) grew to 117 k cells, and the run ended 34,490 steps later as an "EISPH
-instability".  Once it is removed H is the water's extent again (the box, a margin beyond
-its sides and bottom, and a splash's flight over an open top), so the removal is the fix of
-the dt as well.  The same margin as
-the inflow buffer's floor sink (``coupling.inflow``, z < z_min - 4 dx), which runs first
-in the step's callbacks and keeps booking the leaks under its floor as its own.
+Left in, such a particle falls for ever: the fluid's height H behind the pressure step
+dt = C_p h / sqrt(g H) (``EISPH.dt_pressure_limit``, H = max z - min z of the fluid) then
+grows without end, dt shrinks with it, and the search grid (``CellList.build`` spans every
+particle) grows (the run this removal fixed: docs/escape_findings.md).  Once it is removed
+H is the water's extent again (the box, a margin beyond its sides and bottom, and a
+splash's flight over an open top), so the removal is the fix of the dt as well.  The same
+margin as the inflow buffer's floor sink (``coupling.inflow``, z < z_min - 4 dx), which runs
+first in the step's callbacks and keeps booking the leaks under its floor as its own.
 
 Books, per face (``walls.face_names`` order: west, east, [south, north,] bottom, top): the
 number and the mass removed.  A particle beyond an open face is booked there even where it
