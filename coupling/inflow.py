@@ -62,8 +62,8 @@ M(t) - M(t0) = mass_created - mass_removed - mass_lost exactly (checked in the t
 mass of the fluid (kind 0) and buffer (kind 2) particles together. They do not balance the
 fluid's mass alone: the rows are made as buffer and turn fluid later (``converted``), fluid
 turns back into buffer under seaward flow (not booked), and the strip's own content changes
-with the boundary depth (the plant: 264 buffer particles at the start, 475 at the end, 14 %
-of the fluid's start mass). ``buffer_mass_start`` is the strip's mass the buffer made buffer
+with the boundary depth (in the plant's run by a sizeable share of the fluid's start mass:
+docs/inflow_findings.md). ``buffer_mass_start`` is the strip's mass the buffer made buffer
 when it was built (M(t0) = fluid + it), :meth:`InflowBuffer.buffer_mass` the strip's mass
 now (collective), which the nearshore stage's ``mass_error`` adds to the fluid's
 (``cases.stage_nearshore.coupled_mass_error``).
@@ -86,16 +86,17 @@ V_i = m_i/rho0, B the quadratic B-spline (sum_k B(s - k) = 1: a lattice's volume
 and no jump as particles cross the window), x_c = x_in - 3 dx/2 (the window is the strip
 [x_in - 3 dx, x_in)); the surface level and the discharge are carried to the face, not the
 depth: on a sloping bed R+ changes by -g dz_b/dx along its characteristic, and a depth read
-(layers + 1) dx inland makes R+ too small, a shoreward u_b at rest (1:20, dx = 0.01 m: 2.5 mm,
-0.012 m/s; coupled_beach entered +5.9 % without the carry, -1.0 % with it). Both relaxed in
-time over tau = layers dx / sqrt(g h) (a buffer's transit time of a long wave) against particle
-noise. Where the nearshore side agrees with the series (no reflection) this is the
-series' own state; a wave coming back from the nearshore side passes out through the
-face instead of being reflected. Its effect (``cases.checks.coupling.reflection_check``, test
+(layers + 1) dx inland makes R+ too small, a shoreward u_b at rest (the figures, with and
+without the carry: docs/inflow_findings.md). Both relaxed in time over tau = layers dx /
+sqrt(g h) (a buffer's transit time of a long wave) against particle noise. Where the
+nearshore side agrees with the series (no reflection) this is the series' own state; a wave
+coming back from the nearshore side passes out through the face instead of being reflected.
+Its effect (``cases.checks.coupling.reflection_check``, test
 ``test_characteristic_face_lets_a_reflected_wave_out``): a closed channel starting 0.02 m
 above the sea's 0.1 m holds -5 % of that excess after 1.1 x 2L/c with this face (linear
-theory: 0; -7.5 % before the volume depth, dx = 0.01 m), and all of it (100%) with
-``reflection="none"``, which imposes (h_off, u_off) as they are (a reflecting face).
+theory: 0; dx = 0.01 m), and all of it (100%) with ``reflection="none"``, which imposes
+(h_off, u_off) as they are (a reflecting face); the figure the face gave before the volume
+depth: docs/inflow_findings.md.
 """
 from __future__ import annotations
 
