@@ -1,40 +1,10 @@
 """Probes: pressure at a point, water level at a plan position, force on a building face.
 
-Symbols: r_j particle position, p_j pressure, m_j mass, rho_j density, V_j = m_j / rho_j
-particle volume, W(r, h) the smoothing kernel with support radius ``support * h``,
-dx the particle spacing (diameter). Only fluid particles (kind 0) are sampled for the
-point probes; buffers are boundary conditions, walls are sampled by the force probes.
-
-**Pressure at a point x** (first-order moving-least-squares fit, clamped)::
-
-    p_S(x) = sum_j p_j w_j / sum_j w_j,        w_j = V_j W(|x - r_j|, h)
-
-over fluid particles within the support is Shepard's average. The plain SPH sum (without
-the denominator) assumes the kernel support is full of particles; a gauge sits on a wall or
-near the free surface, where part of the support holds no fluid, and the plain sum then
-reads low by the missing fraction (up to one half at a wall). Dividing by the kernel sum
-makes the interpolation exact for a constant field whatever the truncation. For a linear
-field (hydrostatic pressure) Shepard's value is still off by one gradient times the shift of
-the neighbours' weighted centroid from x -- O(h) where the support is truncated:
-measured 1.3 % of rho g (H - z) half a spacing above a bed. So the reading starts from the
-first-order fit ``p(x) = c_0`` with ``c`` minimising
-``sum_j w_j (p_j - c_0 - c_1 . (r_j - x)/h)^2``, which reproduces linear fields
-exactly, truncated or not; its zeroth row is Shepard's sum. Where the neighbours are too
-few or nearly coplanar for the fit (a pivot of the moment matrix below 1e-3 of the
-kernel sum: a single layer near the surface) the reading falls back to Shepard's p_S.
-
-The reading is then **clamped to [min_j p_j, max_j p_j]** over the particles in the support
-(w_j > 0): a probe never reads outside the pressures it interpolates. Why clamp and not
-fall back to Shepard where x lies outside the neighbour cloud: a probe on a wall always
-lies at the edge of its cloud (all its fluid is on one side), so that fallback would read
-Shepard's O(h)-biased value at every wall probe, hydrostatic water included; the clamp
-leaves the fit alone wherever it interpolates (a linear field along the wall, the
-hydrostatic check) and acts only where it extrapolates past its data -- at an impact on
-Kleefsman's box face the unclamped fit, with 2-17 one-sided neighbours in the floor corner,
-exceeded every pressure of its support in 62 of 158 wet samples and read -7.3 kPa at P3
-where every particle pressure was >= 0 (issue 15). Clamped, such a reading is the largest
-(smallest) particle pressure next to the wall; the same neighbours' min and max are written
-beside it (``pressure_support_min``/``_max``) so a check can see the clamp act.
+The maths of each reading sits with its numba kernels: the pressure at a point, the
+sensor's low-pass and the water level in :mod:`nearshore.probe_points`; the force on a
+building face from its wall particles' load pressure, and which faces a spec names, in
+:mod:`nearshore.probe_faces`. Here: ``Probes``, which samples them during a run (reduced
+over the MPI ranks), the face force from the fluid side, and ``probes.nc``.
 
 **Fluid-side reading.** A pressure probe on a wall or obstacle face has ``normal`` (unit,
 out of the solid into the water; the nearshore stage takes it from the nearest face of the
@@ -44,55 +14,7 @@ water (the centre of the first fluid layer on the initial lattice): the wall val
 extrapolation to the face, the fluid-side one an interpolation among the fluid
 (``pressure_fluid_side``; NaN for a probe without a normal).
 
-**Sensor bandwidth.** A probe with ``bandwidth_hz = f_c`` reads through a causal
-first-order low-pass (an RC sensor, time constant tau = 1 / (2 pi f_c), -3 dB at f_c,
--20 dB per decade above), applied to the readings as they are sampled (every step; the
-steps need not be equal)::
-
-    y_k = y_(k-1) + (1 - exp(-(t_k - t_(k-1)) / tau)) (x_k - y_(k-1)),    y_0 = x_0,
-
-the exact response of that sensor to the reading held over each step (zero-order hold),
-so it does not depend on how the steps are cut. ``pressure`` and ``pressure_fluid_side``
-are the filtered readings where a bandwidth is given, ``pressure_unfiltered`` the raw ones.
-The kernel's constant cancels: only its shape (Wendland C2, ``(1 - q/2)^4 (2q + 1)``
-for q = r/h <= 2, the same in 2D and 3D) and its support matter. A point with no fluid
-within the support is dry and reads 0 (gauge pressure of the air).
-
-**Water level at a plan position (x, y)** (2D: x)::
-
-    eta(x, y) = max { z_j + dx/2 : fluid j with |(x_j, y_j) - (x, y)| <= R }
-
-with R = h (the horizontal search radius, ``level_radius`` to change it): the top of the
-highest fluid particle above the point, a particle being a cube/square of side dx
-centred on r_j. It is the level of the free surface where the water column is
-continuous, and it counts splashes above the point (that is what a wave gauge sees).
-Where no fluid lies within R the point is dry and reads NaN. The definition takes the
-highest particle, so water on a roof above an indoor gauge counts as that gauge's level. Pressure probes also report
-the water level above their plan position.
-
-**Force on a building face**: ``particles.face`` indexes ``particles.faces``; a face's tag
-covers the outer (or inner) half of the wall thickness, several layers for a thick wall,
-so only its wet layer counts: the plane ``r . n = s`` with s the largest ``r_j . n`` over
-the tagged particles (n the face's normal, pointing out of the wall into the water), and
-in it every wall particle of the same building within dx/2 of the plane and within one
-dx of the tagged particles' extent. The last clause matters at the face's edges: the
-tagging gives each edge particle to one face only (the nearest plane), so the tagged
-layer alone misses one row per shared edge (a 0.8 m x 0.7 m face at dx = 0.05 m read
-19 % low); an edge particle stands for dx^2 of both faces it bounds. Each wet-layer
-particle stands for ``area_per_particle`` of the face (dx^2; dx per unit width in
-2D), and::
-
-    F_n = sum_j p_load,j A_j             (scalar, positive when the water pushes on the face)
-    F   = - sum_j p_load,j A_j n         (vector on the building; n the face's outward normal)
-
-with p_load the wall particle's load pressure (``Particles.load_pressure``: the fluid's
-pressure carried to the wall surface r_w + n dx/2, >= 0; pressure.wall_extrapolate), not
-the wall particle's own p_w: p_w is the value the fluid's pressure gradient needs, which
-at an impact is up to 12x the fluid's pressure beside it (issue 15; a 2D column onto a
-building: the impulse of sum p_w A is 1.54x the fluid's momentum loss, of sum p_load A
-1.04x).
-
-**The same force from the fluid side** (``force_fluid``): the pair forces of the fluid on
+**The face force from the fluid side** (``force_fluid``): the pair forces of the fluid on
 the face's wall particles, the momentum the fluid loses to that face, from the corrector's
 own pair terms (:mod:`nearshore.wallforce`, which defines the wall particles and the fluid
 of a face: the wet layer's plane, every layer behind it within the extent and the ground
@@ -104,9 +26,6 @@ free-surface flags from its density, the solver's lattice moment M)::
 positive when the water pushes on the face. No clipping: it is what the fluid feels,
 suction included. Without a solver (``sample(..., solver=None)``) the EISPH defaults
 stand in for its forms and M is computed from dim, dx and h.
-
-A spec's ``face`` is the side (``"west"``) or the full face name (``"B1.west.outer"``);
-a side selects the outer face(s) of that side when the building has outer and inner ones.
 
 ``sample(particles, time, comm, solver)`` appends one row to preallocated arrays that double
 when full; ``write(path)`` writes ``probes.nc``: ``water_level(time, probe)``,
@@ -129,212 +48,14 @@ import os
 import pathlib
 
 import numpy as np
-from numba import njit
 
 from .cf import INSTITUTION as _INSTITUTION
 from .cf import TIME_ATTRS as _TIME_ATTRS
 from .cf import history as _history
+from .probe_faces import _face_extents, _face_planes, _face_pressure_sums, _resolve_faces
+from .probe_points import _low_pass, _point_finish, _point_partials
 
 KINDS = ("pressure", "water_level", "force")
-
-
-@njit(cache=True)
-def _wendland_c2_shape(q):
-    if q >= 2.0:
-        return 0.0
-    a = 1.0 - 0.5 * q
-    return a * a * a * a * (2.0 * q + 1.0)
-
-
-@njit(cache=True)
-def _solve_small(a, b, tol):
-    """Solve a x = b in place (Gauss, partial pivoting); False when a pivot is below tol."""
-    m = a.shape[0]
-    for c in range(m):
-        piv = c
-        for r in range(c + 1, m):
-            if abs(a[r, c]) > abs(a[piv, c]):
-                piv = r
-        if abs(a[piv, c]) < tol:
-            return False
-        if piv != c:
-            for k in range(m):
-                a[c, k], a[piv, k] = a[piv, k], a[c, k]
-            b[c], b[piv] = b[piv], b[c]
-        for r in range(c + 1, m):
-            f = a[r, c] / a[c, c]
-            for k in range(c, m):
-                a[r, k] -= f * a[c, k]
-            b[r] -= f * b[c]
-    for c in range(m - 1, -1, -1):
-        s = b[c]
-        for k in range(c + 1, m):
-            s -= a[c, k] * b[k]
-        b[c] = s / a[c, c]
-    return True
-
-
-@njit(cache=True)
-def _point_partials(position, pressure, mass, density, kind, n, points, h, support,
-                    level_points, level_radius, half_dx, mom, rhs, top, pmin, pmax):
-    """This rank's share of the point probes' sums. One pass over the particles; probes
-    are few, so every particle checks each probe.
-
-    Per pressure point the weighted moments M = sum_j w_j b_j b_j^T and
-    f = sum_j w_j p_j b_j, with b_j = [1, (r_j - x)/h] and w_j = V_j W_j, and the range
-    [pmin, pmax] of the p_j with w_j > 0; per level probe the highest top z_j + dx/2
-    (-inf when none).
-    """
-    dim = position.shape[1]
-    npts = points.shape[0]
-    nlev = level_points.shape[0]
-    m = dim + 1
-    mom[:] = 0.0
-    rhs[:] = 0.0
-    top[:] = -np.inf
-    pmin[:] = np.inf
-    pmax[:] = -np.inf
-    b = np.zeros(m)
-    rmax2 = (support * h) ** 2
-    rl2 = level_radius * level_radius
-    for j in range(n):
-        if kind[j] != 0:
-            continue
-        vol = mass[j] / density[j]
-        for k in range(npts):
-            d2 = 0.0
-            for c in range(dim):
-                d = position[j, c] - points[k, c]
-                d2 += d * d
-            if d2 < rmax2:
-                w = vol * _wendland_c2_shape(np.sqrt(d2) / h)
-                if w <= 0.0:
-                    continue
-                pj = pressure[j]
-                if pj < pmin[k]:
-                    pmin[k] = pj
-                if pj > pmax[k]:
-                    pmax[k] = pj
-                b[0] = 1.0
-                for c in range(dim):
-                    b[c + 1] = (position[j, c] - points[k, c]) / h
-                for r in range(m):
-                    rhs[k, r] += w * pj * b[r]
-                    for c in range(m):
-                        mom[k, r, c] += w * b[r] * b[c]
-        for k in range(nlev):
-            d2 = 0.0
-            for c in range(dim - 1):
-                d = position[j, c] - level_points[k, c]
-                d2 += d * d
-            if d2 <= rl2:
-                z = position[j, dim - 1] + half_dx
-                if z > top[k]:
-                    top[k] = z
-
-
-@njit(cache=True)
-def _point_finish(mom, rhs, top, pmin, pmax, out_pressure, out_level, out_shepard):
-    """M c = f gives the linear fit, p(x) = c_0, clamped to [pmin, pmax]; Shepard's value
-    f_0 / M_00 where the fit is ill-posed; 0 where dry. Level: the top, NaN where dry."""
-    npts, m = rhs.shape
-    a = np.zeros((m, m))
-    f = np.zeros(m)
-    for k in range(npts):
-        m00 = mom[k, 0, 0]
-        if m00 <= 0.0:
-            out_pressure[k] = 0.0
-            out_shepard[k] = 0.0
-            continue
-        out_shepard[k] = rhs[k, 0] / m00
-        for r in range(m):
-            f[r] = rhs[k, r]
-            for c in range(m):
-                a[r, c] = mom[k, r, c]
-        # a pivot below 1e-3 M_00 means the neighbours nearly lie on a line/plane:
-        # the fit would extrapolate wildly, Shepard is the safe reading
-        if _solve_small(a, f, 1e-3 * m00):
-            v = f[0]
-        else:
-            v = rhs[k, 0] / m00
-        # never outside the data: the fit extrapolates where the point lies at the edge
-        # of its cloud (a wall probe at an impact) -- module docstring
-        out_pressure[k] = min(max(v, pmin[k]), pmax[k])
-    for k in range(top.shape[0]):
-        out_level[k] = top[k] if top[k] > -np.inf else np.nan
-
-
-@njit(cache=True)
-def _low_pass(prev, raw, dt, tau, out):
-    """One step of the first-order sensor (module docstring): out = prev + (1 - e^(-dt/tau))
-    (raw - prev) where tau > 0 and both are finite; the raw value elsewhere."""
-    for k in range(raw.shape[0]):
-        if tau[k] > 0.0 and np.isfinite(prev[k]) and np.isfinite(raw[k]):
-            out[k] = prev[k] + (1.0 - np.exp(-dt / tau[k])) * (raw[k] - prev[k])
-        else:
-            out[k] = raw[k]
-
-
-@njit(cache=True, inline="always")
-def _along(position, j, normals, f):
-    s = 0.0
-    for c in range(position.shape[1]):
-        s += position[j, c] * normals[f, c]
-    return s
-
-
-@njit(cache=True)
-def _face_planes(face, position, n, normals, targets, top):
-    """Pass 1: the plane of each face's wet layer, top = max r_j . n_f over its tagged particles."""
-    top[:] = -np.inf
-    for t in range(targets.shape[0]):
-        f = targets[t]
-        for j in range(n):
-            if face[j] == f:
-                top[t] = max(top[t], _along(position, j, normals, f))
-
-
-@njit(cache=True)
-def _face_extents(face, position, n, normals, targets, half_dx, top, lo, hi):
-    """Pass 2: the extent [lo, hi] of the tagged particles in that plane."""
-    lo[:] = np.inf
-    hi[:] = -np.inf
-    for t in range(targets.shape[0]):
-        f = targets[t]
-        for j in range(n):
-            if face[j] == f and _along(position, j, normals, f) >= top[t] - half_dx:
-                for c in range(position.shape[1]):
-                    lo[t, c] = min(lo[t, c], position[j, c])
-                    hi[t, c] = max(hi[t, c], position[j, c])
-
-
-@njit(cache=True)
-def _face_pressure_sums(face, position, pressure, n, normals, building_of, targets, half_dx,
-                        top, lo, hi, out):
-    """Pass 3: out[t] = sum of p_j (the load pressure) over every wall particle of the same building in the
-    plane and within one dx of the extent -- the edge rows that the tagging gave to the
-    neighbouring face belong to this face too."""
-    dim = position.shape[1]
-    nf = normals.shape[0]
-    reach = 2.0 * half_dx * (1.0 + 1e-6)
-    out[:] = 0.0
-    for t in range(targets.shape[0]):
-        f = targets[t]
-        b = building_of[f]
-        for j in range(n):
-            g = face[j]
-            if g < 0 or g >= nf or building_of[g] != b:
-                continue
-            if abs(_along(position, j, normals, f) - top[t]) > half_dx:
-                continue
-            inside = True
-            for c in range(dim):
-                if position[j, c] < lo[t, c] - reach or position[j, c] > hi[t, c] + reach:
-                    inside = False
-            if inside:
-                # max(p, 0): a gauge pressure below the air's is no load (the load
-                # pressure is >= 0 already; kept for callers that pass p_w)
-                out[t] += max(pressure[j], 0.0)
 
 
 def _arr(particles, name):
@@ -342,25 +63,6 @@ def _arr(particles, name):
     if view is not None:
         return view(name)
     return getattr(particles, name)[: particles.n]
-
-
-def _resolve_faces(spec, faces):
-    """Indices into ``faces`` that make up the spec's face."""
-    building, face = spec.get("building"), spec.get("face")
-    if not building or not face:
-        raise ValueError(f"probe '{spec.get('name')}': a force probe needs 'building' and 'face', "
-                         f"got building={building!r}, face={face!r}")
-    exact = [i for i, f in enumerate(faces) if f.get("name") == face and f.get("building") == building]
-    if exact:
-        return exact
-    side = [i for i, f in enumerate(faces) if f.get("building") == building and f.get("side") == face]
-    outer = [i for i in side if str(faces[i].get("name", "")).endswith(".outer")]
-    found = outer or side
-    if not found:
-        known = sorted({f"{f.get('building')}.{f.get('side')}" for f in faces})
-        raise ValueError(f"probe '{spec.get('name')}': no face '{face}' on building '{building}'; "
-                         f"known faces: {known}")
-    return found
 
 
 class _Reducer:
