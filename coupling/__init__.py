@@ -11,5 +11,6 @@ __getattr__, __dir__, __all__ = _lazy.attach(__name__, submod_attrs={
     "inflow": ["InflowBuffer"],
     "site": ["Frame", "HandoverLine", "HandoverSite", "NearshoreFace"],
     "loads": ["quasi_static_load"],
-    "structure": ["box_mesh", "building_response", "solve_static"],
+    "structure": ["building_response", "solve_static"],
+    "structure_mesh": ["box_mesh"],
 })

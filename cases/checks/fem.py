@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from coupling.structure import box_mesh, building_mesh, solve_static
+from coupling.structure import solve_static
+from coupling.structure_mesh import box_mesh, building_mesh
 
 E_REF, NU_REF = 1.0e9, 0.3
 L_REF, T_REF, B_REF = 1.0, 0.05, 0.1

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from cases.checks import fem as checks_fem
-from coupling.structure import (box_mesh, building_mesh, plot_deformed, solve_static,
-                                write_vtu)
+from coupling.structure import solve_static
+from coupling.structure_mesh import box_mesh, building_mesh
+from coupling.structure_output import plot_deformed, write_vtu
 
 B1 = dict(min=[0.0, 0.0, 0.0], max=[0.4, 0.4, 0.3], wall=0.02)
 OPEN = [{"face": "west", "min": [0.0, 0.15, 0.05], "max": [0.0, 0.25, 0.2]}]
