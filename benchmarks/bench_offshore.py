@@ -74,7 +74,7 @@ def _nested_model(n):
     """The hump on an m x m base grid of 2 m cells (m = n // 2), nests of ratio 3 over its middle
     half and over that nest's middle half."""
     from offshore.nest_layout import base_geometry, nest_layout
-    from offshore.nesting import build_nested
+    from offshore.nest_build import build_nested
     m = max(n // 2, 32)
     L = 2.0 * (m - 1)
     ext = (0.0, L, 0.0, L)

@@ -18,7 +18,7 @@ def offshore_bed_held(scene, world) -> np.ndarray:
     ``offshore.bathymetry.make_grid``'s nodes (``offshore.grid.dx`` apart from the extent's
     corner) over a window around the points, bilinear in between."""
     from offshore.bathymetry import make_grid
-    from offshore.nesting import bilinear
+    from offshore.nest_build import bilinear
 
     off = scene.offshore
     world = np.asarray(world, float)
@@ -46,7 +46,8 @@ def _nested_bed_held(scene, world):
     point (``offshore.nesting.finest_level``), as that level holds it (its own bed, its
     parent's interpolated or its DEM, averaged under its own nests), bilinear between its nodes;
     and the cell size of the finest level read."""
-    from offshore.nesting import average_beds, bilinear, finest_level, level_beds
+    from offshore.nest_build import average_beds, bilinear, level_beds
+    from offshore.nesting import finest_level
 
     off = scene.offshore
     levels = list(off.levels)

@@ -21,14 +21,14 @@ RUNUP_WET = 1e-3
 
 # sources given by a formula of position, evaluated on each nest's own nodes; the others
 # (an Okada dislocation behind the Kajiura filter, a file, a solitary wave whose crest may lie
-# outside the nest) are carried onto a nest from its parent (offshore.nesting.prolong_surface)
+# outside the nest) are carried onto a nest from its parent (offshore.nest_build.prolong_surface)
 LOCAL_SOURCES = ("gaussian", "dam_break", "none")
 
 
 def _build_nested(scene: Scene, grid, beds, x, y, init, kw):
     """The NestedShallowWater of a scene with nests (offshore.nesting): beds moved by the
     source's dz (bilinear from the parent), local sources evaluated on each nest."""
-    from offshore.nesting import bilinear, build_nested, ghost_centres
+    from offshore.nest_build import bilinear, build_nested, ghost_centres
     from offshore.sources import initial_condition
 
     off = scene.offshore

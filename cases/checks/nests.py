@@ -26,8 +26,8 @@ import numpy as np
 
 from offshore import analytic
 from offshore.bathymetry import make_grid
+from offshore.nest_build import build_nested
 from offshore.nest_layout import base_geometry, nest_layout
-from offshore.nesting import build_nested
 from offshore.shallow_water import ShallowWater
 
 G = 9.81

@@ -11,8 +11,9 @@ import pytest
 
 from cases.checks import nests as nc
 from offshore.bathymetry import make_grid
+from offshore.nest_build import build_nested
 from offshore.nest_layout import MARGIN, NestError, base_geometry, nest_layout
-from offshore.nesting import NestedShallowWater, build_nested, finest_level
+from offshore.nesting import NestedShallowWater, finest_level
 
 
 # -- layout -------------------------------------------------------------------------------------

@@ -73,8 +73,8 @@ def test_the_component_steps_through_its_scheme_object(name):
 
 
 def test_a_nest_sets_its_fv2_scheme_up_through_its_public_attributes():
+    from offshore.nest_build import build_nested
     from offshore.nest_layout import base_geometry, nest_layout
-    from offshore.nesting import build_nested
 
     ext = (0.0, 20.0, 0.0, 20.0)
     grid = make_grid(ext, 1.0, {"profile": "flat", "depth": 1.0})
