@@ -58,9 +58,9 @@ CHECKS = {
                          "a still sea on a 1:19.85 slope: the face carries nothing"),
     "inflow_restart": ("cases.checks.coupling", "validate_restart", {},
                        "a run split by a restart equals the unbroken run, bit for bit"),
-    "coupled_beach_balance": ("cases.checks.coupling", "validate_coupled_beach_balance", {},
+    "coupled_beach_balance": ("cases.checks.coupled_beach", "validate_coupled_beach_balance", {},
                               "volume through the offshore line = volume entered, 2%"),
-    "coupled_beach_runup": ("cases.checks.coupling", "validate_coupled_beach_runup", {},
+    "coupled_beach_runup": ("cases.checks.coupled_beach", "validate_coupled_beach_runup", {},
                             "offshore-only run-up, both at >= one particle spacing deep"),
     "nest_lake_at_rest": ("cases.checks.nests", "nest_lake_at_rest", {},
                           "exact rest on 3 nested levels, rough bed, dry islands"),
@@ -70,7 +70,7 @@ CHECKS = {
                             "reflection; amplitude, phase vs the uniform fine run, 1%"),
     "nest_runup": ("cases.checks.nests", "nest_runup", {},
                    "Synolakis run-up, beach in a nest, vs the uniform fine run, 1%"),
-    "coupled_beach_runup_law": ("cases.checks.coupling", "validate_coupled_beach_runup_law",
+    "coupled_beach_runup_law": ("cases.checks.coupled_beach", "validate_coupled_beach_runup_law",
                                 {}, "Synolakis (1987) run-up law: SPH shoreline vs the h -> 0 shoreline"),
 }
 

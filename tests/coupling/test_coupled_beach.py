@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from cases.checks import coupling as cc
+from cases.checks import coupled_beach as cb
 from coupling.inflow import InflowBuffer
 from nearshore.setup import build_particles
 
@@ -46,8 +46,8 @@ def test_offshore_runup_counts_only_water_deeper_than_the_threshold():
     maxd = np.clip(0.01 * (x + 2.0), 0.0, None)
     for delta in (1e-3, 5e-3, 1e-2):
         expect = 0.05 * (2.0 - delta / 0.01)
-        assert cc.offshore_runup(maxd, z, delta) == pytest.approx(expect, abs=0.05 * 0.01 + 1e-12)
-    assert cc.offshore_runup(maxd, z, 1.0) == -math.inf
+        assert cb.offshore_runup(maxd, z, delta) == pytest.approx(expect, abs=0.05 * 0.01 + 1e-12)
+    assert cb.offshore_runup(maxd, z, 1.0) == -math.inf
 
 
 def test_depth_tracker_reads_a_lattice_wedge_as_the_offshore_grid_would():
@@ -58,7 +58,7 @@ def test_depth_tracker_reads_a_lattice_wedge_as_the_offshore_grid_would():
     terr = {"slope": slope, "shore_x": 0.0}
     P = build_particles(2, dx, [-1.0, -0.1], [2.0, 0.1], terrain=terr, open=("top", "east"),
                         still_water_level=0.0)
-    tr = cc.DepthTracker(terrain_height(terr, 2), dx, -1.0, 2.0)
+    tr = cb.DepthTracker(terrain_height(terr, 2), dx, -1.0, 2.0)
     tr(0.0, P)
     xc = -1.0 + (np.arange(tr.nb) + 0.5) * tr.bw
     exact = np.clip(slope * xc, 0.0, None)
@@ -69,7 +69,7 @@ def test_depth_tracker_reads_a_lattice_wedge_as_the_offshore_grid_would():
 
 @pytest.fixture(scope="module")
 def beach():
-    return cc.coupled_beach_check()
+    return cb.coupled_beach_check()
 
 
 @pytest.mark.slow
@@ -103,6 +103,6 @@ def test_coupled_beach_books_balance_at_a_coarse_spacing():
     """The same hand-over at dx = 0.01 m (20 s on 2 threads): the volume entered within 2 %
     of the volume through the line (measured -1.0 %; +8.0 % with the depth read at the
     strip, +5.9 % with the strip's volume depth uncarried)."""
-    r = cc.coupled_beach_check(spacing=0.01)
+    r = cb.coupled_beach_check(spacing=0.01)
     assert abs(r["entered_error"]) <= 0.02, r
     assert r["particles_lost"] == 0
