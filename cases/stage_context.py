@@ -26,7 +26,7 @@ class MaximaMap:
 
 @dataclass
 class NearshoreOutputs:
-    """The nearshore stage's run (``nearshore.model.NearshoreResult``), its surge-front tracker
+    """The nearshore stage's run (``nearshore.run_books.NearshoreResult``), its surge-front tracker
     and the loads stage's hooks (wall-pressure recorder, front-flow monitor) or None."""
     result: Any
     front: Any = None

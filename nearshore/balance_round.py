@@ -1,5 +1,5 @@
 """What the run loop does at a balancing round on N ranks, beside the balancers themselves
-(``nearshore.balance``): the slice grid's outer edges grown to the water (the expanding
+(``nearshore.balance``): the round itself (``balancing_round``), the slice grid's outer edges grown to the water (the expanding
 grid), each rank's fluid work measured on the step's density, the per-particle step costs
 fitted to the rounds' measured times, and the model clock's cost-map bounds."""
 from __future__ import annotations
@@ -10,6 +10,8 @@ import numpy as np
 from numba import njit
 
 from . import mpi as _mpi
+from .balance import imbalance
+from .distributed import MAP_MIN_ROUNDS, MODEL_ROUNDS, PRIOR_STEP_COSTS
 from .particles import FLUID
 from .slicegrid import SliceGrid
 
@@ -127,3 +129,48 @@ def cost_map_round(grid, P, costs, balancer, window_s, comm):
     y = pos[:, 1] + tau * vel[:, 1] if P.dim == 3 else np.zeros(no)
     return cost_map_bounds(grid, x, y, w, lambda a: _mpi.allreduce_sum(a, comm), balancer.min_width,
                            ghost=float(costs[2]))
+
+
+def balancing_round(books, grid, P, halo, balancer, balance, balance_clock, window_s, margin, comm):
+    """Every ``balance_every`` steps on N ranks: one Allgather of the window's median times and
+    mean counts, the cost fit of the model clock, new bounds and a sleeve rebuild, and the
+    measured imbalance booked."""
+    grow_outer_bounds(grid, P, margin, comm)
+    # the median step of the window: one step's compile, rebuild spike or a descheduled
+    # slice of a shared core would shift the mean, not the median; the counts are means
+    # over the window (the times were measured on them)
+    win = np.asarray(books.win).reshape(-1, 6) if books.win else np.zeros((1, 6))
+    mine = np.r_[np.median(win[:, :3], axis=0), win[:, 3:].mean(axis=0), P.n_owned]
+    got = np.empty(7 * comm.size)
+    comm.Allgather(np.ascontiguousarray(mine), got)       # one collective per round
+    got = got.reshape(comm.size, 7)
+    times = np.ascontiguousarray(got[:, 0])
+    books.round_times.append(times.tolist())
+    books.round_wall.append(got[:, 1].tolist())
+    books.round_cpu.append(got[:, 2].tolist())
+    books.round_feats.append(got[:, 3:6].tolist())
+    books.round_counts.append(got[:, 6].round().astype(np.int64).tolist())
+    model = None
+    if balance_clock == "model":
+        # the balancer gets T_r = f_r . c, with the per-particle costs c fitted to the
+        # measured CPU times of the last rounds (the same data on every rank, so the same c
+        # and the same bounds); a rank's noise (a shared core, a cache-thrashing neighbour)
+        # then moves c for all ranks alike, and not the boundaries
+        books.costs = fit_step_costs(books.round_feats[-MODEL_ROUNDS:],
+                                     books.round_cpu[-MODEL_ROUNDS:]).tolist()
+        model = got[:, 3:6] @ np.asarray(books.costs)
+        books.round_model.append(model.tolist())
+    if balancer is not None:
+        if balance == "count":
+            balancer.update(got[:, 6].copy())
+        elif balance_clock == "model" and balancer.placement == "map":
+            # two ranks give one ratio per round: three costs need a few rounds
+            use = books.costs if len(books.round_feats) >= MAP_MIN_ROUNDS else PRIOR_STEP_COSTS
+            xb, yb = cost_map_round(grid, P, use, balancer, window_s, comm)
+            balancer.place(xb, yb, model)
+        else:
+            balancer.update(model if balance_clock == "model" else times)
+        halo.rebuild()
+    # the measured time imbalance is the measure that matters, whatever is balanced
+    books.imbalance.append(imbalance(times))
+    books.t_load, books.n_load, books.win = 0.0, 0, []

@@ -12,13 +12,8 @@ of the candidate itself; it is never made before. Space is cut into tiles of ``t
 spacings along every axis, T = tile dx (in z as well, so a tall building's roof is not
 searched when water runs along its foot), only to find the candidates near a fluid
 particle quickly: a fluid particle tests the candidates not yet made of the tiles within m
-of it, and skips the tiles whose candidates are all made. (Making whole tiles whose box
-comes within m, the first form of this, made 1.7 times the walls within the support of
-the water at the end with 8 dx tiles, 1.53 with 1 dx tiles; per candidate it is 1.48 with
-the default skin of one spacing: the lattice gives a wetted bed ceil(2h/dx) = 3 wall
-layers 1, 2 and 3 dx from the nearest fluid lattice point, and only the first two lie
-within 2h = 2.8 dx, so 1.5 is the floor for any margin that reaches the third layer, which
-m = 2.8 dx + skin does for skin > 0.2 dx.) Activation runs after every step
+of it, and skips the tiles whose candidates are all made (per candidate, not per tile: why,
+and the walls made per wall needed, in docs/expanding_findings.md). Activation runs after every step
 (``on_step`` callback), so at the start of the next step every fluid particle is at
 least ``m`` from every missing wall particle, and within the step it moves less than
 ``skin / 2``: no fluid particle ever has a missing wall particle within its support. That
@@ -38,6 +33,10 @@ candidates go to their new owners (``migrate``) and the band's copies are made a
 
 ``nearshore.balance_round.covered_box`` is the plan box of the water plus the margin: the
 region the slice grid needs to cover, growing as the water spreads.
+
+Why one module of ~500 lines: ``ExpandingWalls`` is one object whose marking, making, MPI
+hand-over and checkpoint all read and write the same held list (positions, keys, made flags,
+tiles), kept sorted by tile and key; split, each part would reach into the others' arrays.
 """
 from __future__ import annotations
 

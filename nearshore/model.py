@@ -37,7 +37,6 @@ when the solver raises ``InstabilityError`` that last good state is written to
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import pathlib
 import time as _time
@@ -46,95 +45,15 @@ import numpy as np
 
 from . import checkpoint as ckpt
 from . import mpi as _mpi
-from .balance import CountBalancer, TimeBalancer, imbalance
-from .balance_round import cost_map_round, fit_step_costs, fluid_work, grow_outer_bounds
-from .distributed import (BALANCE_CLOCKS, BALANCE_MODES, MAP_MIN_ROUNDS, MODEL_ROUNDS,
-                          PRIOR_STEP_COSTS, Halo, distribute, global_counts, make_grid,
+from .balance import CountBalancer, TimeBalancer
+from .balance_round import balancing_round, fluid_work
+from .distributed import (BALANCE_CLOCKS, BALANCE_MODES, Halo, distribute, global_counts, make_grid,
                           owned_only, rank_path, renumber_new)
 from .eisph import EISPH, InstabilityError
 from .output import DEFAULT_FIELDS, SnapshotWriter
 from .probes import Probes
+from .run_books import CheckpointClock, NearshoreResult, RunBooks
 from .slicegrid import SliceGrid
-
-
-@dataclasses.dataclass
-class NearshoreResult:
-    """What a nearshore run did; ``summary()`` is the ``nearshore`` block of summary.json."""
-
-    particles: object
-    solver: object
-    time: float
-    start_time: float
-    steps: int
-    particle_steps: int
-    particles_max: int
-    dt_min: float
-    dt_max: float
-    wall_s: float
-    mass_start: float
-    mass_end: float
-    mass_error: float
-    time_per_step: np.ndarray
-    particles_per_step: np.ndarray
-    dt_per_step: np.ndarray
-    dt_limit_counts: dict
-    snapshot_times: list
-    snapshot_files: list
-    probes: object = None
-    out_dir: object = None
-    checkpoint: object = None
-    ranks: int = 1
-    imbalance: list = dataclasses.field(default_factory=list)
-    escaped: dict | None = None         # Escape.books(): fluid that left the box, by face
-    # N ranks only (None on one): the slice grid's parts and the balancer's rounds
-    halo: object = None
-    grid: object = None
-    balancer: object = None
-    load_per_step: np.ndarray | None = None     # this rank's measured kernel time per step
-    round_times: np.ndarray | None = None       # (rounds, ranks): what the balancer got
-    round_counts: np.ndarray | None = None      # (rounds, ranks): owned particles
-    round_wall: np.ndarray | None = None        # (rounds, ranks): wall-clock kernel time
-    round_cpu: np.ndarray | None = None         # (rounds, ranks): CPU kernel time
-    round_feats: np.ndarray | None = None       # (rounds, ranks, 3): fluid, wall, ghosts
-    round_model: np.ndarray | None = None       # (rounds, ranks): modelled (clock "model")
-    step_costs: list | None = None              # last fitted s/particle: fluid, wall, ghost
-
-    @property
-    def particle_steps_per_s(self):
-        return self.particle_steps / self.wall_s if self.wall_s > 0 else math.nan
-
-    def summary(self):
-        return {
-            "ran": True,
-            "wall_s": float(self.wall_s),
-            "steps": int(self.steps),
-            "particles_max": int(self.particles_max),
-            "particle_steps": int(self.particle_steps),
-            "particle_steps_per_s": float(self.particle_steps_per_s),
-            "dt_min": float(self.dt_min),
-            "dt_max": float(self.dt_max),
-            "dt_limits": dict(self.dt_limit_counts),
-            "mass_error": float(self.mass_error),
-            "escaped": self.escaped,
-            "start_time": float(self.start_time),
-            "end_time": float(self.time),
-            "snapshots": len(self.snapshot_times),
-            "ranks": int(self.ranks),
-            "imbalance": [float(v) for v in self.imbalance],
-            **_series(self.time_per_step, self.particles_per_step),
-        }
-
-
-def _series(wall, count, points=200):
-    """The time-per-step against particle-count series, thinned to at most ``points`` entries
-    (means over consecutive blocks of steps) for summary.json."""
-    k = len(wall)
-    if k == 0:
-        return {"time_per_step": [], "particles": []}
-    edges = np.linspace(0, k, min(points, k) + 1).astype(int)
-    w = [float(np.mean(wall[a:b])) for a, b in zip(edges[:-1], edges[1:])]
-    c = [float(np.mean(count[a:b])) for a, b in zip(edges[:-1], edges[1:])]
-    return {"time_per_step": w, "particles": c}
 
 
 def fluid_mass(particles):
@@ -167,35 +86,6 @@ def _mass_error(mass_end, escaped_mass, mass_start):
     return (mass_end + escaped_mass - mass_start) / mass_start if mass_start > 0 else 0.0
 
 
-class CheckpointClock:
-    """When a run loop writes its checkpoint: every ``steps`` steps and/or at the first step
-    that reaches each multiple of ``seconds`` of simulated time after ``start_time`` (a scene's
-    ``nearshore.checkpoint_every``); from a restart at t the next multiple after t."""
-
-    def __init__(self, steps=None, seconds=None, start_time=0.0, t=None):
-        _check("checkpoint_interval", seconds,
-               seconds is None or (np.isfinite(seconds) and seconds > 0), "must be None or > 0 (s)")
-        self.steps, self.seconds, self.start = steps, seconds, float(start_time)
-        self.next_t = None
-        if seconds is not None:
-            self._after(self.start if t is None else float(t))
-
-    @property
-    def on(self) -> bool:
-        return self.steps is not None or self.seconds is not None
-
-    def _after(self, t):
-        k = np.floor((t - self.start) / self.seconds * (1 + 1e-12) + 1e-9)
-        self.next_t = self.start + (k + 1) * self.seconds
-
-    def due(self, step: int, t: float) -> bool:
-        hit = self.steps is not None and step % self.steps == 0
-        if self.seconds is not None and t >= self.next_t - 1e-12 * max(1.0, abs(t)):
-            self._after(t)
-            hit = True
-        return hit
-
-
 def _smoothing_length(solver, params):
     for obj in (solver, params):
         h = getattr(obj, "h", None)
@@ -212,77 +102,6 @@ def _next_dt(t, dt_stable, target):
     if left < 2.0 * dt_stable:
         return 0.5 * left, False
     return dt_stable, False
-
-
-class RunBooks:
-    """The run loop's counters and series (this rank's); stateful so a restart continues them."""
-
-    def __init__(self, mass_start):
-        self.mass_start = float(mass_start)
-        self.steps = 0
-        self.owned_steps = 0      # sum of this rank's owned particles over the steps
-        self.wall, self.count, self.dts, self.loads = [], [], [], []
-        self.imbalance, self.limits = [], {}
-        self.round_times, self.round_counts, self.round_wall, self.round_cpu = [], [], [], []
-        self.win = []             # per step of the window: load, wall, cpu, fluid, wall, ghosts
-        self.round_feats, self.round_model, self.costs = [], [], []
-        self.snapshot_times, self.snapshot_files = [], []
-        self.k_next = 1
-        self.t_load, self.n_load = 0.0, 0
-        self.rebuilds = None      # the halo's sleeve rebuilds at the checkpoint (None: unknown)
-        self.wall_before = 0.0    # wall time of the loop before a restart (s, this rank)
-        self.wall_total = 0.0     # ... and up to the checkpoint, as written
-
-    def record(self, dt, n, wall, load, which):
-        """One step: its dt, owned particles n, wall time and measured load."""
-        self.steps += 1
-        self.owned_steps += n
-        self.t_load += load
-        self.n_load += 1
-        self.wall.append(wall)
-        self.loads.append(load)
-        self.count.append(n)
-        self.dts.append(dt)
-        self.limits[which] = self.limits.get(which, 0) + 1
-
-    def state(self):
-        return {"mass_start": self.mass_start, "steps": self.steps, "wall": np.array(self.wall),
-                "count": np.array(self.count, dtype=np.int64), "dts": np.array(self.dts),
-                "loads": np.array(self.loads), "imbalance": np.array(self.imbalance),
-                "limits": dict(self.limits), "snapshot_times": np.array(self.snapshot_times),
-                "snapshot_files": [str(f) for f in self.snapshot_files], "k_next": self.k_next,
-                "t_load": self.t_load, "n_load": self.n_load,
-                "round_times": np.array(self.round_times), "round_counts": np.array(self.round_counts),
-                "win": np.array(self.win, dtype=np.float64).reshape(-1, 6),
-                "round_feats": np.array(self.round_feats, dtype=np.float64).reshape(-1, 3),
-                "round_cpu": np.array(self.round_cpu, dtype=np.float64),
-                "costs": np.array(self.costs),
-                **({} if self.rebuilds is None else {"rebuilds": int(self.rebuilds)}),
-                "wall_total": float(self.wall_total)}
-
-    def load_state(self, d):
-        self.mass_start, self.steps = float(d["mass_start"]), int(d["steps"])
-        self.wall = [float(v) for v in np.atleast_1d(d["wall"])]
-        self.count = [int(v) for v in np.atleast_1d(d["count"])]
-        self.dts = [float(v) for v in np.atleast_1d(d["dts"])]
-        self.loads = [float(v) for v in np.atleast_1d(d["loads"])]
-        self.imbalance = [float(v) for v in np.atleast_1d(d["imbalance"])]
-        self.limits = {str(k): int(v) for k, v in d["limits"].items()}
-        self.snapshot_times = [float(v) for v in np.atleast_1d(d["snapshot_times"])]
-        self.snapshot_files = list(d["snapshot_files"])
-        self.k_next, self.t_load, self.n_load = int(d["k_next"]), float(d["t_load"]), int(d["n_load"])
-        self.round_times = np.asarray(d.get("round_times", []), dtype=np.float64).tolist()
-        self.round_counts = np.asarray(d.get("round_counts", []), dtype=np.int64).tolist()
-        win = np.asarray(d.get("win", np.zeros((0, 6))), dtype=np.float64).reshape(-1, 6)
-        self.win = [tuple(r) for r in win]
-        nr = len(self.round_times)
-        feats = np.asarray(d.get("round_feats", np.zeros((0, 3))), dtype=np.float64)
-        self.round_feats = feats.reshape(nr, -1, 3).tolist() if nr else []
-        self.round_cpu = np.asarray(d.get("round_cpu", []), dtype=np.float64).tolist()
-        self.costs = np.asarray(d.get("costs", []), dtype=np.float64).tolist()
-        self.rebuilds = None if d.get("rebuilds") is None else int(d["rebuilds"])
-        self.wall_before = self.wall_total = float(d.get("wall_total", 0.0))
-        self.owned_steps = int(sum(self.count))
 
 
 class _OneRank:
@@ -599,7 +418,7 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
                 snapshot(t)
                 books.k_next += 1
             if many and books.steps % balance_every == 0:
-                _balance_round(books, grid, P, halo, balancer, balance, balance_clock,
+                balancing_round(books, grid, P, halo, balancer, balance, balance_clock,
                                balance_every * dt, sleeve, comm)
             if out is not None and clock.due(books.steps, t):
                 write_checkpoint(t)
@@ -648,48 +467,3 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
             snapshot_files=list(books.snapshot_files), probes=probe_set, out_dir=out,
             checkpoint=None if out is None or not clock.on else out / "checkpoint.h5",
             ranks=ranks, imbalance=list(books.imbalance), **parts)
-
-
-def _balance_round(books, grid, P, halo, balancer, balance, balance_clock, window_s, margin, comm):
-    """Every ``balance_every`` steps on N ranks: one Allgather of the window's median times and
-    mean counts, the cost fit of the model clock, new bounds and a sleeve rebuild, and the
-    measured imbalance booked."""
-    grow_outer_bounds(grid, P, margin, comm)
-    # the median step of the window: one step's compile, rebuild spike or a descheduled
-    # slice of a shared core would shift the mean, not the median; the counts are means
-    # over the window (the times were measured on them)
-    win = np.asarray(books.win).reshape(-1, 6) if books.win else np.zeros((1, 6))
-    mine = np.r_[np.median(win[:, :3], axis=0), win[:, 3:].mean(axis=0), P.n_owned]
-    got = np.empty(7 * comm.size)
-    comm.Allgather(np.ascontiguousarray(mine), got)       # one collective per round
-    got = got.reshape(comm.size, 7)
-    times = np.ascontiguousarray(got[:, 0])
-    books.round_times.append(times.tolist())
-    books.round_wall.append(got[:, 1].tolist())
-    books.round_cpu.append(got[:, 2].tolist())
-    books.round_feats.append(got[:, 3:6].tolist())
-    books.round_counts.append(got[:, 6].round().astype(np.int64).tolist())
-    model = None
-    if balance_clock == "model":
-        # the balancer gets T_r = f_r . c, with the per-particle costs c fitted to the
-        # measured CPU times of the last rounds (the same data on every rank, so the same c
-        # and the same bounds); a rank's noise (a shared core, a cache-thrashing neighbour)
-        # then moves c for all ranks alike, and not the boundaries
-        books.costs = fit_step_costs(books.round_feats[-MODEL_ROUNDS:],
-                                     books.round_cpu[-MODEL_ROUNDS:]).tolist()
-        model = got[:, 3:6] @ np.asarray(books.costs)
-        books.round_model.append(model.tolist())
-    if balancer is not None:
-        if balance == "count":
-            balancer.update(got[:, 6].copy())
-        elif balance_clock == "model" and balancer.placement == "map":
-            # two ranks give one ratio per round: three costs need a few rounds
-            use = books.costs if len(books.round_feats) >= MAP_MIN_ROUNDS else PRIOR_STEP_COSTS
-            xb, yb = cost_map_round(grid, P, use, balancer, window_s, comm)
-            balancer.place(xb, yb, model)
-        else:
-            balancer.update(model if balance_clock == "model" else times)
-        halo.rebuild()
-    # the measured time imbalance is the measure that matters, whatever is balanced
-    books.imbalance.append(imbalance(times))
-    books.t_load, books.n_load, books.win = 0.0, 0, []

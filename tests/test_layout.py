@@ -118,7 +118,8 @@ def test_the_layout_check_sees_a_cycle_and_an_arrow_up():
     """The checks themselves can fail: a cycle and an arrow up added to a copy of the graph."""
     graph = {k: set(v) for k, v in import_graph().items()}
     graph["nearshore.distributed"].add("nearshore.model")       # model imports distributed
-    assert ["nearshore.distributed", "nearshore.model"] in cycles(graph)
+    # the component holds every module on the loop (balance_round imports distributed too)
+    assert any({"nearshore.distributed", "nearshore.model"} <= set(c) for c in cycles(graph))
     graph["coupling.inflow"].add("cases.scene")
     up = [(a, b) for a, deps in graph.items() for b in deps
           if _top(a) in SOLVERS and _top(b) == "cases"]

@@ -1,8 +1,8 @@
-"""When the run loops write their checkpoints (nearshore.model.CheckpointClock): every N steps,
+"""When the run loops write their checkpoints (nearshore.run_books.CheckpointClock): every N steps,
 and/or at the first step that reaches each multiple of an interval of simulated time."""
 import pytest
 
-from nearshore.model import CheckpointClock
+from nearshore.run_books import CheckpointClock
 
 
 def _hits(clock, times):
