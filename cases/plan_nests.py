@@ -148,7 +148,7 @@ def _where(pg, g, side, k):
 
 
 def level_beds(scene):
-    """The base grid and each level's own bed (offshore.nesting.level_beds) of the scene."""
+    """The base grid and each level's own bed (offshore.nest_build.level_beds) of the scene."""
     from offshore.nest_layout import base_geometry
     from offshore.nest_build import level_beds as beds_of
 

@@ -49,7 +49,7 @@ _SIDE_AXIS = {"west": (0, -1.0), "east": (0, 1.0), "south": (1, -1.0), "north": 
 
 
 def mesh_face_of(sph_face: str) -> str | None:
-    """The FEM mesh boundary (coupling.structure.building_mesh) of an SPH face
+    """The FEM mesh boundary (coupling.structure_mesh.building_mesh) of an SPH face
     "B1.east.outer" -> "east", "B1.east.inner" -> "east_inner", "B1.roof.inner" ->
     "roof_inner"; None for a face the mesh has not (an inner wall's)."""
     parts = sph_face.split(".")

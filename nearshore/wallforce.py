@@ -40,7 +40,7 @@ surface's own (atmospheric) terms. tests/nearshore/test_wallforce.py checks both
 
 Which wall particles and which fluid belong to a face (``face_fluid_forces``): target t
 has a normal n_t (out of the wall into the water), the plane s_t = max r . n_t of its wet
-layer (``nearshore.probes``), an extent [lo_t, hi_t] and a group (the building). Its wall
+layer (``nearshore.probe_faces``), an extent [lo_t, hi_t] and a group (the building). Its wall
 particles are those of that group, and of the ground (walls of no building: floor,
 terrain, GROUND), with r_j . n_t <= s_t + dx/2 (the wet layer and every layer behind it)
 within ``reach`` of the extent along the directions across n_t; its fluid is the fluid in

@@ -55,7 +55,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit, prange
 
-from .effects import EPS_DISPERSION, dispersion_matters  # noqa: F401  (a criterion: in effects)
+from .effects import dispersion_matters  # the criterion lives in effects; exported here too
 
 __all__ = ["DispersionOperator", "dispersion_matters", "scheme_frequency", "peregrine_frequency",
            "airy_frequency", "SOLVERS", "benchmark"]
