@@ -279,8 +279,8 @@ def validate_kajiura(n: int = 161, dx: float = 0.25, a: float = 2.0, H: float = 
 
     uz = exp(-r^2/a^2) over constant depth H has F[uz] = pi a^2 exp(-k^2 a^2/4), so
     eta_0(r) = (a^2/2) int_0^inf k J0(k r) exp(-k^2 a^2/4) / cosh(k H) dk  (quadrature).
-    Passes when the error at r = 0, 1, 2, 4 m is < 1e-8 (uz peak 1) and the volume of an
-    uplift/subsidence pair over a flat bottom is kept to 1e-10 relative.
+    Passes when the error at r = 0, 1, 2, 4 m (``error``) is < 1e-8 (uz peak 1) and the volume
+    of an uplift/subsidence pair over a flat bottom is kept to 1e-10 relative.
     """
     from scipy import integrate
     from scipy.special import j0
@@ -303,7 +303,8 @@ def validate_kajiura(n: int = 161, dx: float = 0.25, a: float = 2.0, H: float = 
     uv = np.exp(-(XV ** 2 + YV ** 2) / 400.0 ** 2)
     uv = uv - 0.4 * np.roll(uv, 30, axis=1)
     vol = abs(kajiura_filter(uv, 200.0, 50.0, 50.0).sum() - uv.sum()) / np.abs(uv).sum()
-    return {"max_abs_error": float(err), "volume_rel_error": float(vol),
+    return {"error": float(err), "tolerance": 1e-8, "volume_rel_error": float(vol),
+            "note": f"volume kept to {vol:.2g} relative (bound 1e-10)",
             "passed": bool(err < 1e-8 and vol < 1e-10)}
 
 
@@ -340,3 +341,34 @@ def validate_okada(checklist_path) -> dict:
                 fails += rel > 5e-4
     return {"values": n, "failures": int(fails), "max_rel_error": max_rel,
             "max_abs_error_at_zeros": max_zero, "passed": n > 0 and fails == 0}
+
+
+def okada_table() -> dict:
+    """Every value of Okada's (1985) check list against offshore.okada.okada85."""
+    import csv
+    import pathlib
+    import time
+
+    from offshore.okada import okada85
+
+    from .nearshore import reference_path
+
+    t0 = time.perf_counter()
+    ref = pathlib.Path(reference_path("okada1985_checklist.csv"))
+    rows = [r for r in csv.DictReader(line for line in ref.read_text().splitlines()
+                                      if not line.startswith("#"))]
+    keys = ["ux", "uy", "uz", "dux_dx", "dux_dy", "duy_dx", "duy_dy", "duz_dx", "duz_dy"]
+    worst = 0.0
+    for r in rows:
+        u = {"strike": (1, 0, 0), "dip": (0, 1, 0), "tensile": (0, 0, 1)}[r["component"]]
+        got = okada85(float(r["x"]), float(r["y"]), float(r["d"]), float(r["dip"]),
+                      float(r["L"]), float(r["W"]), *u)
+        for k in keys:
+            want = float(r[k])
+            have = float(np.asarray(got[k]))
+            # 4 significant digits: half a unit in the 4th digit of the published value
+            unit = 0.5 * 10 ** (np.floor(np.log10(abs(want))) - 3) if want else 5e-7
+            worst = max(worst, abs(have - want) / unit)
+    return {"name": "okada", "error": worst, "tolerance": 1.0, "passed": worst <= 1.0,
+            "wall_s": time.perf_counter() - t0,
+            "note": "error = worst |computed - published| in units of half the 4th digit"}

@@ -102,7 +102,7 @@ def test_time_balancer_follows_a_moving_dam_break_front():
 
 def test_validate_static_balance_reports_pass():
     r = validate_static_balance(layouts=((2, 2),))
-    assert r["pass"] and r["2x2"]["rounds_to_5_percent"] <= 20
+    assert r["passed"] and r["error"] < 0.05 and r["layouts"]["2x2"]["rounds_to_5_percent"] <= 20
 
 
 def test_step_clock_adds_compute_and_communication_time():

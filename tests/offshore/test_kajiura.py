@@ -116,4 +116,4 @@ def test_validate_kajiura_reports_pass():
     from cases.checks.offshore import validate_kajiura
 
     r = validate_kajiura()
-    assert r["passed"] and r["max_abs_error"] < 1e-8 and r["volume_rel_error"] < 1e-10
+    assert r["passed"] and r["error"] < 1e-8 and r["volume_rel_error"] < 1e-10
