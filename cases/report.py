@@ -74,8 +74,9 @@ def write_report(scene, out_dir, summary: Mapping) -> tuple[pathlib.Path, pathli
             continue
         if items:
             sections.append(Section(title, items))
-    if warnings:                                   # right under the header, where they are seen
-        table = Table("Warnings", ["message"], [[w] for w in warnings])
+    shown = [str(w) for w in summary.get("warnings", ())] + warnings   # the run's, then ours
+    if shown:                                      # right under the header, where they are seen
+        table = Table("Warnings", ["message"], [[w] for w in shown])
         sections.insert(1, Section("Warnings", [table]))
     figs = [it for s in sections for it in s.items if isinstance(it, Figure)]
     fig_dir = out / FIGURE_DIR

@@ -6,7 +6,8 @@ Definitions used (and written into loads.nc's attributes):
   probes of nearshore.probes, sampled every step);
 - quasi-static load of a face: the maximum of F(t) after the running-median filter of
   coupling.loads.quasi_static_load, which removes every spike shorter than
-  `loads.spike_duration` (s); the raw peak is kept beside it;
+  `loads.spike_duration` (s), over the times whose filter window lies inside the record;
+  the raw peak is kept beside it;
 - which force: `loads.face_force` = "wall" (default: probes.nc `force`, the wall particles'
   sum p+ A) or "fluid" (`force_fluid`, the fluid's pair forces on the face's wall
   particles); loads.nc's attribute `face_force` names it;
@@ -162,10 +163,15 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: StageContext, summ
         rec.close()
         return {"ran": True, "rank": comm.rank, "note": "FEM on rank 0"}
     try:
-        return _loads_on_rank0(scene, out, near_ctx, rec, mon, comm if distributed else None,
-                               t0)
+        st = _loads_on_rank0(scene, out, near_ctx, rec, mon, comm if distributed else None, t0)
     finally:
         rec.close()
+    for b in st["buildings"].values():
+        if b.get("warning"):
+            import sys
+            print(f"sojo: warning: {b['warning']}", file=sys.stderr)
+            summary.setdefault("warnings", []).append(f"loads: {b['warning']}")
+    return st
 
 
 def _t_star(bname, faces, filtered, times, spike_duration) -> dict:
@@ -177,8 +183,14 @@ def _t_star(bname, faces, filtered, times, spike_duration) -> dict:
         total += np.abs(filtered[faces[k]]["filtered"])
     it = int(np.argmax(total)) if len(times) else 0
     targets = {faces[k]: float(filtered[faces[k]]["filtered"][it]) for k in idx}
+    window = filtered[faces[idx[0]]]["window_s"] if idx else spike_duration
+    # the filter holds the last full window's value to the record's end, so a total still
+    # rising when the record ends peaks (first) at the last full window
+    last_full = min((filtered[faces[k]]["last_full_t"] for k in idx), default=np.inf)
+    rising = bool(len(times) > 1 and total[it] > 0 and total[it] > total[:it].max(initial=0.0)
+                  and times[it] >= last_full - 1e-9 * max(1.0, abs(last_full)))
     return {"idx": idx, "t_star": float(times[it]) if len(times) else 0.0, "targets": targets,
-            "window": filtered[faces[idx[0]]]["window_s"] if idx else spike_duration,
+            "window": window, "rising": rising,
             "loaded": any(F != 0.0 for f, F in targets.items() if mesh_face_of(f) is not None)}
 
 
@@ -230,6 +242,11 @@ def _loads_on_rank0(scene, out, near_ctx, rec, mon, comm, t0):
                  "h_max_front_m": mon.h_max[bname], "hu2_max_front_m3s2": mon.hu2_max[bname],
                  "quasi_static_force_n": {faces[k]: qs[k] for k in idx},
                  "raw_peak_force_n": {faces[k]: peak[k] for k in idx}}
+        if at[bname]["rising"]:
+            entry["warning"] = (f"the filtered load on {bname} is largest in the record's last "
+                                f"full filter window (t* = {t_star:.4g} s, the record ends at "
+                                f"{times[-1]:.4g} s): it was still rising, and the peak may "
+                                "come later; run longer (scene.duration)")
         width = b.max[1] - b.min[1]
         entry["fema_p646"] = fema_p646_estimates(mon.h_max[bname], mon.hu2_max[bname], width,
                                                  Cd=loads.Cd)

@@ -13,9 +13,17 @@ T_half = k dt (so the window spans a little more than 2 tau). A median of 2k + 1
 ignores any excursion that covers at most k samples, so every spike shorter than tau
 (at most floor(tau/dt) + 1 samples) is removed *exactly*, while constants, steps and
 monotone ramps pass unchanged (a moving average or a Butterworth filter would instead
-smear a fraction of the spike into the result). Ends are padded with the end values
-(``scipy.ndimage.median_filter(mode="nearest")``). Unevenly sampled histories are linearly
+smear a fraction of the spike into the result). Unevenly sampled histories are linearly
 resampled at their median dt first. The raw peak max_t F(t) is kept beside it.
+
+Only a full window decides: within T_half of the record's start or end the window would
+hold fewer than 2 k + 1 samples (padded with the end value, the last sample is the median
+whatever it is: a 9 ms spike in the last 9 ms of a record was returned as the load), so
+there M_tau holds the value of the nearest full window, and F_qs is the largest value over
+the full windows, t in [t_0 + T_half, t_end - T_half]. ``at_end`` says F_qs is the last
+full window's: the filtered force was still rising when the record ended, and the peak may
+come later (run longer). A record shorter than one window is one window: M_tau is its
+median throughout.
 
 Code estimates (FEMA P-646, 2012, "Guidelines for Design of Structures for Vertical
 Evacuation from Tsunamis", section 6.5; the same forms appear in ASCE 7-16 ch. 6)
@@ -38,8 +46,10 @@ __all__ = ["quasi_static_load", "fema_p646_estimates", "write_loads", "particle_
 def quasi_static_load(t, force, spike_duration):
     """Quasi-static load of one force history (see the module docstring for the filter).
 
-    Returns {"quasi_static": max of the filtered history, "raw_peak": max of the raw one,
-    "filtered": the filtered history on ``t``, "window_s": the median window width}."""
+    Returns {"quasi_static": max of the filtered history (over full windows), "raw_peak": max
+    of the raw one, "filtered": the filtered history on ``t``, "window_s": the median window
+    width, "at_end": whether the maximum is the last full window's (still rising),
+    "last_full_t": the time of that window's centre}."""
     t = np.asarray(t, dtype=float).ravel()
     f = np.asarray(force, dtype=float).ravel()
     if t.size != f.size or t.size < 2:
@@ -62,11 +72,22 @@ def quasi_static_load(t, force, spike_duration):
         tu = t[0] + dt * np.arange(n)
         fu = np.interp(tu, t, f)
     k = int(np.floor(tau / dt + 1e-9)) + 1 if tau > 0 else 0
-    filt = median_filter(fu, size=2 * k + 1, mode="nearest") if k > 0 else fu.copy()
+    if 2 * k + 1 > fu.size:
+        filt = np.full_like(fu, np.median(fu))          # one window: the whole record
+    elif k > 0:
+        filt = median_filter(fu, size=2 * k + 1, mode="nearest")
+        # the ends' windows are not full: hold the nearest full window's value
+        filt[:k] = filt[k]
+        filt[-k:] = filt[-k - 1]
+    else:
+        filt = fu.copy()
+    full = 2 * k + 1 <= fu.size
+    at_end = bool(k > 0 and full and filt[-k - 1] > filt[: -k - 1].max(initial=-np.inf))
+    last_full_t = float(tu[-k - 1] if full else tu[0])
     if not uniform:
         filt = np.interp(t, tu, filt)
     return {"quasi_static": float(filt.max()), "raw_peak": float(f.max()), "filtered": filt,
-            "window_s": 2 * k * dt}
+            "window_s": 2 * k * dt, "at_end": at_end, "last_full_t": last_full_t}
 
 
 def fema_p646_estimates(h_max, hu2_max, B, rho=1000.0, Cd=2.0, g=9.81):

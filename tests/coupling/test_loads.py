@@ -21,8 +21,32 @@ def test_quasi_static_load_follows_a_slow_ramp_and_a_step_exactly():
     t = np.linspace(0.0, 1.0, 1001)
     ramp = 10.0 * t + 3.0 * (t > 0.6)                   # monotone: a median leaves it intact
     out = quasi_static_load(t, ramp, spike_duration=0.02)
-    assert np.allclose(out["filtered"], ramp)
-    assert out["quasi_static"] == pytest.approx(13.0)
+    half = 0.5 * out["window_s"]                        # T_half = k dt, k = 21 samples
+    full = (t >= half - 1e-12) & (t <= 1.0 - half + 1e-12)
+    assert np.allclose(out["filtered"][full], ramp[full])
+    # still rising at the end: the load is the last full window's, and the result says so
+    assert out["quasi_static"] == pytest.approx(10.0 * (1.0 - half) + 3.0)
+    assert out["at_end"]
+
+
+@pytest.mark.parametrize("where", ["start", "end"])
+def test_a_spike_at_either_end_of_the_record_is_not_the_quasi_static_load(where):
+    """A window padded with the end value made the last (first) sample its own median: a 9 ms
+    spike in the last 9 ms of the record was returned as the load, 1050 N for 150 N."""
+    t = np.arange(0.0, 2.0, 1e-3)
+    f = np.full_like(t, 150.0)
+    f[(t >= 2.0 - 0.009) if where == "end" else (t < 0.009)] += 900.0
+    out = quasi_static_load(t, f, spike_duration=0.01)
+    assert out["quasi_static"] == pytest.approx(150.0, rel=1e-12)
+    assert out["raw_peak"] == pytest.approx(1050.0)
+    assert not out["at_end"]                            # a plateau, not a rising load
+
+
+def test_a_record_shorter_than_the_window_is_one_window():
+    t = np.arange(0.0, 0.01, 1e-3)                       # 10 samples, window 2 k + 1 = 21
+    f = np.r_[np.full(7, 100.0), np.full(3, 900.0)]
+    out = quasi_static_load(t, f, spike_duration=0.01)
+    assert out["quasi_static"] == pytest.approx(100.0) and np.all(out["filtered"] == 100.0)
 
 
 def test_quasi_static_load_resamples_uneven_histories_and_still_drops_the_spike():
