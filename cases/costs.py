@@ -164,13 +164,10 @@ STAGE_KERNELS = {
                         "coupling/inflow_kernels.py:_impose", "coupling/inflow_kernels.py:_trim",
                         "coupling/inflow_kernels.py:_sink", "nearshore/pressure.py:buffer_hydrostatic"),
 }
-# the converged start (cases.plan_time.converged_start_estimate): Jacobi sweeps ~ factor x
-# layers^2, at most nearshore.eisph.START_SWEEPS_MAX; seconds per particle and sweep
-START_SWEEPS_MAX = 20000
-# (2D: dam_break_2d at 0.01 m, 818 sweeps over 20 layers, 0.39 s of sweeps for 568 particles
-# at a wall-clock slowdown of 6.6; 3D: dam_break_3d at 0.08 m, 386 sweeps over 6.9 layers and
-# flood_building at 0.05 m, 576 over 9, 0.05 s a sweep of 7.8 k particles at a slowdown of 14)
-START_SWEEPS_PER_LAYER2 = {2: 2.0, 3: 7.6}
+# the converged start's confirming sweeps (cases.plan_time.converged_start_estimate), seconds
+# per particle and sweep (2D: dam_break_2d at 0.01 m, 0.39 s for 818 sweeps of 568 particles
+# at a wall-clock slowdown of 6.6; 3D: flood_building at 0.05 m, 0.05 s a sweep of 7.8 k
+# particles at a slowdown of 14)
 START_SWEEP_S_PER_PARTICLE = {2: 1.3e-7, 3: 4.6e-7}
 # the converged start on one rank is a linear solve (nearshore.ppe: SuperLU in 2D and small
 # 3D systems, GMRES + AMG above ppe.SMALL_SYSTEM), seconds per unknown (fluid and wall

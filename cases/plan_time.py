@@ -3,7 +3,6 @@ converged start, the figures), the parts of the code a run goes through, and the
 prints before a stage whose kernels compile. Every figure is an idle machine's (costs.py)."""
 from __future__ import annotations
 
-import math
 
 from . import costs
 from .kernel_cache import kernel_is_cached
@@ -53,25 +52,17 @@ def converged_start_estimate(scene: Scene, ranks: int = 1) -> dict:
     = "converged": the first step's pressure brought to the incompressible one at t = 0+):
     its method, sweeps and seconds.
 
-    On one rank it is a linear solve of the sweep's own equations (nearshore.ppe), about
-    costs.START_SOLVE_S_PER_UNKNOWN a fluid or wall particle, and two sweeps that confirm
-    it. On several ranks (a halo) the solver sweeps instead: Jacobi's slowest mode over a
-    column of L layers under a free surface decays as 1 - c / L^2, so the sweeps grow as
-    L^2 (costs.START_SWEEPS_PER_LAYER2, measured on the bundled dam breaks), at most
-    costs.START_SWEEPS_MAX, each about costs.START_SWEEP_S_PER_PARTICLE a particle."""
+    It is a linear solve of the sweep's own equations (nearshore.ppe; on N ranks rank 0
+    solves the gathered system), about costs.START_SOLVE_S_PER_UNKNOWN a fluid or wall
+    particle, and two sweeps that confirm it, each about costs.START_SWEEP_S_PER_PARTICLE a
+    particle (shared by the ranks)."""
     near = scene.nearshore
     if near is None or not near.fluid:
         return {"method": None, "sweeps": 0, "unknowns": 0, "seconds": 0.0}
     n = nearshore_estimate(scene).particles
     sweep_s = n * costs.START_SWEEP_S_PER_PARTICLE[near.dimension]
-    if ranks == 1:
-        return {"method": "linear solve", "sweeps": 2, "unknowns": n,
-                "seconds": n * costs.START_SOLVE_S_PER_UNKNOWN[near.dimension] + 2 * sweep_s}
-    layers = max((hi[-1] - lo[-1]) / near.spacing for lo, hi in near.fluid)
-    sweeps = min(costs.START_SWEEPS_MAX,
-                 math.ceil(costs.START_SWEEPS_PER_LAYER2[near.dimension] * layers ** 2))
-    return {"method": "sweeps", "sweeps": sweeps, "unknowns": n,
-            "seconds": sweeps * sweep_s / ranks}
+    return {"method": "linear solve", "sweeps": 2, "unknowns": n,
+            "seconds": n * costs.START_SOLVE_S_PER_UNKNOWN[near.dimension] + 2 * sweep_s / ranks}
 
 
 def time_estimate(scene: Scene, plan) -> dict:

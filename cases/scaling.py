@@ -104,9 +104,8 @@ def rank_plan(scene, ranks: int) -> dict:
         memory[0] += costs.NETCDF_MB          # rank 0 writes probes.nc / loads.nc
         netcdf = "rank 0: its netCDF writers"
     solve = converged_start_estimate(scene, ranks)      # fluid blocks start converged
-    if solve["method"] == "linear solve":
-        memory = memory + solve["unknowns"] * \
-            costs.START_SOLVE_BYTES_PER_UNKNOWN[near.dimension] / 1e6
+    if solve["method"] == "linear solve":       # rank 0 holds the whole system
+        memory[0] += solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[near.dimension] / 1e6
     return {"layout": (nx, ny), "owned": owned, "ghosts": ghosts, "memory_mb": memory,
             "netcdf": netcdf,
             "start_solve": solve["method"], "built_at": dp, "factor": factor,

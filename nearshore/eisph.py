@@ -51,9 +51,10 @@ One step (DESIGN.md §1.2):
 3. pressure    A_ij = 2 V_j (r_ij . grad W_ij)/(r_ij^2 + eta^2)   (< 0: dW/dr < 0),
                B_i  = rho0/dt <div u*_i> + alpha (rho0 - <rho_i>)/dt^2,
                p_i^{n+1} = max(0, (B_i + sum_j A_ij p_j^n) / sum_j A_ij)          (eq. 6)
-   start_pressure = "converged": on the first step the sweep (walls extrapolated between
-   sweeps) repeats until no fluid pressure changes by more than START_TOL rho0 g dx: a
-   Jacobi solve of the PPE, the incompressible pressure at t = 0+.  A released column is
+   start_pressure = "converged": on the first step the sweep's fixed point is solved at
+   once (nearshore.ppe, on N ranks by rank 0) and the sweep (walls extrapolated between
+   sweeps) repeats until no fluid pressure changes by more than START_TOL rho0 g dx: the
+   incompressible pressure at t = 0+.  A released column is
    not in hydrostatic equilibrium (the exact heel pressure is 0.74 rho0 g a, not 2 rho0 g a;
    checks.released_column_exact); cases.stage_nearshore starts fluid blocks this way and
    still water over terrain hydrostatic ("given").
@@ -635,8 +636,8 @@ class EISPH:
         """p^{n+1}: one sweep of eq. (6) from p^n, or -- on the first step of a converged
         start, on a step whose dt jumps by more than DT_JUMP from the last one, and on the
         step after such a jump -- the sweep's fixed point: solved at once (nearshore.ppe;
-        on one rank) and settled by sweeps until no fluid pressure changes by more than
-        START_TOL rho0 g dx.  Why the jumps: p^n carries an impulsive part ~ rho0 div/dt
+        on N ranks by rank 0) and settled by sweeps until no fluid pressure changes by more
+        than START_TOL rho0 g dx.  Why the jumps: p^n carries an impulsive part ~ rho0 div/dt
         of its own step that one sweep hands on unscaled; after a step 1e-6 s long in a
         resting tank it is 18x the hydrostatic pressure."""
         P, prm = self.p, self.prm
@@ -646,11 +647,12 @@ class EISPH:
         jump = not (1.0 / DT_JUMP <= ratio <= DT_JUMP)
         settle = self._converging() or jump or self._after_jump
         self._after_jump = jump
-        if settle and self.halo is None:
+        if settle:
             # the fixed point the sweeps would creep to, solved at once; the sweeps below
             # then only settle its clips (p >= 0, walls' max(f_w, .)) to round-off
             from .ppe import solve_pressure
             self.last_solve = solve_pressure(self, dt, walls_solved=prm.wall_after_sweep)
+            self._sync(("p",))          # the ghosts' rows: the owners' solution
             self.pressure_solves += 1
             if self.step_count == 0:
                 self.start_solve = self.last_solve

@@ -84,6 +84,9 @@ class SerialComm:
     def gather(self, value, root=0):
         return [value]
 
+    def scatter(self, values, root=0):
+        return values[0]
+
     def bcast(self, value, root=0):
         return value
 

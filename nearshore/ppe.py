@@ -271,12 +271,42 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     of a complementarity problem; it is found by the primal-dual active-set iteration:
     solve with the clipped rows where the last solution violated a clip, until the set of
     clipped rows no longer changes (a few rounds: the clips sit in the top layers and on
-    the walls above the water)."""
-    import scipy.sparse as sp
-    from .forms import FREE_SURFACE_FORMS
+    the walls above the water).
 
+    On N ranks (``solver.halo``) each rank assembles its owned rows, their columns named by
+    particle id (a ghost's id is its owner's row), and rank 0 solves the whole system, the
+    same equations one rank would solve, and hands each rank its rows back. So the start of
+    an N-rank run is one rank's to the solver's tolerance, not to the Jacobi sweeps'
+    START_TOL, which the flow then amplified (flood_building's loads, docs/eisph_findings.md);
+    rank 0 holds the whole matrix for it, as one rank does."""
     t0 = time.perf_counter()
-    s, P, prm = solver, solver.p, solver.prm
+    s, P = solver, solver.p
+    n = P.n_owned
+    rows = _assemble_rows(s, dt, walls_solved)
+    kind = P.kind[:n]
+    clippable = (kind == FLUID) & (s.free[:n] != 2)
+    if walls_solved:
+        clippable |= kind == WALL
+    halo = getattr(s, "halo", None)
+    if halo is None:
+        sol, info = _active_set_solve(*rows, clippable, P.pressure[:n].copy(), s.prm.dim)
+    else:
+        sol, info = _solve_on_rank0(halo.comm, P.id[:P.n], n, rows, clippable,
+                                    P.pressure[:n].copy(), s.prm.dim)
+    fluid = kind == FLUID
+    P.pressure[:n][fluid] = np.maximum(sol[fluid], 0.0)
+    if walls_solved:
+        wall = kind == WALL
+        P.pressure[:n][wall] = sol[wall]
+    info["wall_s"] = time.perf_counter() - t0
+    return info
+
+
+def _assemble_rows(s, dt: float, walls_solved: bool):
+    """The owned rows of the step's system: (rowptr, col, val, val_c, rhs, rhs_c), columns
+    local particle indices (ghosts beyond n_owned)."""
+    from .forms import FREE_SURFACE_FORMS
+    P, prm = s.p, s.prm
     n, dim = P.n_owned, prm.dim
     lo, inv_cs, nc, nr, cs, srt = s._cell_args()
     cnt = np.empty(n, dtype=np.int64)
@@ -293,15 +323,41 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
              dt, 1.0 / s.lattice_m, s.lattice_k, s.lattice_a,
              FREE_SURFACE_FORMS[prm.free_surface][1], s.gvec, walls_solved,
              bool(prm.side_wall_mirror), rowptr, col, val, aux, rhs, val_c, rhs_c)
-    row_of = np.repeat(np.arange(n), cnt)
+    return rowptr, col, val, val_c, rhs, rhs_c
+
+
+def _solve_on_rank0(comm, ids, n, rows, clippable, sol0, dim):
+    """The N-rank solve (solve_pressure): every rank's rows gathered on rank 0 in rank
+    order, columns mapped from particle ids to those rows, solved there, and each rank's
+    part of the solution sent back. Returns (this rank's solution, the solve's report)."""
+    rowptr, col, val, val_c, rhs, rhs_c = rows
+    part = (ids[:n].copy(), np.diff(rowptr), ids[col], val, val_c, rhs, rhs_c, clippable, sol0)
+    got = comm.gather(part, root=0)
+    if comm.rank == 0:
+        owned, cnt, col_id, val, val_c, rhs, rhs_c, clip, x0 = (
+            np.concatenate([g[k] for g in got]) for k in range(9))
+        sizes = [len(g[0]) for g in got]
+        order = np.argsort(owned, kind="stable")
+        col_g = order[np.searchsorted(owned, col_id, sorter=order)]
+        rowptr_g = np.zeros(len(owned) + 1, dtype=np.int64)
+        np.cumsum(cnt, out=rowptr_g[1:])
+        sol, info = _active_set_solve(rowptr_g, col_g, val, val_c, rhs, rhs_c, clip, x0, dim)
+        info["ranks"] = comm.size
+        ends = np.cumsum(sizes)
+        parts = [(sol[e - k:e], info) for e, k in zip(ends, sizes)]
+    else:
+        parts = None
+    return comm.scatter(parts, root=0)
+
+
+def _active_set_solve(rowptr, col, val, val_c, rhs, rhs_c, clippable, sol, dim):
+    """The system's solution under the sweep's clips (solve_pressure), and the report."""
+    import scipy.sparse as sp
+    n = len(rhs)
+    row_of = np.repeat(np.arange(n), np.diff(rowptr))
     A_n = sp.csr_matrix((val, col, rowptr), shape=(n, n))
     A_c = sp.csr_matrix((val_c, col, rowptr), shape=(n, n))
-    kind = P.kind[:n]
-    clippable = (kind == FLUID) & (s.free[:n] != 2)
-    if walls_solved:
-        clippable |= kind == WALL
     active = np.zeros(n, dtype=bool)
-    sol = P.pressure[:n].copy()
     method = None
     rounds = 0
     pre = {}         # the first round's AMG preconditioner, kept for the later rounds
@@ -323,15 +379,9 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     A = sp.csr_matrix((np.where(active[row_of], val_c, val), col, rowptr), shape=(n, n))
     b = np.where(active, rhs_c, rhs)
     res = float(np.linalg.norm(A @ sol - b) / max(np.linalg.norm(b), 1e-300))
-    fluid = kind == FLUID
-    P.pressure[:n][fluid] = np.maximum(sol[fluid], 0.0)
-    if walls_solved:
-        wall = kind == WALL
-        P.pressure[:n][wall] = sol[wall]
-    return {"unknowns": n, "nnz": nnz, "method": method, "active_set_rounds": rounds,
-            "iterations": pre.get("iterations", 0), "clipped": int(active.sum()),
-            "residual": res,
-            "wall_s": time.perf_counter() - t0}
+    return sol, {"unknowns": n, "nnz": int(rowptr[-1]), "method": method,
+                 "active_set_rounds": rounds, "iterations": pre.get("iterations", 0),
+                 "clipped": int(active.sum()), "residual": res}
 
 
 #: at most this many active-set rounds (each one linear solve)

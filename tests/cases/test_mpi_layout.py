@@ -58,11 +58,13 @@ def test_the_plans_pieces_share_the_particles_and_count_the_halo_and_the_start_s
     B = costs.RUN_BYTES_PER_PARTICLE
     # rank 0 also writes probes.nc (dam_break_3d has probes)
     assert "probes" in scene.outputs
+    solve = converged_start_estimate(scene, 1)
+    # rank 0 also solves the start's system for all ranks (nearshore.ppe)
     assert four["memory_mb"] == pytest.approx(
         costs.RUN_BASELINE_MB + (four["owned"] + four["ghosts"]) * B / 1e6
-        + costs.NETCDF_MB * (np.arange(4) == 0), rel=1e-12)
-    solve = converged_start_estimate(scene, 1)
-    assert solve["method"] == "linear solve" and four["start_solve"] == "sweeps"
+        + (costs.NETCDF_MB + solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[3] / 1e6)
+        * (np.arange(4) == 0), rel=1e-12)
+    assert solve["method"] == "linear solve" and four["start_solve"] == "linear solve"
     assert one["memory_mb"][0] == pytest.approx(
         costs.RUN_BASELINE_MB + costs.NETCDF_MB + n * B / 1e6
         + solve["unknowns"] * costs.START_SOLVE_BYTES_PER_UNKNOWN[3] / 1e6, rel=1e-9)

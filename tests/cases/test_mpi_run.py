@@ -145,7 +145,7 @@ def test_a_scene_without_nearshore_stage_is_refused_on_two_ranks(tmp_path):
 # surface (measured: 5e-10 m at t = 8.8 s, 1e-4 m at 10 s, a particle more or less removed
 # at the face after 12 s), as a serial run with its particles in another order would.
 COUPLED_SETS = ["--set", "nearshore.spacing=0.02", "--set", "scene.duration=8.5"]
-LOADS_SETS = ["--set", "nearshore.spacing=0.05", "--set", "scene.duration=0.3"]
+LOADS_SETS = ["--set", "nearshore.spacing=0.05"]           # the scene's full 1.2 s
 
 
 def _last_rows_all(out):
@@ -234,7 +234,7 @@ def loads_runs(tmp_path_factory):
     return out
 
 
-@pytest.mark.slow      # two flood_building runs, ~200 s on 2 cores (CI's 30 minutes)
+@pytest.mark.slow      # two flood_building runs of 1.2 s, ~100 s on 2 cores (CI's 30 minutes)
 @needs_mpiexec
 def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
     import xarray as xr
@@ -251,11 +251,12 @@ def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
         # the bore did load it: 85 N on the east face by 0.3 s from the load pressure (more
         # than 1/2 rho g h^2 w = 20 N of still water 0.1 m deep on its 0.4 m)
         assert f1.shape == f2.shape and np.abs(f1).max() > 20.0
-        # not round-off: the converged start (flood_building's column) is a linear solve on
-        # one rank (nearshore.ppe) and Jacobi sweeps to START_TOL = 1e-5 rho0 g dx on two
-        # (a halo); the two starts, and so the runs, agree to about that (measured 1e-5 of
-        # the peak force after 0.3 s)
-        tol = 1e-4
+        # the converged start (flood_building's column) is the same linear solve on both
+        # (nearshore.ppe: rank 0 solves the gathered system), to GMRES's 1e-9; the flow
+        # amplifies that to 1.5e-7 of the peak force by 1.2 s (measured). When two ranks
+        # swept to START_TOL = 1e-5 rho0 g dx instead, the histories were 25 % apart by then
+        # and the applied x-load 114 N against 124 N
+        tol = 1e-6
         assert np.max(np.abs(f1 - f2)) <= tol * np.abs(f1).max()
         for v in ("quasi_static", "raw_peak"):
             assert np.allclose(a[v].values, b[v].values, rtol=tol, atol=tol * np.abs(f1).max()), v

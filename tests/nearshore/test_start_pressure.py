@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from nearshore import eisph
+from nearshore import eisph, mpi, ppe
 from cases.checks.nearshore import released_column_pressure
 from nearshore.eisph import EISPH, EISPHParams
 from nearshore.particles import FLUID
@@ -54,8 +54,10 @@ def test_the_given_start_sweeps_once_and_converged_only_on_the_first_step():
 
 
 class _OneRankHalo:
-    """A halo of one rank: the solver then takes the distributed path (Jacobi sweeps for a
-    converged start) with nothing to exchange."""
+    """A halo of one rank: the solver then takes the distributed path (rank 0 solves the
+    gathered system) with nothing to exchange."""
+
+    comm = mpi.SerialComm()
 
     def sync(self, names):
         pass
@@ -69,11 +71,17 @@ def _column(dx=0.02):
                            hydrostatic=False)
 
 
+def _no_solve(solver, dt, walls_solved=True):
+    """nearshore.ppe.solve_pressure left out: the start is the sweeps' alone."""
+    return None
+
+
 def test_the_solved_start_is_the_fixed_point_the_sweeps_converge_to(monkeypatch):
     """Two routes to the t = 0+ pressure of a released column: the sparse solve
     (nearshore.ppe, with its active set for the clips) and Jacobi sweeps to START_TOL (the
-    path a distributed run takes).  They agree to a few START_TOL: the solve assembles the
-    sweep's own coefficients, walls and surface ghosts included."""
+    path distributed runs took before rank 0 solved for them).  They agree to a few
+    START_TOL: the solve assembles the sweep's own coefficients, walls and surface ghosts
+    included."""
     solved = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
     with monkeypatch.context() as m:
         # one sweep after the solve, so that the comparison is of the solve itself
@@ -82,9 +90,9 @@ def test_the_solved_start_is_the_fixed_point_the_sweeps_converge_to(monkeypatch)
             warnings.simplefilter("error")
             solved.step()
     swept = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
-    swept.halo = _OneRankHalo()
+    monkeypatch.setattr(ppe, "solve_pressure", _no_solve)
     swept.step()
-    assert swept.start_solve is None and swept.start_sweeps > 100
+    assert swept.start_sweeps > 100
     n = solved.p.n
     dp = np.abs(solved.p.pressure[:n] - swept.p.pressure[:n]).max()
     # Jacobi stops when a sweep changes p by < START_TOL rho0 g dx; its distance to the
@@ -98,9 +106,23 @@ def test_an_unknown_start_pressure_is_refused_naming_the_choices():
 
 
 def test_a_start_that_does_not_settle_warns(monkeypatch):
-    """Jacobi sweeps (the distributed path) cut short at 3 say so."""
+    """Jacobi sweeps without the solve, cut short at 3, say so."""
     monkeypatch.setattr(eisph, "START_SWEEPS_MAX", 3)
+    monkeypatch.setattr(ppe, "solve_pressure", _no_solve)
     s = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
-    s.halo = _OneRankHalo()
     with pytest.warns(UserWarning, match="after 3 sweeps"):
         s.step()
+
+
+def test_the_gathered_solve_of_one_rank_is_the_local_solve():
+    """The N-rank route (every rank's rows gathered on rank 0 by particle id, solved, handed
+    back: nearshore.ppe) on one rank gives the local route's pressure bit for bit."""
+    local = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
+    local.step()
+    gathered = EISPH(_column(), EISPHParams(2, 0.02, start_pressure="converged"))
+    gathered.halo = _OneRankHalo()
+    gathered.step()
+    assert gathered.start_solve["method"] == local.start_solve["method"] == "superlu"
+    n = local.p.n
+    assert np.array_equal(local.p.pressure[:n], gathered.p.pressure[:n])
+    assert gathered.start_sweeps == local.start_sweeps <= 2
