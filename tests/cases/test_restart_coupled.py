@@ -11,7 +11,8 @@ back exactly (tests without mpiexec, below).
 The split: the first run's `sojo` ends every rank with os._exit right after the first
 checkpoint at or past STOP_AT (a job killed by its scheduler there: no probes.nc, loads.nc
 or summary.json). STOP_AT lies inside the loads' filter window around t* (spike_duration
-0.1 s, t* at the end), so the wall-pressure record before the restart enters the FEM load:
+0.1 s, t* the last full window: the water reaches B1 at 1.30 s, and the filter decides only
+on windows inside the record, so the run goes on to 1.45 s), so the wall-pressure record before the restart enters the FEM load:
 with the recorder left out of the checkpoint, loads.nc's response and structure.vtu differ
 (checked when this test was written); without the site's inundation maxima,
 inundation.nc's site_max_depth and site_max_speed differ."""
@@ -30,12 +31,12 @@ from tests.mpi_tools import mpiexec, needs_mpiexec
 
 # a 3D site 0.8 m x 0.2 m at 0.02 m (about 2900 particles at the end): the solitary wave of
 # the offshore channel enters at x = 1.6 m from t = 0.61 s, runs up the 1:5 site and loads
-# the building B1 on the shore by t = 1.35 s (246 steps)
+# the building B1 on the shore from t = 1.30 s (the run: 1.45 s)
 SCENE = """
 [scene]
 name = "tiny_coupled_site"
 description = "tiny 3D coupled site: offshore -> inflow -> EISPH run-up onto a loaded building"
-duration = 1.35
+duration = 1.45
 outputs = ["maxima", "gauges", "boundary", "particles", "probes", "inundation", "loads"]
 
 [offshore]
@@ -225,8 +226,8 @@ def test_a_restart_without_the_offshore_outputs_or_of_another_scene_is_refused(s
     err = _refusal(scene, d)
     assert "boundary.nc is not the complete hand-over series" in err
     # another duration: the offshore outputs in the folder are not this scene's
-    err = _refusal(scene, killed, "--set", "scene.duration=1.5")
-    assert "scene.duration" in err and "1.35" in err and "1.5" in err
+    err = _refusal(scene, killed, "--set", "scene.duration=1.6")
+    assert "scene.duration" in err and "1.45" in err and "1.6" in err
     # the ranks' files of two different steps (a kill while they were being written)
     d = copy("torn")
     with h5py.File(d / "checkpoint_r0001.h5", "r+") as h:
