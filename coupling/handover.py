@@ -44,7 +44,7 @@ what is allowed), before anything runs:
 * the frame puts a corner of the nearshore domain off the offshore grid;
 * the series does not cover [start_time, scene.duration], or the line is dry there;
 * the spacing is too coarse: fewer than MIN_LAYERS = 4 particles over the largest depth
-  on the line (the wave's crest). Why 4: EISPH's Wendland support is 2h = 2.6 spacings, so
+  on the line (the wave's crest). Why 4: EISPH's Wendland support is 2h = 2.8 spacings (h = 1.4 dx), so
   a particle is an interior one (its pressure solved, not set to 0 as free surface) only
   with at least 3 layers above it; with fewer than 4 layers no particle of the column
   carries a solved pressure and the hydrostatic balance is lost.

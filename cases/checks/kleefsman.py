@@ -10,7 +10,7 @@ model against itself and against bounds no one here chose:
 
 * arrival: the first water at the box face no earlier than a front at Ritter's 2 sqrt(g H)
   and no later than one at sqrt(g H) (dam-break fronts run at 1.6-2 sqrt(g H); Martin &
-  Moyce 1952: dZ/dT = 1.37, i.e. 1.94 sqrt(g H) in these units);
+  Moyce 1952: dZ/dT = 1.37 with Z = x/a, T = t sqrt(2 g/a), a front at 1.37 sqrt(2 g a));
 * the sensor reading: a sensor reads the wall's load pressure (Particles.load_pressure, the
   fluid's pressure at the wall surface) averaged over the face particles within one spacing
   of the sensor point (the sensor's face in the model), and the fluid-side probe
@@ -34,7 +34,7 @@ from cases.checks.nearshore import KLEEFSMAN_H as H
 from cases.checks.nearshore import KLEEFSMAN_TANK as TANK
 from cases.checks.nearshore import KLEEFSMAN_WATER as WATER
 from nearshore.eisph import EISPH, EISPHParams
-from nearshore.particles import FLUID, WALL
+from nearshore.particles import WALL
 from nearshore.probes import Probes
 from nearshore.setup import build_particles
 
@@ -103,7 +103,7 @@ def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
     # the sensors' wall particles by id: the solver reorders the rows by cell
     ids = {k: np.sort(P.id[r]) for k, r in _sensor_rows(P, spacing).items()}
     names = list(SENSORS)
-    ts, load, fluid_side, inside = [], [], [], []
+    ts, load, fluid_side = [], [], []
     while s.time < t_end:
         s.step()
         ts.append(s.time)

@@ -323,7 +323,7 @@ def dam_break_3d_kleefsman(spacing=0.04, t_end=0.6):
     Checks: (1) the first fluid touches the box's front face (x = 0.8245) no earlier than a
     front at Ritter's 2 sqrt(g H) allows, and no later than a front at sqrt(g H) would (dam
     break fronts run at 1.6-2 sqrt(g H) after the first instants: Martin & Moyce's data give
-    dZ/dT = 1.67, i.e. 1.67 sqrt(g H)); (2) the peak pressure at sensor P1 is of the order of
+    dZ/dT = 1.37 with Z = x/a, T = t sqrt(2 g/a), a front at 1.37 sqrt(2 g a)); (2) the peak pressure at sensor P1 is of the order of
     the stagnation pressure of such a front: between 0.3 and 5 rho0 g H (rho0 U^2/2 with
     U = 2 sqrt(g H) is 2 rho0 g H; SPHERIC test 2 measured ~10 kPa = 1.9 rho0 g H).  P1 is
     read as a pressure sensor reads: the fluid pressure at the sensor point, interpolated
