@@ -187,13 +187,13 @@ def _m(v: float) -> str:
     return "everywhere (inf)" if v == math.inf else f"{v:.3g} m"
 
 
-def offshore_effects(scene: Scene, cells: int, steps: int) -> dict[str, Effect]:
+def offshore_effects(scene: Scene, cells: int, steps: int, t: dict) -> dict[str, Effect]:
     """Each offshore effect's decision (nonlinearity, friction, the Kajiura filter and the
     horizontal uplift for an Okada source, Coriolis, dispersion) for a run of ``cells`` x
-    ``steps`` cell updates: its cost or saving at the measured rates of ``cases.costs``."""
+    ``steps`` cell updates with the terms ``t`` (offshore_terms): its cost or saving at the
+    measured rates of ``cases.costs``."""
     off = scene.offshore
     depth, a, width = max_depth(scene), source_amplitude(scene), source_width(scene)
-    t = offshore_terms(scene)
     rate = costs.OFFSHORE_CELL_UPDATES_PER_S[off.scheme]
     wall = cells * steps / rate            # the scheme with every term everywhere
     eff = {}

@@ -156,15 +156,15 @@ def _updates(scene: Scene) -> tuple[int, int, float]:
 
 
 def offshore_estimate(scene: Scene) -> OffshoreEstimate:
-    return _offshore_sized(scene)[0]
+    return _offshore_sized(scene, offshore_terms(scene))[0]
 
 
-def _offshore_sized(scene: Scene) -> tuple[OffshoreEstimate, str | None]:
-    """The offshore estimate, and the warning on where a nest's edge lies badly (None when
-    none does or there are no nests)."""
+def _offshore_sized(scene: Scene, terms: dict) -> tuple[OffshoreEstimate, str | None]:
+    """The offshore estimate for the solver's ``terms`` (offshore_terms), and the warning on
+    where a nest's edge lies badly (None when none does or there are no nests)."""
     off = scene.offshore
     cells, steps, dt = _updates(scene)
-    per_update = _seconds_per_update(off.scheme, offshore_terms(scene))
+    per_update = _seconds_per_update(off.scheme, terms)
     est = OffshoreEstimate(cells=cells, shape=tuple(off.shape), dt=dt, steps=steps,
                            memory_mb=cells * costs.OFFSHORE_BYTES_PER_CELL / 1e6,
                            estimated_wall_s=cells * steps * per_update)
@@ -407,26 +407,27 @@ def make_plan(scene: Scene, from_boundary: bool = False) -> Plan:
     want = set(scene.outputs)
     near_wanted = bool(scene.nearshore) and bool(want & NEARSHORE_OUTPUTS)
     coupled = scene.coupling is not None and near_wanted
-    off = _offshore_stage(scene, want, coupled, from_boundary)
+    off, effects = _offshore_stage(scene, want, coupled, from_boundary)
     near = _nearshore_stage(scene, want, near_wanted, coupled)
-    effects = {}
-    if off.run:
-        # the base grid's updates: the effects are the base grid's terms
-        effects = offshore_effects(scene, scene.offshore.cells, off.estimate.steps)
     return Plan(off, near, _loads_stage(scene, want, near.run), effects)
 
 
-def _offshore_stage(scene: Scene, want: set, coupled: bool, from_boundary: bool) -> StagePlan:
+def _offshore_stage(scene: Scene, want: set, coupled: bool,
+                    from_boundary: bool) -> tuple[StagePlan, dict]:
+    """The offshore stage's decision, and its effects' (none where it does not run)."""
     if scene.offshore is None:
-        return StagePlan(False, "the scene has no [offshore] section")
+        return StagePlan(False, "the scene has no [offshore] section"), {}
     if from_boundary and coupled:
-        return StagePlan(False, "--from: the nearshore stage is fed from a saved boundary.nc")
+        return StagePlan(False, "--from: the nearshore stage is fed from a saved boundary.nc"), {}
     if not (want & OFFSHORE_OUTPUTS) and not coupled:
         return StagePlan(False, f"no requested output needs it (outputs = {sorted(want)})",
-                         estimated_saving_s=offshore_estimate(scene).estimated_wall_s)
+                         estimated_saving_s=offshore_estimate(scene).estimated_wall_s), {}
     why = sorted(want & OFFSHORE_OUTPUTS) + (["the coupling to nearshore"] if coupled else [])
-    est, warning = _offshore_sized(scene)
-    return StagePlan(True, "needed for " + ", ".join(why), est, warning=warning)
+    terms = offshore_terms(scene)          # read once: it samples the whole bed
+    est, warning = _offshore_sized(scene, terms)
+    # the base grid's updates: the effects are the base grid's terms
+    effects = offshore_effects(scene, scene.offshore.cells, est.steps, terms)
+    return StagePlan(True, "needed for " + ", ".join(why), est, warning=warning), effects
 
 
 def _nearshore_stage(scene: Scene, want: set, wanted: bool, coupled: bool) -> StagePlan:

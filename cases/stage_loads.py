@@ -24,6 +24,7 @@ Definitions used (and written into loads.nc's attributes):
 from __future__ import annotations
 
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -168,7 +169,6 @@ def run_loads_stage(scene: Scene, out: pathlib.Path, context: StageContext, summ
         rec.close()
     for b in st["buildings"].values():
         if b.get("warning"):
-            import sys
             print(f"sojo: warning: {b['warning']}", file=sys.stderr)
             summary.setdefault("warnings", []).append(f"loads: {b['warning']}")
     return st
@@ -186,7 +186,7 @@ def _t_star(bname, faces, filtered, times, spike_duration) -> dict:
     window = filtered[faces[idx[0]]]["window_s"] if idx else spike_duration
     # the filter holds the last full window's value to the record's end, so a total still
     # rising when the record ends peaks (first) at the last full window
-    last_full = min((filtered[faces[k]]["last_full_t"] for k in idx), default=np.inf)
+    last_full = filtered[faces[idx[0]]]["last_full_t"] if idx else np.inf   # one time axis
     rising = bool(len(times) > 1 and total[it] > 0 and total[it] > total[:it].max(initial=0.0)
                   and times[it] >= last_full - 1e-9 * max(1.0, abs(last_full)))
     return {"idx": idx, "t_star": float(times[it]) if len(times) else 0.0, "targets": targets,

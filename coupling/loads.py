@@ -72,7 +72,8 @@ def quasi_static_load(t, force, spike_duration):
         tu = t[0] + dt * np.arange(n)
         fu = np.interp(tu, t, f)
     k = int(np.floor(tau / dt + 1e-9)) + 1 if tau > 0 else 0
-    if 2 * k + 1 > fu.size:
+    full = 2 * k + 1 <= fu.size            # a window fits in the record
+    if not full:
         filt = np.full_like(fu, np.median(fu))          # one window: the whole record
     elif k > 0:
         filt = median_filter(fu, size=2 * k + 1, mode="nearest")
@@ -81,7 +82,6 @@ def quasi_static_load(t, force, spike_duration):
         filt[-k:] = filt[-k - 1]
     else:
         filt = fu.copy()
-    full = 2 * k + 1 <= fu.size
     at_end = bool(k > 0 and full and filt[-k - 1] > filt[: -k - 1].max(initial=-np.inf))
     last_full_t = float(tu[-k - 1] if full else tu[0])
     if not uniform:

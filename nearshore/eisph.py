@@ -415,7 +415,7 @@ class EISPH:
         self.time = 0.0
         self.step_count = 0
         self.last_dt = None
-        self.halo = None      # distributed runs: an object with sync(names), reduce_min(x)
+        self.halo = None      # distributed runs: sync(names), reduce_min(x) and its comm
         # start_pressure = "converged": the first step sweeps until the pressure settles
         self.start_sweeps = 0
         self.start_change = None

@@ -287,11 +287,10 @@ def solve_pressure(solver, dt: float, walls_solved: bool = True) -> dict:
     clippable = (kind == FLUID) & (s.free[:n] != 2)
     if walls_solved:
         clippable |= kind == WALL
-    halo = getattr(s, "halo", None)
-    if halo is None:
+    if s.halo is None:
         sol, info = _active_set_solve(*rows, clippable, P.pressure[:n].copy(), s.prm.dim)
     else:
-        sol, info = _solve_on_rank0(halo.comm, P.id[:P.n], n, rows, clippable,
+        sol, info = _solve_on_rank0(s.halo.comm, P.id[:P.n], n, rows, clippable,
                                     P.pressure[:n].copy(), s.prm.dim)
     fluid = kind == FLUID
     P.pressure[:n][fluid] = np.maximum(sol[fluid], 0.0)

@@ -39,10 +39,10 @@ from tests.mpi_tools import mpiexec, needs_mpiexec
 
 
 
-def _run(ranks, *args, timeout=120):
+def _run(ranks, *args, timeout=120, script=SCRIPT):
     """mpiexec the script; a hang ends at ``timeout`` (subprocess.TimeoutExpired fails the test)."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    cmd = [mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPT)] + [str(a) for a in args]
+    cmd = [mpiexec(), "-n", str(ranks), sys.executable, str(script)] + [str(a) for a in args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -142,13 +142,6 @@ def test_per_rank_checkpoints_resume_bit_for_bit(tmp_path):
     assert len(list((tmp_path / "straight" / "particles").glob("step_000000_r*.h5"))) == 2
 
 
-def _start(ranks, *args):
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    cmd = [mpiexec(), "-n", str(ranks), sys.executable, str(SCRIPTS / "start_ranks.py")] + \
-        [str(a) for a in args]
-    return _result(subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env))
-
-
 @pytest.mark.mpi
 @needs_mpiexec
 @pytest.mark.parametrize("dim, spacing, ranks, how", [(2, 0.01, 2, "direct"), (2, 0.01, 4, "direct"),
@@ -160,7 +153,8 @@ def test_the_converged_start_on_ranks_is_the_one_rank_solve(dim, spacing, ranks,
     by SuperLU, to GMRES's tolerance by AMG -- and one sweep confirms it. The ranks used to
     sweep instead: 790 sweeps and 3.9e-5 rho0 g H apart in 2D (248 and 2.2e-5 in 3D), which
     the flow then amplified (flood_building's loads: docs/eisph_findings.md)."""
-    r = _start(ranks, dim, spacing, ranks, 1, *(["iterative"] if how == "iterative" else []))
+    r = _result(_run(ranks, dim, spacing, ranks, 1, *(["iterative"] if how == "iterative" else []),
+                     timeout=300, script=SCRIPTS / "start_ranks.py"))
     assert r["same_ids"] and r["p_max"] > 0.3
     assert r["method"] == r["serial_method"] == ("superlu" if how == "direct" else "gmres+amg")
     assert r["sweeps"] == r["serial_sweeps"] <= 2
