@@ -345,6 +345,13 @@ ALPHA_MAX = 1.0e-3
 # search grid: cells of edge 2h / GRID_REACH, GRID_REACH cells either side; 2 was faster
 # than 1 (2h cells) and 3 no faster than 2 (the 3D timings: docs/eisph_findings.md)
 GRID_REACH = 2
+#: the density pass lists the j within 2h + LIST_SKIN dx, so that the next step's predictor
+#: may read that list at r^{n+1} instead of searching the cells: it holds while no row has
+#: moved more than LIST_SKIN dx / 2 from r* (NeighbourList.holds).  The move r^{n+1} - r* is
+#: the pressure correction's dt (u^{n+1} - u*), at most 0.0046 dx over the 3D dam break's
+#: first 0.6 s (dx = 0.04, 244 steps); shifting adds its cap, 0.05 dx, to it (SHIFT_CAP)
+LIST_SKIN = 0.06
+SHIFT_CAP = 0.05
 C_PRESSURE = 0.1
 #: start_pressure = "converged": the first step's sweep (a Jacobi iteration of the pressure
 #: equation, walls extrapolated between sweeps) repeats until no fluid pressure changes by
@@ -408,8 +415,11 @@ class EISPH:
         # the gather loops search a finer grid: cells of edge 2h/reach, reach cells either
         # side (fewer candidates per neighbour: (2 reach + 1)^3 / (8 reach^3) of a (4h)^3 cube)
         self.reach = GRID_REACH
-        self.grid = CellList(params.dim, SUPPORT * self.h / GRID_REACH)
         self.nlist = NeighbourList()
+        self.skin = 0.0
+        if params.use_neighbour_list:
+            self.skin = (LIST_SKIN + (2.0 * SHIFT_CAP if params.shifting else 0.0)) * params.spacing
+        self.grid = CellList(params.dim, (SUPPORT * self.h + self.skin) / GRID_REACH)
         self.lattice_sum, self.lattice_m, self.lattice_k, self.lattice_a = lattice_moments(
             params.dim, params.spacing, self.h, self.kid, self.eta2)
         self.time = 0.0
@@ -585,10 +595,16 @@ class EISPH:
         # the kernels loop over the owned rows [0, no) only: ghost rows [no, n) are
         # neighbours, and every phase's ghost results are overwritten by the halo's sync
         no = P.n_owned
+        nl = self.nlist
+        ul = 1 if prm.use_neighbour_list else 0
         sps = self._sps_update()          # builds the grid on r^n
-        if not sps:
+        # the last density pass's list, where it still holds at r^n, spares the predictor
+        # its search of the cells
+        reuse = 1 if ul and nl.holds(P.position, P.kind, n, no, self.skin) else 0
+        if not sps and not reuse:
             self.grid.build(P.position, n)
-        predict(P.position, P.velocity, P.kind, P.mass, no, dim, *self._cell_args(), h, kid,
+        predict(P.position, P.velocity, P.kind, P.mass, no, dim, *self._cell_args(),
+                nl.start, nl.count, nl.index, reuse, h, kid,
                 rho0, prm.nu / self.lattice_k, self.eta2, self.gvec, dt, P.normal, prm.spacing,
                 max(prm.nu, 1e-12), 1 if prm.wall_function else 0, self._av(), sps, self.nut,
                 1.0 / self.lattice_k, self.xs, self.us)
@@ -596,20 +612,22 @@ class EISPH:
         self.grid.build(self.xs, n)
         ca = self._cell_args()
         want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
-        nl = self.nlist
-        ul = 1 if prm.use_neighbour_list else 0
+        r_list = SUPPORT * h + self.skin
         for _ in range(2):
             if ul:
                 nl.plan(no)
             density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
                     prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
                     FREE_SURFACE_FORMS[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
-                    nl.start, nl.count, nl.index, ul)
+                    nl.start, nl.count, nl.index, ul, r_list)
             over = nl.overflowed(no) if ul else nl.index[:0]
             if over is not None:
                 break           # else many outgrew their rooms: plan from the true counts
         if over.size:           # a few particles with more neighbours than planned
-            list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index)
+            list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index,
+                        r_list)
+        if ul:
+            nl.remember(self.xs, P.kind, n, no)
         la = ca + (nl.start, nl.count, nl.index, ul)
         self._sync(("rho", "free"))
         self._buffer_pressure(n)
@@ -793,3 +811,4 @@ class EISPH:
         self._cap = 0
         self._grow()
         self._nut_step = None
+        self.nlist.forget()

@@ -324,6 +324,8 @@ def run_nearshore(particles, params, duration, out_dir=None, snapshot_every=None
 
         def write_checkpoint(tt):
             halo.rebuild()        # the restart rebuilds the same sleeve from the same owned rows
+            # a run resumed here has no neighbour list to read: this one steps on as it will
+            solver.nlist.forget()
             ckpt.write_snapshot(own_file("checkpoint.h5"), capture(tt))
 
         def stop_unstable(err, tt):

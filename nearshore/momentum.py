@@ -97,13 +97,15 @@ def sps_viscosity(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, ki
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, nu, eta2,
-            g, dt, nrm, dx, nu_mol, wall_fn, av, sps, nut, inv_k, xs, us):
+def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, nst, ncnt, nidx, use_list,
+            h, kid, rho0, nu, eta2, g, dt, nrm, dx, nu_mol, wall_fn, av, sps, nut, inv_k, xs, us):
     # nu arrives already divided by the lattice Laplacian constant K (eisph.lattice_moments)
     """u* = u + dt (nu lap u + g) (Morris 1997 Laplacian, walls no-slip u_w = 0);
     r* = r + dt u* for fluid; walls keep r, buffers move with their prescribed u.
     sps = 1: the pair viscosity is nu + (nu_t,i + nu_t,j)/2 (Morris' variable-viscosity
-    form with the arithmetic mean; nut the SPS eddy viscosity, nut_w = 0 on walls)."""
+    form with the arithmetic mean; nut the SPS eddy viscosity, nut_w = 0 on walls).
+    Neighbours: the cells around i, or with use_list the last density pass's list where it
+    still holds every j within 2h at x (``NeighbourList.holds``)."""
     ih = 1.0 / h
     sf = kernel_norm(h, kid, dim) * ih * ih
     irho0 = 1.0 / rho0
@@ -135,12 +137,13 @@ def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho
         ui1 = vel[i, 1]
         ui2 = vel[i, 2] if dim == 3 else 0.0
         nut_i = 0.5 * nut[i] * inv_k if sps else 0.0
-        rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
+        rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
+        ids = nidx if use_list else srt
         for rz in range(rows[5]):
             for ry in range(rows[3]):
-                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
                 for kk in range(k_lo, k_hi):
-                    j = srt[kk]
+                    j = ids[kk]
                     if j == i:
                         continue
                     e0 = xi0 - x[j, 0]

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .particles import WALL
+
 
 @njit(cache=True)
 def _bounds(pos, n, dim, out):
@@ -238,11 +240,37 @@ def _relocate(start, count, n, over, k):
     return tail
 
 
+@njit(cache=True)
+def moved_within(x, lx, kind, lkind, n, dim, r):
+    """Whether every row i < n lies within r of lx[i] (NaN: no), none listed as a wall (whose
+    list lacks the walls) now another kind."""
+    r2 = r * r
+    for i in range(n):
+        if lkind[i] == WALL and kind[i] != WALL:
+            return False
+        d2 = 0.0
+        for d in range(dim):
+            t = x[i, d] - lx[i, d]
+            d2 += t * t
+        if not d2 <= r2:
+            return False
+    return True
+
+
 class NeighbourList:
     """Per-particle neighbour lists in one flat int32 array (CSR with headroom): the
     neighbours of particle i are ``index[start[i] : start[i] + count[i]]``.  The pass that
     searches the cells (EISPH's density) writes it; later passes over the same positions read
     it instead of searching 3^dim (or (2 reach + 1)^dim) cells again.
+
+    A list written with a skin (every j within 2h + skin of i at the positions x_l it was
+    written at, ``remember``) still holds every j within 2h at positions x when no row has
+    moved by more than skin/2 from x_l: |x_i - x_j| < 2h gives |x_l,i - x_l,j| < 2h + skin.
+    ``holds`` tests that (the rows, the moves, and that no row listed as a wall -- whose list
+    holds only the non-wall j -- is now fluid), so a pass at the next step's
+    positions may read the list instead of searching; the readers skip the j beyond 2h.
+    The test is on rows, not on particles: a reorder, an exchange or a row added or removed
+    fails it (a moved or different row), and ``forget`` drops the list outright.
 
     ``plan(n)`` lays the rooms out from the previous counts (headroom 6% + 2 slots, so
     the list is rebuilt in place without a counting pass); the writer still counts every
@@ -258,6 +286,11 @@ class NeighbourList:
         self.index = np.zeros(0, dtype=np.int32)
         self._over = np.zeros(0, dtype=np.int32)
         self.refilled = 0
+        # where the list was written (``remember``): rows' positions and kinds, n and n_owned
+        self._lx = np.zeros((0, 1))
+        self._lkind = np.zeros(0, dtype=np.int8)
+        self._ln = self._lno = -1
+        self.reused = 0           # passes that read the list at later positions (``holds``)
 
     def plan(self, n: int) -> None:
         if n + 1 > self.start.size:
@@ -296,6 +329,31 @@ class NeighbourList:
         m = len(perm)
         if m <= self.count.size:
             self.count[:m] = self.count[perm]
+        self.forget()
+
+    def remember(self, x, kind, n: int, n_owned: int) -> None:
+        """The list was just written at positions x[:n] (rows [0, n_owned) its receivers)."""
+        if x.shape[0] > self._lx.shape[0] or x.shape[1] != self._lx.shape[1]:
+            self._lx = np.zeros((max(x.shape[0], 1), x.shape[1]))
+            self._lkind = np.zeros(max(x.shape[0], 1), dtype=np.int8)
+        self._lx[:n] = x[:n]
+        self._lkind[:n] = kind[:n]
+        self._ln, self._lno = n, n_owned
+
+    def holds(self, x, kind, n: int, n_owned: int, skin: float) -> bool:
+        """Whether the list written with ``skin`` holds every pair within 2h at x (the class
+        docstring): the same n and n_owned, every row within skin/2 of where it was listed."""
+        if n != self._ln or n_owned != self._lno or n == 0:
+            return False
+        ok = moved_within(x, self._lx, kind, self._lkind, n, x.shape[1], 0.5 * skin)
+        self.reused += int(ok)
+        return ok
+
+    def forget(self) -> None:
+        """No later pass may read the list (a checkpoint was taken: a run resumed from it has
+        none, and must step as this one does)."""
+        self._ln = self._lno = -1
 
     def nbytes(self) -> int:
-        return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes
+        return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes \
+            + self._lx.nbytes + self._lkind.nbytes

@@ -20,7 +20,7 @@ from .particles import FLUID, INFLOW, WALL
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, thr, inv_lat,
-            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list):
+            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list, r_list):
     """<rho_i> = sum_j m_j W_ij / S (walls included), S = dx^dim sum_lattice W the kernel sum
     of a full lattice (1.0105 for Wendland C2, h = 1.3 dx, 2D), so that water at rest on the
     initial lattice has rho = rho0 exactly; free[i] = 1 where rho_i < thr rho0.
@@ -30,15 +30,18 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
     p even where the support is cut by the free surface; where C_i is near singular
     (det < 0.05 M^dim, isolated spray) C_i^-1 = I / M.
     Neighbour list (read by the wall extrapolation, the sweep and the corrector, which see
-    the same r*): the j != i within 2h in search order -- for a wall i only the non-wall j --
-    at nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
+    the same r*, and by the next step's predictor while no row has moved by more than
+    (r_list - 2h)/2: NeighbourList.holds): the j != i within r_list >= 2h (the grid's cells
+    must reach it) in search order -- for a wall i only the non-wall j -- at
+    nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
     nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
-    its list: list_refill)."""
+    its list: list_refill).  The readers skip the j beyond 2h."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
     sf = sg * ih * ih
     irho0 = 1.0 / rho0
     r2max = 4.0 * h * h
+    r2list = max(r_list * r_list, r2max)
     for i in prange(n):
         s = 0.0
         c00 = 0.0
@@ -65,11 +68,13 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                     a1 = xi1 - x[j, 1]
                     a2 = xi2 - x[j, 2] if dim == 3 else 0.0
                     r2 = a0 * a0 + a1 * a1 + a2 * a2
+                    if r2 >= r2list:
+                        continue
+                    if use_list and j != i and not (wall_i and kind[j] == WALL):
+                        if m < room:
+                            nidx[k0 + m] = j
+                        m += 1
                     if r2 < r2max:
-                        if use_list and j != i and not (wall_i and kind[j] == WALL):
-                            if m < room:
-                                nidx[k0 + m] = j
-                            m += 1
                         q = math.sqrt(r2) * ih
                         s += mass[j] * w_q(q, kid, sg)
                         if wc and r2 > 0.0:
@@ -123,11 +128,11 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
 
 
 @njit(cache=True, parallel=True)
-def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx):
+def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx, r_list):
     """The neighbour lists of the particles over[:k] (moved to new rooms by
     NeighbourList.overflowed), written as the density pass writes them: same search order,
-    same rule (j != i within 2h; a wall keeps only non-wall j)."""
-    r2max = 4.0 * h * h
+    same rule (j != i within r_list >= 2h; a wall keeps only non-wall j)."""
+    r2max = max(r_list * r_list, 4.0 * h * h)
     for m in prange(k):
         i = over[m]
         wall_i = kind[i] == WALL

@@ -37,7 +37,7 @@ def _corrected_cmat(L):
     cmat = np.zeros((L.n, L.dim * L.dim))
     rho, free = np.zeros(L.n), np.zeros(L.n, dtype=np.int8)
     density(L.x, L.kind, L.mass, L.n, L.dim, *L.cell_args(), L.h, L.kid, RHO0, 0.95, 1.0 / L.S,
-            L.M, 1, rho, free, cmat, 1, *L.list_args())
+            L.M, 1, rho, free, cmat, 1, *L.list_args(), 2.0 * L.h)
     return cmat, rho
 
 
@@ -101,8 +101,8 @@ def _predict(L, vel, nu, g, kind=None):
     n, dim = L.n, L.dim
     kind = L.kind if kind is None else kind
     xs, us = np.zeros((n, dim)), np.zeros((n, dim))
-    predict(L.x, vel, kind, L.mass, n, dim, *L.cell_args(), L.h, L.kid, RHO0, nu / L.K, L.eta2,
-            g, DT, np.zeros((n, dim)), L.dx, max(nu, 1e-12), 0, 0.0, 0, np.zeros(1), 1.0 / L.K,
+    predict(L.x, vel, kind, L.mass, n, dim, *L.cell_args(), *L.list_args(), L.h, L.kid, RHO0,
+            nu / L.K, L.eta2, g, DT, np.zeros((n, dim)), L.dx, max(nu, 1e-12), 0, 0.0, 0, np.zeros(1), 1.0 / L.K,
             xs, us)
     return xs, us
 

@@ -51,9 +51,12 @@ def test_cell_reorder_permutes_only_the_owned_particles():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_neighbour_list_with_and_without_gives_the_same_step_bit_for_bit(dim):
+def test_neighbour_list_with_and_without_gives_the_same_steps(dim):
     """The density pass's list (with its overflow refills and a cell reorder on the way)
-    holds the neighbours in search order, so the list and the search agree exactly."""
+    holds the same neighbours as the search, and the next step's predictor reads it where it
+    still holds.  Not bit for bit: with the list the grid's cells reach the skin too and the
+    predictor sums in the order of the last step's search, so the sums differ in order only
+    (round-off, 1e-13 of the values here; a missing neighbour moves them by ~1e-3)."""
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.setup import build_particles
     dx = 0.02 if dim == 2 else 0.04
@@ -70,14 +73,17 @@ def test_neighbour_list_with_and_without_gives_the_same_step_bit_for_bit(dim):
             s.step()
         o = np.argsort(P.id[: P.n])
         runs.append((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
-                     P.density[: P.n][o], s.nlist.refilled))
+                     P.density[: P.n][o], s.nlist.refilled, s.nlist.reused))
     for a, b in zip(runs[0][:4], runs[1][:4]):
-        assert np.array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
     assert runs[0][4] > 0               # the refill path was taken
+    assert runs[0][5] >= 15             # the predictor read the list (not after a reorder)
+    assert runs[1][5] == 0
 
 
 def test_density_pass_writes_the_brute_force_neighbour_sets():
-    """Fluid particles list every j != i within 2h, walls only their non-wall neighbours."""
+    """Fluid particles list every j != i within 2h + skin, walls only their non-wall
+    neighbours."""
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.particles import WALL
     from nearshore.setup import build_particles
@@ -91,11 +97,50 @@ def test_density_pass_writes_the_brute_force_neighbour_sets():
     s.step(1e-3)                        # at rest, p = 0: r* = r
     n, x, kind, nl = P.n, s.xs[: P.n], P.kind[: P.n], s.nlist
     d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-    near = (d < 2 * s.h) & ~np.eye(n, dtype=bool)
+    assert s.skin > 0
+    near = (d < 2 * s.h + s.skin) & ~np.eye(n, dtype=bool)
     near[kind == WALL] &= (kind != WALL)[None, :]
     for i in range(n):
         got = nl.index[nl.start[i]: nl.start[i] + nl.count[i]]
         assert sorted(got.tolist()) == np.flatnonzero(near[i]).tolist()
+
+
+def test_a_list_that_holds_has_every_pair_within_2h_at_the_new_positions():
+    """NeighbourList.holds: after a step of a collapsing column, the list written at r* holds
+    (every row moved less than skin/2) and contains every j within 2h of each non-wall i at
+    r^{n+1}, by brute force; a row moved by more than skin/2, a row added, or a wall row
+    turned fluid, and it no longer holds."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.particles import FLUID, WALL
+    from nearshore.setup import build_particles
+    dx = 0.02
+    P = build_particles(2, dx, [0, 0], [0.4, 0.4], fluid=[{"min": [0, 0], "max": [0.15, 0.3]}],
+                        hydrostatic=False)
+    s = EISPH(P, EISPHParams(2, dx, reorder_every=0))
+    for _ in range(30):
+        s.step()
+    n, nl, x, kind = P.n, s.nlist, P.position[: P.n], P.kind[: P.n]
+    moved = np.linalg.norm(x - s.xs[:n], axis=1).max()
+    assert 0 < moved < 0.5 * s.skin
+    assert nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    for i in np.flatnonzero(kind != WALL):
+        got = set(nl.index[nl.start[i]: nl.start[i] + nl.count[i]].tolist())
+        want = set(np.flatnonzero((d[i] < 2 * s.h) & (np.arange(n) != i)).tolist())
+        assert want <= got
+    i = int(np.flatnonzero(kind == FLUID)[0])
+    keep = P.position[i].copy()
+    P.position[i, 0] += 0.51 * s.skin
+    assert not nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
+    P.position[i] = keep
+    assert not nl.holds(P.position, P.kind, n + 1, P.n_owned, s.skin)
+    w = int(np.flatnonzero(kind == WALL)[0])
+    P.kind[w] = FLUID
+    assert not nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
+    P.kind[w] = WALL
+    assert nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
+    nl.forget()
+    assert not nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
 
 
 def test_the_neighbour_loop_is_written_once():
