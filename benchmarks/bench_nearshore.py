@@ -8,8 +8,9 @@ included, and fluid only), bytes per particle (particle arrays + solver work arr
 grid + neighbour list, at the in-use count), steps and wall time per simulated second, and
 the flop count per particle-step (``flop_count``) against the 2-core peak (``peak_flops``).
 The 2D case is the issue's peer case: column 1 m x 2 m in a 4 m tank, dx = 0.02 m.
-"3d+list" is the 3D case with EISPHParams.neighbour_list=True (off by default in 3D, where
-it costs ~145 bytes a particle here for ~1.6x the throughput).
+"3d" runs with EISPHParams.neighbour_list=False (every pass searches the cells), "3d+list" with
+the default (the list on: the density pass's list, read by the later passes and by the next
+step's predictor, and the walls' sums over walls kept while the walls stay).
 """
 from __future__ import annotations
 
@@ -27,10 +28,10 @@ from nearshore.neighbours import cell_row, cell_rows
 CASES = {
     "2d": dict(dim=2, spacing=0.02, domain=([0, 0], [4.0, 2.5]), fluid=([0, 0], [1.0, 2.0])),
     "3d": dict(dim=3, spacing=0.04, domain=([0, 0, 0], [3.22, 1.0, 1.0]),
-               fluid=([1.992, 0, 0], [3.22, 1.0, 0.55])),
+               fluid=([1.992, 0, 0], [3.22, 1.0, 0.55]), params={"neighbour_list": False}),
 }
-# the 3D case again with the neighbour list on (off by default in 3D: memory)
-CASES["3d+list"] = dict(CASES["3d"], params={"neighbour_list": True})
+# the 3D case again with the neighbour list on (the default)
+CASES["3d+list"] = dict(CASES["3d"], params={})
 
 
 def run_case(name, steps):
@@ -51,9 +52,9 @@ def run_case(name, steps):
     n = P.n
     nf = int((P.kind[:n] == FLUID).sum())
     work = s.xs.nbytes + s.us.nbytes + s.p_old.nbytes + s.free.nbytes + s.cmat.nbytes \
-        + s.nut.nbytes
+        + s.nut.nbytes + s.rho_w.nbytes
     per_particle = (sum(getattr(P, f).nbytes for f in P.FIELDS) + work) / P.capacity \
-        + (s.cells.nbytes() + s.grid.nbytes() + s.nlist.nbytes()) / max(n, 1)
+        + (s.cells.nbytes() + s.grid.nbytes() + s.others.nbytes() + s.nlist.nbytes()) / max(n, 1)
     fl = flop_count(s)
     return {"case": name, "threads": int(os.environ.get("NUMBA_NUM_THREADS", "0")),
             "n": n, "n_fluid": nf, "steps": steps, "wall_s": wall,

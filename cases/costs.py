@@ -28,7 +28,9 @@ OFFSHORE_BYTES_PER_CELL = 520
 # (on by default since 2026-12-23): 3.4e5 searching x 1.46, the ratio of 3d+list to 3d measured
 # side by side at one thread (4.41-4.46e5 against 3.02-3.03e5, a loaded machine)
 NEARSHORE_PARTICLE_STEPS_PER_S = {2: 1.29e6, 3: 5.0e5}
-NEARSHORE_BYTES_PER_PARTICLE = 340        # the larger of 2D (252) and 3D (332), neighbour list on
+# the larger of 2D (305) and 3D (392), neighbour list on (bench_nearshore.py, 2026-12-24: the
+# list's skin, where it was written, the walls' sums over walls, the grid of the non-walls)
+NEARSHORE_BYTES_PER_PARTICLE = 400
 NEARSHORE_CFL = 0.25
 # peak RSS of a nearshore run with almost no particles: python, numpy, numba, h5py, mpi4py,
 # scipy and the loaded kernels (benchmarks/rank_memory.py's tiny tank: 200-204 MB a rank on
@@ -38,8 +40,10 @@ RUN_BASELINE_MB = 202.0
 # every keep_every steps (one copy of the particle state since checkpoint.capture shares it
 # with the solver's), the arrays' headroom, the halo's buffers: a 577 k tank (3D, list on)
 # peaked 589 bytes a particle above the baseline on 1 rank, 617 on 2
-# (benchmarks/rank_memory.py --scene TANK, 2026-12-23); memory plans use this
-RUN_BYTES_PER_PARTICLE = 600
+# (benchmarks/rank_memory.py --scene TANK, 2026-12-23), and 60 bytes more since the kernels'
+# arrays grew by that much (NEARSHORE_BYTES_PER_PARTICLE, 2026-12-24; not re-measured on the
+# tank); memory plans use this
+RUN_BYTES_PER_PARTICLE = 660
 # and what a rank adds where it writes or reads netCDF (rank 0's probes.nc and loads.nc, every
 # rank's boundary.nc in a coupled run: xarray, pandas, netCDF4):
 # dam_break_3d at 0.08 m on 2 ranks, rank 0 263 MB against rank 1's 205 MB

@@ -241,11 +241,15 @@ class EISPHParams:
     are in docs/eisph_findings.md); free_surface "surface_mirror".
     sps: the Smagorinsky SPS eddy viscosity in the predictor, C_s = sps_cs in (0, 0.5]
     (module docstring).  neighbour_list: the density pass stores each particle's
-    neighbours for the wall, sweep and corrector passes (False: they search the cells
-    again; both give the same numbers bit for bit).  It costs ~1.1 x 4 bytes a neighbour
-    of a fluid particle: ~90 bytes in 2D, ~150 in 3D (77 neighbours), and the step is
-    faster than searching again in both, so None (default) means on in 2D and 3D (the
-    timings: docs/eisph_findings.md).  False trades that speed for the memory.
+    neighbours within 2h + LIST_SKIN dx for the wall, sweep and corrector passes and for
+    the next step's predictor, where the list still holds there (NeighbourList.holds), and
+    the walls' sums over walls while the walls stay the same (density); False: every pass
+    searches the cells (the same numbers to round-off: the sums run in another order).  It
+    costs ~1.1 x 4 bytes a listed neighbour plus ~40 bytes a particle (where the list was
+    written, the walls' sums, the grid of the particles that are not walls): ~100 bytes in
+    2D, ~200 in 3D, and the step is faster than searching again in both, so None (default)
+    means on in 2D and 3D (the timings: docs/eisph_findings.md).  False trades that speed
+    for the memory.
     """
     dim: int
     spacing: float
@@ -420,6 +424,9 @@ class EISPH:
         if params.use_neighbour_list:
             self.skin = (LIST_SKIN + (2.0 * SHIFT_CAP if params.shifting else 0.0)) * params.spacing
         self.grid = CellList(params.dim, (SUPPORT * self.h + self.skin) / GRID_REACH)
+        # the same cells over the particles that are not walls: what a wall searches once its
+        # sum over the walls is known (density)
+        self.others = CellList(params.dim, self.grid.cell_size)
         self.lattice_sum, self.lattice_m, self.lattice_k, self.lattice_a = lattice_moments(
             params.dim, params.spacing, self.h, self.kid, self.eta2)
         self.time = 0.0
@@ -455,6 +462,11 @@ class EISPH:
         # C_i^-1 only for the "corrected" gradient, nu_t only with sps (a 1-row placeholder
         # keeps the kernels' argument types otherwise)
         self.cmat = np.zeros((cap if self.prm.pressure_gradient == "corrected" else 1, d * d))
+        # a wall's kernel sum over the walls (density), kept while the walls stay the same
+        rho_w = np.zeros(cap)
+        if self._cap:
+            rho_w[: self._cap] = self.rho_w
+        self.rho_w = rho_w
         self.nut = np.zeros(cap if self.prm.sps else 1)
         self._nut_step = None
         self._cap = cap
@@ -613,13 +625,18 @@ class EISPH:
         ca = self._cell_args()
         want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
         r_list = SUPPORT * h + self.skin
+        walls_known = 1 if ul and nl.walls_same(self.xs, P.kind, n) else 0
+        o = self.others
+        if walls_known:
+            o.build(self.xs, n, P.kind, WALL)
         for _ in range(2):
             if ul:
                 nl.plan(no)
             density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
                     prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
                     FREE_SURFACE_FORMS[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
-                    nl.start, nl.count, nl.index, ul, r_list)
+                    nl.start, nl.count, nl.index, ul, r_list,
+                    o.lo, o.inv_cs, o.nc, o.cell_start, o.sorted_idx, self.rho_w, walls_known)
             over = nl.overflowed(no) if ul else nl.index[:0]
             if over is not None:
                 break           # else many outgrew their rooms: plan from the true counts

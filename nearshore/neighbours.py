@@ -22,17 +22,23 @@ from .particles import WALL
 
 
 @njit(cache=True)
-def _bounds(pos, n, dim, out):
+def _bounds(pos, n, dim, out, kind, skip):
+    """The box of rows 0..n-1 (those of kind skip left out, skip >= 0) into out; their count."""
     for d in range(dim):
         out[0, d] = np.inf
         out[1, d] = -np.inf
+    m = 0
     for i in range(n):
+        if skip >= 0 and kind[i] == skip:
+            continue
+        m += 1
         for d in range(dim):
             x = pos[i, d]
             if x < out[0, d]:
                 out[0, d] = x
             if x > out[1, d]:
                 out[1, d] = x
+    return m
 
 
 @njit(cache=True, inline="always")
@@ -107,13 +113,17 @@ def row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc):
 
 
 @njit(cache=True)
-def build_cells(pos, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx):
-    """Counting sort of particles 0..n-1 into cells; fills cell_of[:n],
-    cell_start[:ncell+1] and sorted_idx[:n] in place."""
+def build_cells(pos, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx, kind, skip):
+    """Counting sort of particles 0..n-1 (those of kind skip left out, skip >= 0: cell_of
+    -1) into cells; fills cell_of[:n], cell_start[:ncell+1] and sorted_idx[:m] in place,
+    m the particles binned."""
     ncell = nc[0] * nc[1] * nc[2]
     for c in range(ncell + 1):
         cell_start[c] = 0
     for i in range(n):
+        if skip >= 0 and kind[i] == skip:
+            cell_of[i] = -1
+            continue
         cx = cell_coord(pos[i, 0], lo[0], inv_cs, nc[0])
         cy = cell_coord(pos[i, 1], lo[1], inv_cs, nc[1])
         cz = 0
@@ -127,6 +137,8 @@ def build_cells(pos, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx):
     # second pass places particles; cell_start[c] is used as a cursor and restored after
     for i in range(n):
         c = cell_of[i]
+        if c < 0:
+            continue
         sorted_idx[cell_start[c]] = i
         cell_start[c] += 1
     for c in range(ncell, 0, -1):
@@ -155,22 +167,26 @@ class CellList:
         self.cell_start = np.zeros(1, dtype=np.int64)
         self.n = 0
 
-    def build(self, pos: np.ndarray, n: int) -> None:
+    def build(self, pos: np.ndarray, n: int, kind=None, skip: int = -1) -> None:
+        """Bin rows 0..n-1, or with ``kind`` and skip >= 0 those not of kind skip (self.n:
+        the rows binned)."""
         if n > self.cell_of.size:
             cap = max(n, 2 * self.cell_of.size)
             self.cell_of = np.zeros(cap, dtype=np.int32)
             self.sorted_idx = np.zeros(cap, dtype=np.int32)
-        _bounds(pos, n, self.dim, self._bb)
+        if kind is None:
+            kind, skip = self.cell_of[:0].view(np.int8), -1
+        m = _bounds(pos, n, self.dim, self._bb, kind, skip)
         for d in range(self.dim):
-            lo, hi = (self._bb[0, d], self._bb[1, d]) if n else (0.0, 0.0)
+            lo, hi = (self._bb[0, d], self._bb[1, d]) if m else (0.0, 0.0)
             self.lo[d] = lo - 1e-9
             self.nc[d] = int((hi - lo) * self.inv_cs) + 1
         ncell = int(self.nc[0] * self.nc[1] * self.nc[2])
         if ncell + 1 > self.cell_start.size:
             self.cell_start = np.zeros(max(ncell + 1, 2 * self.cell_start.size), dtype=np.int64)
         build_cells(pos, n, self.dim, self.lo, self.inv_cs, self.nc, self.cell_of,
-                    self.cell_start, self.sorted_idx)
-        self.n = n
+                    self.cell_start, self.sorted_idx, kind, skip)
+        self.n = m
 
     def nbytes(self) -> int:
         return self.cell_of.nbytes + self.sorted_idx.nbytes + self.cell_start.nbytes
@@ -257,6 +273,22 @@ def moved_within(x, lx, kind, lkind, n, dim, r):
     return True
 
 
+@njit(cache=True)
+def walls_unchanged(x, lx, kind, lkind, n, ln, dim):
+    """Whether rows [0, n) hold the walls that rows [0, ln) held at lx: a row a wall now iff
+    it was, every wall exactly where it was."""
+    for i in range(max(n, ln)):
+        was = i < ln and lkind[i] == WALL
+        now = i < n and kind[i] == WALL
+        if was != now:
+            return False
+        if now:
+            for d in range(dim):
+                if x[i, d] != lx[i, d]:
+                    return False
+    return True
+
+
 class NeighbourList:
     """Per-particle neighbour lists in one flat int32 array (CSR with headroom): the
     neighbours of particle i are ``index[start[i] : start[i] + count[i]]``.  The pass that
@@ -271,6 +303,8 @@ class NeighbourList:
     positions may read the list instead of searching; the readers skip the j beyond 2h.
     The test is on rows, not on particles: a reorder, an exchange or a row added or removed
     fails it (a moved or different row), and ``forget`` drops the list outright.
+    The same memory tells the density pass whether the walls are those it last saw
+    (``walls_same``), so that it may reuse their sums over walls alone.
 
     ``plan(n)`` lays the rooms out from the previous counts (headroom 6% + 2 slots, so
     the list is rebuilt in place without a counting pass); the writer still counts every
@@ -290,6 +324,7 @@ class NeighbourList:
         self._lx = np.zeros((0, 1))
         self._lkind = np.zeros(0, dtype=np.int8)
         self._ln = self._lno = -1
+        self._walls = False       # whether the walls' memory holds (``walls_same``)
         self.reused = 0           # passes that read the list at later positions (``holds``)
 
     def plan(self, n: int) -> None:
@@ -339,6 +374,7 @@ class NeighbourList:
         self._lx[:n] = x[:n]
         self._lkind[:n] = kind[:n]
         self._ln, self._lno = n, n_owned
+        self._walls = True
 
     def holds(self, x, kind, n: int, n_owned: int, skin: float) -> bool:
         """Whether the list written with ``skin`` holds every pair within 2h at x (the class
@@ -349,10 +385,19 @@ class NeighbourList:
         self.reused += int(ok)
         return ok
 
+    def walls_same(self, x, kind, n: int) -> bool:
+        """Whether the wall rows at x[:n] are those of the last ``remember``, where they were
+        (exactly: the same rows walls, at the same positions, no wall row added or gone) and
+        nothing was forgotten since: then the walls' own part of their kernel sums, which
+        depends on the walls alone, is the one the last density pass found."""
+        return self._walls and walls_unchanged(x, self._lx, kind, self._lkind, n, self._ln,
+                                               x.shape[1])
+
     def forget(self) -> None:
         """No later pass may read the list (a checkpoint was taken: a run resumed from it has
         none, and must step as this one does)."""
         self._ln = self._lno = -1
+        self._walls = False
 
     def nbytes(self) -> int:
         return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes \

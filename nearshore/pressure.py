@@ -18,9 +18,19 @@ from .neighbours import cell_row, cell_rows, neighbour_rows, row_span
 from .particles import FLUID, INFLOW, WALL
 
 
+@njit(cache=True, inline="always")
+def _beyond(x, i, dim, lo, inv_cs, nc, r):
+    """Whether particle i lies farther than r from the box of a grid (along some axis)."""
+    for d in range(dim):
+        if x[i, d] < lo[d] - r or x[i, d] > lo[d] + nc[d] / inv_cs + r:
+            return True
+    return False
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, thr, inv_lat,
-            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list, r_list):
+            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list, r_list,
+            lo_f, inv_cs_f, nc_f, cs_f, srt_f, rho_w, walls_known):
     """<rho_i> = sum_j m_j W_ij / S (walls included), S = dx^dim sum_lattice W the kernel sum
     of a full lattice (1.0105 for Wendland C2, h = 1.3 dx, 2D), so that water at rest on the
     initial lattice has rho = rho0 exactly; free[i] = 1 where rho_i < thr rho0.
@@ -35,7 +45,12 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
     must reach it) in search order -- for a wall i only the non-wall j -- at
     nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
     nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
-    its list: list_refill).  The readers skip the j beyond 2h."""
+    its list: list_refill).  The readers skip the j beyond 2h.
+    A wall's sum splits in rho_w,i = sum_{j wall} m_j W_ij (kept in rho_w) and the rest; the
+    walls do not move, so with walls_known (NeighbourList.walls_same: the same wall rows, each
+    where it was) rho_w,i is the last pass's and a wall searches only the grid of the other
+    particles (lo_f .. srt_f, the same cells' edge): in a tank most of a wall's neighbours
+    are walls (3.4 M of the 3.9 M candidates of the 3D dam break's walls)."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
     sf = sg * ih * ih
@@ -58,12 +73,23 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
         k0 = nst[i] if use_list else 0
         room = nst[i + 1] - k0 if use_list else 0
         m = 0
-        rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
+        sw = 0.0
+        known = walls_known and wall_i
+        if known:
+            rows = cell_rows(x, i, dim, lo_f, inv_cs_f, nc_f, nr)
+            if _beyond(x, i, dim, lo_f, inv_cs_f, nc_f, r_list):
+                rows = (0, 0, 0, 0, 0, 0)     # no other particle within reach
+        else:
+            rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
+        ids = srt_f if known else srt
         for rz in range(rows[5]):
             for ry in range(rows[3]):
-                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                if known:
+                    k_lo, k_hi = cell_row(rz, ry, rows, cs_f, nc_f)
+                else:
+                    k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
                 for kk in range(k_lo, k_hi):
-                    j = srt[kk]
+                    j = ids[kk]
                     a0 = xi0 - x[j, 0]
                     a1 = xi1 - x[j, 1]
                     a2 = xi2 - x[j, 2] if dim == 3 else 0.0
@@ -76,7 +102,10 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                         m += 1
                     if r2 < r2max:
                         q = math.sqrt(r2) * ih
-                        s += mass[j] * w_q(q, kid, sg)
+                        if wall_i and kind[j] == WALL:
+                            sw += mass[j] * w_q(q, kid, sg)
+                        else:
+                            s += mass[j] * w_q(q, kid, sg)
                         if wc and r2 > 0.0:
                             f = -mass[j] * irho0 * f_q(q, kid, sf)
                             c00 += f * a0 * a0
@@ -88,6 +117,12 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                                 c22 += f * a2 * a2
         if use_list:
             ncnt[i] = m
+        if wall_i:
+            if known:
+                sw = rho_w[i]
+            else:
+                rho_w[i] = sw
+            s = sw + s
         s *= inv_lat
         rho[i] = s
         free[i] = free_code if (kind[i] != WALL and s < thr * rho0) else 0

@@ -120,12 +120,13 @@ def test_nearshore_wall_particles_are_the_solvers(name):
 def test_nearshore_memory_per_particle_covers_what_the_solver_holds(name):
     """NEARSHORE_BYTES_PER_PARTICLE (the larger of 2D and 3D) against the bytes of one step's
     particle arrays, work arrays, search grids and neighbour list (as benchmarks/
-    bench_nearshore.py counts them): measured 224 (2D, list on) and 179 (3D)."""
+    bench_nearshore.py counts them): measured 266 (2D) and 321 (3D), list on."""
     sc, P, s = _built(name)
     s.prm.start_pressure = "given"       # one cheap step is enough to size every array
     s.step()
-    work = s.xs.nbytes + s.us.nbytes + s.p_old.nbytes + s.free.nbytes + s.cmat.nbytes + s.nut.nbytes
+    work = s.xs.nbytes + s.us.nbytes + s.p_old.nbytes + s.free.nbytes + s.cmat.nbytes \
+        + s.nut.nbytes + s.rho_w.nbytes
     per = (sum(getattr(P, f).nbytes for f in P.FIELDS) + work) / P.capacity \
-        + (s.cells.nbytes() + s.grid.nbytes() + s.nlist.nbytes()) / P.n
+        + (s.cells.nbytes() + s.grid.nbytes() + s.others.nbytes() + s.nlist.nbytes()) / P.n
     assert 0.6 * costs.NEARSHORE_BYTES_PER_PARTICLE <= per <= costs.NEARSHORE_BYTES_PER_PARTICLE, per
     assert np.isfinite(per)

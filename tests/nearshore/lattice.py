@@ -41,6 +41,11 @@ class Lattice:
         g = self.grid
         return g.lo, g.inv_cs, g.nc, GRID_REACH, g.cell_start, g.sorted_idx
 
+    def walls_args(self):
+        """density's arguments after r_list: the walls' sums not known (searched in full)."""
+        g = self.grid
+        return g.lo, g.inv_cs, g.nc, g.cell_start, g.sorted_idx, np.zeros(self.n), 0
+
     def list_args(self, use_list=0):
         nl = self.nlist
         return nl.start, nl.count, nl.index, use_list

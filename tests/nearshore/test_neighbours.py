@@ -157,3 +157,57 @@ def test_the_neighbour_loop_is_written_once():
     assert not {k: v for k, v in found.items() if v}, found
     src = (here / "neighbours.py").read_text()
     assert "def cell_rows(" in src and "def row_span(" in src
+
+
+def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
+    """density with walls_known (the walls' sums over walls from the last pass, a wall then
+    searching only the other particles) gives the densities and lists of a full search, to
+    round-off; NeighbourList.walls_same says no as soon as a wall row moves (by 1e-12 m), a
+    wall row is added, or a fluid row becomes a wall."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.forms import FREE_SURFACE_FORMS
+    from nearshore.kernels import SUPPORT
+    from nearshore.particles import FLUID, WALL
+    from nearshore.pressure import density
+    from nearshore.setup import build_particles
+    dx = 0.04
+    P = build_particles(3, dx, [0, 0, 0], [0.6, 0.24, 0.4],
+                        fluid=[{"min": [0, 0, 0], "max": [0.2, 0.24, 0.3]}], hydrostatic=False)
+    s = EISPH(P, EISPHParams(3, dx, reorder_every=0))
+    for _ in range(12):
+        s.step()
+    n, no, nl, prm = P.n, P.n_owned, s.nlist, s.prm
+    assert nl.walls_same(s.xs, P.kind, n)
+    s.grid.build(s.xs, n)
+    s.others.build(s.xs, n, P.kind, WALL)
+    o = s.others
+    assert o.n == int((P.kind[:n] != WALL).sum())
+    got = []
+    for known in (0, 1):
+        rho = np.zeros(n)
+        free = np.zeros(n, dtype=np.int8)
+        nl.plan(no)
+        density(s.xs, P.kind, P.mass, no, 3, *s._cell_args(), s.h, s.kid, prm.rho0,
+                prm.free_surface_threshold, 1.0 / s.lattice_sum, s.lattice_m,
+                FREE_SURFACE_FORMS[prm.free_surface][0], rho, free, s.cmat, 0,
+                nl.start, nl.count, nl.index, 1, SUPPORT * s.h + s.skin,
+                o.lo, o.inv_cs, o.nc, o.cell_start, o.sorted_idx, s.rho_w, known)
+        assert nl.overflowed(no).size == 0
+        got.append((rho, [sorted(nl.index[nl.start[i]: nl.start[i] + nl.count[i]].tolist())
+                          for i in range(no)]))
+    wall = P.kind[:no] == WALL
+    assert wall.sum() > 1000 and (got[0][0][wall] > 0).all()
+    np.testing.assert_allclose(got[1][0], got[0][0], rtol=1e-14, atol=0)
+    assert got[1][1] == got[0][1]
+    w = int(np.flatnonzero(wall)[0])
+    keep = s.xs[w].copy()
+    s.xs[w, 0] += 1e-12
+    assert not nl.walls_same(s.xs, P.kind, n)
+    s.xs[w] = keep
+    assert nl.walls_same(s.xs, P.kind, n)
+    x1 = np.vstack([s.xs[:n], [[0.3, 0.1, 0.1]]])          # a row added: fluid, then a wall
+    assert nl.walls_same(x1, np.append(P.kind[:n], np.int8(FLUID)), n + 1)
+    assert not nl.walls_same(x1, np.append(P.kind[:n], np.int8(WALL)), n + 1)
+    f = int(np.flatnonzero(P.kind[:n] == FLUID)[0])
+    P.kind[f] = WALL
+    assert not nl.walls_same(s.xs, P.kind, n)
