@@ -164,7 +164,7 @@ from .neighbours import CellList, NeighbourList, cell_order
 from .particles import FLUID, WALL, Particles
 from .momentum import correct, predict, shift_compute, sps_viscosity
 from .pressure import (buffer_bins, buffer_hydrostatic, density, list_refill, pressure_sweep,
-                       wall_extrapolate)
+                       wall_extrapolate, walls_extend)
 
 
 # ---------------------------------------------------------------------------------------
@@ -427,6 +427,8 @@ class EISPH:
         # the same cells over the particles that are not walls: what a wall searches once its
         # sum over the walls is known (density)
         self.others = CellList(params.dim, self.grid.cell_size)
+        # and over the rows appended since the list was written (the predictor's)
+        self.appended = CellList(params.dim, self.grid.cell_size)
         self.lattice_sum, self.lattice_m, self.lattice_k, self.lattice_a = lattice_moments(
             params.dim, params.spacing, self.h, self.kid, self.eta2)
         self.time = 0.0
@@ -611,12 +613,19 @@ class EISPH:
         ul = 1 if prm.use_neighbour_list else 0
         sps = self._sps_update()          # builds the grid on r^n
         # the last density pass's list, where it still holds at r^n, spares the predictor
-        # its search of the cells
-        reuse = 1 if ul and nl.holds(P.position, P.kind, n, no, self.skin) else 0
-        if not sps and not reuse:
-            self.grid.build(P.position, n)
+        # its search of the cells; rows appended since (inflow, walls made) are searched in
+        # a grid of their own, and the appended receivers search the cells
+        listed = nl.holds(P.position, P.kind, n, no, self.skin) if ul else 0
+        if listed < n and not sps:
+            self.grid.build(P.position, n)      # for the receivers without a list
+        a = self.appended
+        n_app = 0
+        if 0 < listed < n:
+            a.build(P.position, n, first=listed)
+            n_app = a.n
         predict(P.position, P.velocity, P.kind, P.mass, no, dim, *self._cell_args(),
-                nl.start, nl.count, nl.index, reuse, h, kid,
+                nl.start, nl.count, nl.index, listed,
+                a.lo, a.inv_cs, a.nc, a.cell_start, a.sorted_idx, n_app, h, kid,
                 rho0, prm.nu / self.lattice_k, self.eta2, self.gvec, dt, P.normal, prm.spacing,
                 max(prm.nu, 1e-12), 1 if prm.wall_function else 0, self._av(), sps, self.nut,
                 1.0 / self.lattice_k, self.xs, self.us)
@@ -625,10 +634,13 @@ class EISPH:
         ca = self._cell_args()
         want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
         r_list = SUPPORT * h + self.skin
-        walls_known = 1 if ul and nl.walls_same(self.xs, P.kind, n) else 0
+        walls_known = nl.walls_kept(self.xs, P.kind, n) if ul else 0
         o = self.others
         if walls_known:
             o.build(self.xs, n, P.kind, WALL)
+            if walls_known < n:     # the walls appended since add to the kept walls' sums
+                walls_extend(self.xs, P.kind, P.mass, walls_known, n, dim, *ca, h, kid,
+                             self.rho_w)
         for _ in range(2):
             if ul:
                 nl.plan(no)

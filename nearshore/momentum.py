@@ -14,7 +14,7 @@ import math
 from numba import njit, prange
 
 from .kernels import f_q, kernel_norm, w_q
-from .neighbours import cell_row, cell_rows, neighbour_rows, row_span
+from .neighbours import beyond, cell_row, cell_rows, neighbour_rows, row_span
 from .particles import FLUID, WALL
 
 # contract: let LLVM fuse a*b + c into FMAs (round-off only; no reassociation, so the
@@ -97,15 +97,17 @@ def sps_viscosity(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, ki
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
-def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, nst, ncnt, nidx, use_list,
+def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, nst, ncnt, nidx, n_listed,
+            lo_a, inv_cs_a, nc_a, cs_a, srt_a, n_app,
             h, kid, rho0, nu, eta2, g, dt, nrm, dx, nu_mol, wall_fn, av, sps, nut, inv_k, xs, us):
     # nu arrives already divided by the lattice Laplacian constant K (eisph.lattice_moments)
     """u* = u + dt (nu lap u + g) (Morris 1997 Laplacian, walls no-slip u_w = 0);
     r* = r + dt u* for fluid; walls keep r, buffers move with their prescribed u.
     sps = 1: the pair viscosity is nu + (nu_t,i + nu_t,j)/2 (Morris' variable-viscosity
     form with the arithmetic mean; nut the SPS eddy viscosity, nut_w = 0 on walls).
-    Neighbours: the cells around i, or with use_list the last density pass's list where it
-    still holds every j within 2h at x (``NeighbourList.holds``)."""
+    Neighbours: for i < n_listed the last density pass's list, which still holds every j <
+    n_listed within 2h at x (``NeighbourList.holds``), and the n_app rows appended since in
+    their own grid (lo_a .. srt_a); for the others the cells around i."""
     ih = 1.0 / h
     sf = kernel_norm(h, kid, dim) * ih * ih
     irho0 = 1.0 / rho0
@@ -137,55 +139,67 @@ def predict(x, vel, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, nst, ncnt, 
         ui1 = vel[i, 1]
         ui2 = vel[i, 2] if dim == 3 else 0.0
         nut_i = 0.5 * nut[i] * inv_k if sps else 0.0
-        rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
-        ids = nidx if use_list else srt
-        for rz in range(rows[5]):
-            for ry in range(rows[3]):
-                k_lo, k_hi = row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc)
-                for kk in range(k_lo, k_hi):
-                    j = ids[kk]
-                    if j == i:
-                        continue
-                    e0 = xi0 - x[j, 0]
-                    e1 = xi1 - x[j, 1]
-                    e2 = xi2 - x[j, 2] if dim == 3 else 0.0
-                    r2 = e0 * e0 + e1 * e1 + e2 * e2
-                    if r2 >= r2max:
-                        continue
-                    fr = f_q(math.sqrt(r2) * ih, kid, sf)       # (dW/dr)/r
-                    vj = mass[j] * irho0
-                    a = 2.0 * vj * fr * r2 / (r2 + eta2)
-                    if sps:
-                        a *= nu + nut_i + 0.5 * nut[j] * inv_k
-                    wall_j = kind[j] == WALL
-                    if av > 0.0:
-                        # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
-                        uj0 = 0.0
-                        uj1 = 0.0
-                        uj2 = 0.0
-                        if not wall_j:
-                            uj0 = vel[j, 0]
-                            uj1 = vel[j, 1]
-                            if dim == 3:
-                                uj2 = vel[j, 2]
-                        ur = (ui0 - uj0) * e0 + (ui1 - uj1) * e1 + (ui2 - uj2) * e2
-                        if ur < 0.0:
-                            fa = vj * av * ur / (r2 + eta2) * fr
-                            v0 += fa * e0
-                            v1 += fa * e1
-                            v2 += fa * e2
-                    if wall_j:
-                        if r2 < dmin:
-                            dmin = r2
-                            jw = j
-                        l0 += a * ui0
-                        l1 += a * ui1
-                        l2 += a * ui2
+        listed = i < n_listed
+        for part in range(2):
+            # part 0: the list or the cells; part 1: the appended rows of a listed i
+            if part == 0:
+                rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, listed)
+                ids = nidx if listed else srt
+            elif listed and n_app > 0 and not beyond(x, i, dim, lo_a, inv_cs_a, nc_a, 2.0 * h):
+                rows = cell_rows(x, i, dim, lo_a, inv_cs_a, nc_a, nr)
+                ids = srt_a
+            else:
+                break
+            for rz in range(rows[5]):
+                for ry in range(rows[3]):
+                    if part == 0:
+                        k_lo, k_hi = row_span(i, rz, ry, rows, listed, nst, ncnt, cs, nc)
                     else:
-                        l0 += a * (ui0 - vel[j, 0])
-                        l1 += a * (ui1 - vel[j, 1])
-                        if dim == 3:
-                            l2 += a * (ui2 - vel[j, 2])
+                        k_lo, k_hi = cell_row(rz, ry, rows, cs_a, nc_a)
+                    for kk in range(k_lo, k_hi):
+                        j = ids[kk]
+                        if j == i:
+                            continue
+                        e0 = xi0 - x[j, 0]
+                        e1 = xi1 - x[j, 1]
+                        e2 = xi2 - x[j, 2] if dim == 3 else 0.0
+                        r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if r2 >= r2max:
+                            continue
+                        fr = f_q(math.sqrt(r2) * ih, kid, sf)       # (dW/dr)/r
+                        vj = mass[j] * irho0
+                        a = 2.0 * vj * fr * r2 / (r2 + eta2)
+                        if sps:
+                            a *= nu + nut_i + 0.5 * nut[j] * inv_k
+                        wall_j = kind[j] == WALL
+                        if av > 0.0:
+                            # Monaghan (1992) viscosity on approaching pairs, av = alpha_v h c
+                            uj0 = 0.0
+                            uj1 = 0.0
+                            uj2 = 0.0
+                            if not wall_j:
+                                uj0 = vel[j, 0]
+                                uj1 = vel[j, 1]
+                                if dim == 3:
+                                    uj2 = vel[j, 2]
+                            ur = (ui0 - uj0) * e0 + (ui1 - uj1) * e1 + (ui2 - uj2) * e2
+                            if ur < 0.0:
+                                fa = vj * av * ur / (r2 + eta2) * fr
+                                v0 += fa * e0
+                                v1 += fa * e1
+                                v2 += fa * e2
+                        if wall_j:
+                            if r2 < dmin:
+                                dmin = r2
+                                jw = j
+                            l0 += a * ui0
+                            l1 += a * ui1
+                            l2 += a * ui2
+                        else:
+                            l0 += a * (ui0 - vel[j, 0])
+                            l1 += a * (ui1 - vel[j, 1])
+                            if dim == 3:
+                                l2 += a * (ui2 - vel[j, 2])
         cv = 1.0 if sps else nu     # sps: the pair viscosities are inside l already
         us[i, 0] = ui0 + dt * (cv * l0 + g[0] + v0)
         us[i, 1] = ui1 + dt * (cv * l1 + g[1] + v1)

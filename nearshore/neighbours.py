@@ -22,13 +22,14 @@ from .particles import WALL
 
 
 @njit(cache=True)
-def _bounds(pos, n, dim, out, kind, skip):
-    """The box of rows 0..n-1 (those of kind skip left out, skip >= 0) into out; their count."""
+def _bounds(pos, first, n, dim, out, kind, skip):
+    """The box of rows first..n-1 (those of kind skip left out, skip >= 0) into out; their
+    count."""
     for d in range(dim):
         out[0, d] = np.inf
         out[1, d] = -np.inf
     m = 0
-    for i in range(n):
+    for i in range(first, n):
         if skip >= 0 and kind[i] == skip:
             continue
         m += 1
@@ -81,6 +82,15 @@ def cells_of(x, i, dim, lo, inv_cs, nc, nr):
 # nested cell loops ran, so sums keep their order.
 
 @njit(cache=True, inline="always")
+def beyond(x, i, dim, lo, inv_cs, nc, r):
+    """Whether particle i lies farther than r from the box of a grid (along some axis)."""
+    for d in range(dim):
+        if x[i, d] < lo[d] - r or x[i, d] > lo[d] + nc[d] / inv_cs + r:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
 def cell_rows(x, i, dim, lo, inv_cs, nc, nr):
     """(x0, x1, y0, ny, z0, nz): the nz x ny cell rows within nr cells of particle i, each
     the cells x0 .. x1 - 1 of one (z, y)."""
@@ -113,15 +123,15 @@ def row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc):
 
 
 @njit(cache=True)
-def build_cells(pos, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx, kind, skip):
-    """Counting sort of particles 0..n-1 (those of kind skip left out, skip >= 0: cell_of
-    -1) into cells; fills cell_of[:n], cell_start[:ncell+1] and sorted_idx[:m] in place,
-    m the particles binned."""
+def build_cells(pos, first, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx, kind, skip):
+    """Counting sort of particles first..n-1 (those of kind skip left out, skip >= 0, and
+    those before first: cell_of -1) into cells; fills cell_of[:n], cell_start[:ncell+1] and
+    sorted_idx[:m] in place, m the particles binned."""
     ncell = nc[0] * nc[1] * nc[2]
     for c in range(ncell + 1):
         cell_start[c] = 0
     for i in range(n):
-        if skip >= 0 and kind[i] == skip:
+        if i < first or (skip >= 0 and kind[i] == skip):
             cell_of[i] = -1
             continue
         cx = cell_coord(pos[i, 0], lo[0], inv_cs, nc[0])
@@ -167,8 +177,8 @@ class CellList:
         self.cell_start = np.zeros(1, dtype=np.int64)
         self.n = 0
 
-    def build(self, pos: np.ndarray, n: int, kind=None, skip: int = -1) -> None:
-        """Bin rows 0..n-1, or with ``kind`` and skip >= 0 those not of kind skip (self.n:
+    def build(self, pos: np.ndarray, n: int, kind=None, skip: int = -1, first: int = 0) -> None:
+        """Bin rows first..n-1, or with ``kind`` and skip >= 0 those not of kind skip (self.n:
         the rows binned)."""
         if n > self.cell_of.size:
             cap = max(n, 2 * self.cell_of.size)
@@ -176,7 +186,7 @@ class CellList:
             self.sorted_idx = np.zeros(cap, dtype=np.int32)
         if kind is None:
             kind, skip = self.cell_of[:0].view(np.int8), -1
-        m = _bounds(pos, n, self.dim, self._bb, kind, skip)
+        m = _bounds(pos, first, n, self.dim, self._bb, kind, skip)
         for d in range(self.dim):
             lo, hi = (self._bb[0, d], self._bb[1, d]) if m else (0.0, 0.0)
             self.lo[d] = lo - 1e-9
@@ -184,7 +194,7 @@ class CellList:
         ncell = int(self.nc[0] * self.nc[1] * self.nc[2])
         if ncell + 1 > self.cell_start.size:
             self.cell_start = np.zeros(max(ncell + 1, 2 * self.cell_start.size), dtype=np.int64)
-        build_cells(pos, n, self.dim, self.lo, self.inv_cs, self.nc, self.cell_of,
+        build_cells(pos, first, n, self.dim, self.lo, self.inv_cs, self.nc, self.cell_of,
                     self.cell_start, self.sorted_idx, kind, skip)
         self.n = m
 
@@ -274,12 +284,12 @@ def moved_within(x, lx, kind, lkind, n, dim, r):
 
 
 @njit(cache=True)
-def walls_unchanged(x, lx, kind, lkind, n, ln, dim):
-    """Whether rows [0, n) hold the walls that rows [0, ln) held at lx: a row a wall now iff
-    it was, every wall exactly where it was."""
-    for i in range(max(n, ln)):
-        was = i < ln and lkind[i] == WALL
-        now = i < n and kind[i] == WALL
+def walls_unchanged(x, lx, kind, lkind, ln, dim):
+    """Whether rows [0, ln) hold the walls they held at lx: a row a wall now iff it was, every
+    wall exactly where it was."""
+    for i in range(ln):
+        was = lkind[i] == WALL
+        now = kind[i] == WALL
         if was != now:
             return False
         if now:
@@ -303,8 +313,10 @@ class NeighbourList:
     positions may read the list instead of searching; the readers skip the j beyond 2h.
     The test is on rows, not on particles: a reorder, an exchange or a row added or removed
     fails it (a moved or different row), and ``forget`` drops the list outright.
-    The same memory tells the density pass whether the walls are those it last saw
-    (``walls_same``), so that it may reuse their sums over walls alone.
+    Rows appended since (inflow, walls made as the water comes) leave the lists of the rows
+    before them holding the pairs among those; the reader searches the appended rows.
+    The same memory tells the density pass which walls are those it last saw
+    (``walls_kept``), so that it may reuse their sums over walls alone.
 
     ``plan(n)`` lays the rooms out from the previous counts (headroom 6% + 2 slots, so
     the list is rebuilt in place without a counting pass); the writer still counts every
@@ -324,7 +336,7 @@ class NeighbourList:
         self._lx = np.zeros((0, 1))
         self._lkind = np.zeros(0, dtype=np.int8)
         self._ln = self._lno = -1
-        self._walls = False       # whether the walls' memory holds (``walls_same``)
+        self._walls = False       # whether the walls' memory holds (``walls_kept``)
         self.reused = 0           # passes that read the list at later positions (``holds``)
 
     def plan(self, n: int) -> None:
@@ -376,22 +388,30 @@ class NeighbourList:
         self._ln, self._lno = n, n_owned
         self._walls = True
 
-    def holds(self, x, kind, n: int, n_owned: int, skin: float) -> bool:
-        """Whether the list written with ``skin`` holds every pair within 2h at x (the class
-        docstring): the same n and n_owned, every row within skin/2 of where it was listed."""
-        if n != self._ln or n_owned != self._lno or n == 0:
-            return False
-        ok = moved_within(x, self._lx, kind, self._lkind, n, x.shape[1], 0.5 * skin)
-        self.reused += int(ok)
-        return ok
+    def holds(self, x, kind, n: int, n_owned: int, skin: float) -> int:
+        """The rows [0, k) whose lists hold every pair within 2h among them at x (the class
+        docstring), k = the rows listed, or 0: every listed row within skin/2 of where it was
+        listed, and either the same n and n_owned or rows only appended after them (no
+        ghosts before or now; the pairs with the appended rows are the reader's to search)."""
+        ln = self._ln
+        same = n == ln and n_owned == self._lno
+        appended = n > ln and n_owned == n and self._lno == ln
+        if ln <= 0 or not (same or appended):
+            return 0
+        if not moved_within(x, self._lx, kind, self._lkind, ln, x.shape[1], 0.5 * skin):
+            return 0
+        self.reused += 1
+        return ln
 
-    def walls_same(self, x, kind, n: int) -> bool:
-        """Whether the wall rows at x[:n] are those of the last ``remember``, where they were
-        (exactly: the same rows walls, at the same positions, no wall row added or gone) and
-        nothing was forgotten since: then the walls' own part of their kernel sums, which
-        depends on the walls alone, is the one the last density pass found."""
-        return self._walls and walls_unchanged(x, self._lx, kind, self._lkind, n, self._ln,
-                                               x.shape[1])
+    def walls_kept(self, x, kind, n: int) -> int:
+        """The rows [0, k) whose walls are those of the last ``remember`` (the same rows walls,
+        each exactly where it was; rows after them only appended), k = the rows remembered, or
+        0 (rows removed, a wall moved or gone, or forgotten): the walls' sums over walls the
+        last density pass found then hold for them, but for the walls appended since."""
+        ln = self._ln
+        if not self._walls or n < ln or ln <= 0:
+            return 0
+        return ln if walls_unchanged(x, self._lx, kind, self._lkind, ln, x.shape[1]) else 0
 
     def forget(self) -> None:
         """No later pass may read the list (a checkpoint was taken: a run resumed from it has

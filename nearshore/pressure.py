@@ -14,17 +14,8 @@ from numba import njit, prange
 
 from .kernels import f_q, kernel_norm, w_q
 from .momentum import FM_CONTRACT as _FM
-from .neighbours import cell_row, cell_rows, neighbour_rows, row_span
+from .neighbours import beyond, cell_row, cell_rows, neighbour_rows, row_span
 from .particles import FLUID, INFLOW, WALL
-
-
-@njit(cache=True, inline="always")
-def _beyond(x, i, dim, lo, inv_cs, nc, r):
-    """Whether particle i lies farther than r from the box of a grid (along some axis)."""
-    for d in range(dim):
-        if x[i, d] < lo[d] - r or x[i, d] > lo[d] + nc[d] / inv_cs + r:
-            return True
-    return False
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
@@ -47,10 +38,11 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
     nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
     its list: list_refill).  The readers skip the j beyond 2h.
     A wall's sum splits in rho_w,i = sum_{j wall} m_j W_ij (kept in rho_w) and the rest; the
-    walls do not move, so with walls_known (NeighbourList.walls_same: the same wall rows, each
-    where it was) rho_w,i is the last pass's and a wall searches only the grid of the other
-    particles (lo_f .. srt_f, the same cells' edge): in a tank most of a wall's neighbours
-    are walls (3.4 M of the 3.9 M candidates of the 3D dam break's walls)."""
+    walls do not move, so for the walls i < walls_known (NeighbourList.walls_kept: the same
+    wall rows, each where it was; the walls appended since added by walls_extend) rho_w,i is
+    known and the wall searches only the grid of the other particles (lo_f .. srt_f, the same
+    cells' edge): in a tank most of a wall's neighbours are walls (3.4 M of the 3.9 M
+    candidates of the 3D dam break's walls)."""
     ih = 1.0 / h
     sg = kernel_norm(h, kid, dim)
     sf = sg * ih * ih
@@ -74,10 +66,10 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
         room = nst[i + 1] - k0 if use_list else 0
         m = 0
         sw = 0.0
-        known = walls_known and wall_i
+        known = wall_i and i < walls_known
         if known:
             rows = cell_rows(x, i, dim, lo_f, inv_cs_f, nc_f, nr)
-            if _beyond(x, i, dim, lo_f, inv_cs_f, nc_f, r_list):
+            if beyond(x, i, dim, lo_f, inv_cs_f, nc_f, r_list):
                 rows = (0, 0, 0, 0, 0, 0)     # no other particle within reach
         else:
             rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
@@ -160,6 +152,33 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                 cmat[i, 4] = 1.0 / m_lat
                 cmat[i, 8] = 1.0 / m_lat
 
+
+
+@njit(cache=True, fastmath=_FM)
+def walls_extend(x, kind, mass, first, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho_w):
+    """rho_w,i += m_j W_ij for every wall j in [first, n) (appended since the walls' sums were
+    kept) and every wall i < first within 2h of it (density's rho_w); one j after another, so
+    that no two add to one i at once."""
+    ih = 1.0 / h
+    sg = kernel_norm(h, kid, dim)
+    r2max = 4.0 * h * h
+    for j in range(first, n):
+        if kind[j] != WALL:
+            continue
+        rows = cell_rows(x, j, dim, lo, inv_cs, nc, nr)
+        for rz in range(rows[5]):
+            for ry in range(rows[3]):
+                k_lo, k_hi = cell_row(rz, ry, rows, cs, nc)
+                for kk in range(k_lo, k_hi):
+                    i = srt[kk]
+                    if i >= first or kind[i] != WALL:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        t = x[j, d] - x[i, d]
+                        r2 += t * t
+                    if r2 < r2max:
+                        rho_w[i] += mass[j] * w_q(math.sqrt(r2) * ih, kid, sg)
 
 
 @njit(cache=True, parallel=True)

@@ -46,6 +46,11 @@ class Lattice:
         g = self.grid
         return g.lo, g.inv_cs, g.nc, g.cell_start, g.sorted_idx, np.zeros(self.n), 0
 
+    def appended_args(self):
+        """predict's arguments after the list's: no appended rows."""
+        g = self.grid
+        return g.lo, g.inv_cs, g.nc, g.cell_start, g.sorted_idx, 0
+
     def list_args(self, use_list=0):
         nl = self.nlist
         return nl.start, nl.count, nl.index, use_list

@@ -102,7 +102,8 @@ def _predict(L, vel, nu, g, kind=None):
     n, dim = L.n, L.dim
     kind = L.kind if kind is None else kind
     xs, us = np.zeros((n, dim)), np.zeros((n, dim))
-    predict(L.x, vel, kind, L.mass, n, dim, *L.cell_args(), *L.list_args(), L.h, L.kid, RHO0,
+    predict(L.x, vel, kind, L.mass, n, dim, *L.cell_args(), *L.list_args(),
+            *L.appended_args(), L.h, L.kid, RHO0,
             nu / L.K, L.eta2, g, DT, np.zeros((n, dim)), L.dx, max(nu, 1e-12), 0, 0.0, 0, np.zeros(1), 1.0 / L.K,
             xs, us)
     return xs, us

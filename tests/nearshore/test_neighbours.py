@@ -133,7 +133,8 @@ def test_a_list_that_holds_has_every_pair_within_2h_at_the_new_positions():
     P.position[i, 0] += 0.51 * s.skin
     assert not nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
     P.position[i] = keep
-    assert not nl.holds(P.position, P.kind, n + 1, P.n_owned, s.skin)
+    assert not nl.holds(P.position, P.kind, n + 1, P.n_owned, s.skin)   # a ghost, not appended
+    assert nl.holds(P.position, P.kind, n + 1, n + 1, s.skin) == n      # appended: the rows before
     w = int(np.flatnonzero(kind == WALL)[0])
     P.kind[w] = FLUID
     assert not nl.holds(P.position, P.kind, n, P.n_owned, s.skin)
@@ -162,8 +163,8 @@ def test_the_neighbour_loop_is_written_once():
 def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     """density with walls_known (the walls' sums over walls from the last pass, a wall then
     searching only the other particles) gives the densities and lists of a full search, to
-    round-off; NeighbourList.walls_same says no as soon as a wall row moves (by 1e-12 m), a
-    wall row is added, or a fluid row becomes a wall."""
+    round-off; NeighbourList.walls_kept says no as soon as a wall row moves (by 1e-12 m), a
+    row goes, or a fluid row becomes a wall, and keeps the rows before an appended one."""
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.forms import FREE_SURFACE_FORMS
     from nearshore.kernels import SUPPORT
@@ -177,7 +178,7 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     for _ in range(12):
         s.step()
     n, no, nl, prm = P.n, P.n_owned, s.nlist, s.prm
-    assert nl.walls_same(s.xs, P.kind, n)
+    assert nl.walls_kept(s.xs, P.kind, n)
     s.grid.build(s.xs, n)
     s.others.build(s.xs, n, P.kind, WALL)
     o = s.others
@@ -202,12 +203,51 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     w = int(np.flatnonzero(wall)[0])
     keep = s.xs[w].copy()
     s.xs[w, 0] += 1e-12
-    assert not nl.walls_same(s.xs, P.kind, n)
+    assert not nl.walls_kept(s.xs, P.kind, n)
     s.xs[w] = keep
-    assert nl.walls_same(s.xs, P.kind, n)
-    x1 = np.vstack([s.xs[:n], [[0.3, 0.1, 0.1]]])          # a row added: fluid, then a wall
-    assert nl.walls_same(x1, np.append(P.kind[:n], np.int8(FLUID)), n + 1)
-    assert not nl.walls_same(x1, np.append(P.kind[:n], np.int8(WALL)), n + 1)
+    assert nl.walls_kept(s.xs, P.kind, n)
+    x1 = np.vstack([s.xs[:n], [[0.3, 0.1, 0.1]]])          # a row appended: the rows before
+    assert nl.walls_kept(x1, np.append(P.kind[:n], np.int8(WALL)), n + 1) == n
+    assert not nl.walls_kept(s.xs, P.kind, n - 1)           # a row gone
     f = int(np.flatnonzero(P.kind[:n] == FLUID)[0])
     P.kind[f] = WALL
-    assert not nl.walls_same(s.xs, P.kind, n)
+    assert not nl.walls_kept(s.xs, P.kind, n)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rows_appended_between_steps_leave_the_kept_list_and_walls_right(dim):
+    """Fluid dropped in and wall rows added between steps (as the inflow and the expanding
+    walls do): the predictor reads the list for the rows before them and searches the appended
+    ones, the walls' sums take the new walls in (walls_extend), and the run agrees with the
+    list off to round-off."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.particles import FLUID, WALL
+    from nearshore.setup import build_particles
+    dx = 0.02 if dim == 2 else 0.04
+    hi = [0.6, 0.4] if dim == 2 else [0.6, 0.24, 0.4]
+    fl = [0.2, 0.3] if dim == 2 else [0.2, 0.24, 0.3]
+    runs = []
+    for use in (True, False):
+        P = build_particles(dim, dx, [0] * dim, hi, fluid=[{"min": [0] * dim, "max": fl}],
+                            hydrostatic=False)
+        s = EISPH(P, EISPHParams(dim, dx, neighbour_list=use, reorder_every=0))
+        m = float(P.mass[0])
+        floor = P.position[: P.n][(P.kind[: P.n] == WALL)]
+        for k in range(24):
+            if k % 3 == 1:
+                top = np.full(dim, 0.1)
+                top[-1] = 0.3 + dx
+                top[0] = 0.05 + 0.3 * dx * k
+                P.add(top, kind=FLUID, mass=m)
+                # a wall row under the floor's lowest layer, among the walls
+                w = floor[np.argmin(floor[:, -1])].copy()
+                w[0] = 0.3 + 0.5 * dx * k
+                w[-1] -= dx
+                P.add(w, kind=WALL, mass=m)
+            s.step()
+        o = np.argsort(P.id[: P.n])
+        runs.append((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
+                     P.density[: P.n][o], s.nlist.reused))
+    for a, b in zip(runs[0][:4], runs[1][:4]):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+    assert runs[0][4] >= 20         # the list read on the steps after an addition too
