@@ -246,7 +246,7 @@ class EISPHParams:
     the walls' sums over walls while the walls stay the same (density); False: every pass
     searches the cells (the same numbers to round-off: the sums run in another order).  It
     costs ~1.1 x 4 bytes a listed neighbour plus ~40 bytes a particle (where the list was
-    written, the walls' sums, the grid of the particles that are not walls): ~100 bytes in
+    written, the walls' sums, the grid of the particles that are not walls): ~130 bytes in
     2D, ~200 in 3D, and the step is faster than searching again in both, so None (default)
     means on in 2D and 3D (the timings: docs/eisph_findings.md).  False trades that speed
     for the memory.
