@@ -634,7 +634,7 @@ class EISPH:
         ca = self._cell_args()
         want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
         r_list = SUPPORT * h + self.skin
-        walls_known = nl.walls_kept(self.xs, P.kind, n) if ul else 0
+        walls_known = nl.walls_kept(self.xs, P.kind, n, no) if ul else 0
         o = self.others
         if walls_known:
             o.build(self.xs, n, P.kind, WALL)

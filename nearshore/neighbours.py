@@ -403,13 +403,17 @@ class NeighbourList:
         self.reused += 1
         return ln
 
-    def walls_kept(self, x, kind, n: int) -> int:
+    def walls_kept(self, x, kind, n: int, n_owned: int) -> int:
         """The rows [0, k) whose walls are those of the last ``remember`` (the same rows walls,
         each exactly where it was; rows after them only appended), k = the rows remembered, or
         0 (rows removed, a wall moved or gone, or forgotten): the walls' sums over walls the
-        last density pass found then hold for them, but for the walls appended since."""
+        last density pass found then hold for them, but for the walls appended since.  The
+        owned rows must be those it summed for: the same n_owned, or rows appended where
+        there were and are no ghosts (a ghost wall that became an owned one has no sum)."""
         ln = self._ln
-        if not self._walls or n < ln or ln <= 0:
+        same = n_owned == self._lno
+        appended = n_owned == n and self._lno == ln
+        if not self._walls or n < ln or ln <= 0 or not (same or appended):
             return 0
         return ln if walls_unchanged(x, self._lx, kind, self._lkind, ln, x.shape[1]) else 0
 

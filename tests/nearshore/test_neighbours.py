@@ -164,7 +164,8 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     """density with walls_known (the walls' sums over walls from the last pass, a wall then
     searching only the other particles) gives the densities and lists of a full search, to
     round-off; NeighbourList.walls_kept says no as soon as a wall row moves (by 1e-12 m), a
-    row goes, or a fluid row becomes a wall, and keeps the rows before an appended one."""
+    row goes, a ghost row becomes owned, or a fluid row becomes a wall, and keeps the rows
+    before an appended one."""
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.forms import FREE_SURFACE_FORMS
     from nearshore.kernels import SUPPORT
@@ -178,7 +179,7 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     for _ in range(12):
         s.step()
     n, no, nl, prm = P.n, P.n_owned, s.nlist, s.prm
-    assert nl.walls_kept(s.xs, P.kind, n)
+    assert nl.walls_kept(s.xs, P.kind, n, n)
     s.grid.build(s.xs, n)
     s.others.build(s.xs, n, P.kind, WALL)
     o = s.others
@@ -203,15 +204,18 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
     w = int(np.flatnonzero(wall)[0])
     keep = s.xs[w].copy()
     s.xs[w, 0] += 1e-12
-    assert not nl.walls_kept(s.xs, P.kind, n)
+    assert not nl.walls_kept(s.xs, P.kind, n, n)
     s.xs[w] = keep
-    assert nl.walls_kept(s.xs, P.kind, n)
+    assert nl.walls_kept(s.xs, P.kind, n, n)
     x1 = np.vstack([s.xs[:n], [[0.3, 0.1, 0.1]]])          # a row appended: the rows before
-    assert nl.walls_kept(x1, np.append(P.kind[:n], np.int8(WALL)), n + 1) == n
-    assert not nl.walls_kept(s.xs, P.kind, n - 1)           # a row gone
+    assert nl.walls_kept(x1, np.append(P.kind[:n], np.int8(WALL)), n + 1, n + 1) == n
+    nl.remember(s.xs, P.kind, n, n - 5)           # remembered with 5 ghosts, now owned
+    assert not nl.walls_kept(s.xs, P.kind, n, n)
+    nl.remember(s.xs, P.kind, n, n)
+    assert not nl.walls_kept(s.xs, P.kind, n - 1, n - 1)           # a row gone
     f = int(np.flatnonzero(P.kind[:n] == FLUID)[0])
     P.kind[f] = WALL
-    assert not nl.walls_kept(s.xs, P.kind, n)
+    assert not nl.walls_kept(s.xs, P.kind, n, n)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
