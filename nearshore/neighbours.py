@@ -311,8 +311,8 @@ class NeighbourList:
     ``holds`` tests that (the rows, the moves, and that no row listed as a wall -- whose list
     holds only the non-wall j -- is now fluid), so a pass at the next step's
     positions may read the list instead of searching; the readers skip the j beyond 2h.
-    The test is on rows, not on particles: a reorder, an exchange or a row added or removed
-    fails it (a moved or different row), and ``forget`` drops the list outright.
+    The test is on rows, not on particles: a reorder, an exchange, a row removed or one
+    inserted fails it (a moved or different row), and ``forget`` drops the list outright.
     Rows appended since (inflow, walls made as the water comes) leave the lists of the rows
     before them holding the pairs among those; the reader searches the appended rows.
     The same memory tells the density pass which walls are those it last saw
