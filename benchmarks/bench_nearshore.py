@@ -51,10 +51,7 @@ def run_case(name, steps):
     sim = s.time - t_sim0
     n = P.n
     nf = int((P.kind[:n] == FLUID).sum())
-    work = s.xs.nbytes + s.us.nbytes + s.p_old.nbytes + s.free.nbytes + s.cmat.nbytes \
-        + s.nut.nbytes + s.rho_w.nbytes
-    per_particle = (sum(getattr(P, f).nbytes for f in P.FIELDS) + work) / P.capacity \
-        + (s.cells.nbytes() + s.grid.nbytes() + s.others.nbytes() + s.nlist.nbytes()) / max(n, 1)
+    per_particle = s.bytes_per_particle()
     fl = flop_count(s)
     return {"case": name, "threads": int(os.environ.get("NUMBA_NUM_THREADS", "0")),
             "n": n, "n_fluid": nf, "steps": steps, "wall_s": wall,

@@ -423,7 +423,9 @@ class EISPH:
         self.skin = 0.0
         if params.use_neighbour_list:
             self.skin = (LIST_SKIN + (2.0 * SHIFT_CAP if params.shifting else 0.0)) * params.spacing
-        self.grid = CellList(params.dim, (SUPPORT * self.h + self.skin) / GRID_REACH)
+        # the density pass lists the j within r_list; the grid's cells reach that far
+        self.r_list = SUPPORT * self.h + self.skin
+        self.grid = CellList(params.dim, self.r_list / GRID_REACH)
         # the same cells over the particles that are not walls: what a wall searches once its
         # sum over the walls is known (density)
         self.others = CellList(params.dim, self.grid.cell_size)
@@ -474,6 +476,16 @@ class EISPH:
         self._cap = cap
         if not hasattr(self, "_top"):
             self._top = np.empty(64)     # buffer column tops (buffer_hydrostatic)
+
+    def bytes_per_particle(self) -> float:
+        """What the solver holds a particle: the particle arrays and the work arrays over
+        the capacity, the search grids and the neighbour list over the particles in use."""
+        P = self.p
+        work = sum(a.nbytes for a in (self.xs, self.us, self.p_old, self.free, self.cmat,
+                                      self.nut, self.rho_w))
+        grids = self.cells.nbytes() + self.grid.nbytes() + self.others.nbytes() \
+            + self.appended.nbytes() + self.nlist.nbytes()
+        return P.nbytes_per_particle() + work / max(P.capacity, 1) + grids / max(P.n, 1)
 
     @property
     def work(self) -> dict:
@@ -633,7 +645,6 @@ class EISPH:
         self.grid.build(self.xs, n)
         ca = self._cell_args()
         want_c = 1 if GRADIENT_FORMS[prm.pressure_gradient] == 0 else 0
-        r_list = SUPPORT * h + self.skin
         walls_known = nl.walls_kept(self.xs, P.kind, n, no) if ul else 0
         o = self.others
         if walls_known:
@@ -647,14 +658,14 @@ class EISPH:
             density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
                     prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
                     FREE_SURFACE_FORMS[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
-                    nl.start, nl.count, nl.index, ul, r_list,
+                    nl.start, nl.count, nl.index, ul, self.r_list,
                     o.lo, o.inv_cs, o.nc, o.cell_start, o.sorted_idx, self.rho_w, walls_known)
             over = nl.overflowed(no) if ul else nl.index[:0]
             if over is not None:
                 break           # else many outgrew their rooms: plan from the true counts
         if over.size:           # a few particles with more neighbours than planned
             list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index,
-                        r_list)
+                        self.r_list)
         if ul:
             nl.remember(self.xs, P.kind, n, no)
         la = ca + (nl.start, nl.count, nl.index, ul)
@@ -670,7 +681,7 @@ class EISPH:
         self._sync(("x", "vel"))
         if prm.shifting:
             shift_compute(P.position, P.kind, P.mass, self.free, no, dim, *ca, h, kid, rho0,
-                          prm.shifting_coef, 0.05 * prm.spacing, self.us)
+                          prm.shifting_coef, SHIFT_CAP * prm.spacing, self.us)
             P.position[:no] += self.us[:no]
             self._sync(("x",))
         self.time += dt

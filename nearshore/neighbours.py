@@ -20,6 +20,8 @@ from numba import njit, prange
 
 from .particles import WALL
 
+_NO_KINDS = np.zeros(0, dtype=np.int8)      # CellList.build without a kind left out
+
 
 @njit(cache=True)
 def _bounds(pos, first, n, dim, out, kind, skip):
@@ -185,7 +187,7 @@ class CellList:
             self.cell_of = np.zeros(cap, dtype=np.int32)
             self.sorted_idx = np.zeros(cap, dtype=np.int32)
         if kind is None:
-            kind, skip = self.cell_of[:0].view(np.int8), -1
+            kind, skip = _NO_KINDS, -1
         m = _bounds(pos, first, n, self.dim, self._bb, kind, skip)
         for d in range(self.dim):
             lo, hi = (self._bb[0, d], self._bb[1, d]) if m else (0.0, 0.0)
@@ -335,8 +337,7 @@ class NeighbourList:
         # where the list was written (``remember``): rows' positions and kinds, n and n_owned
         self._lx = np.zeros((0, 1))
         self._lkind = np.zeros(0, dtype=np.int8)
-        self._ln = self._lno = -1
-        self._walls = False       # whether the walls' memory holds (``walls_kept``)
+        self._ln = self._lno = -1   # -1: nothing remembered (or forgotten)
         self.reused = 0           # passes that read the list at later positions (``holds``)
 
     def plan(self, n: int) -> None:
@@ -386,7 +387,6 @@ class NeighbourList:
         self._lx[:n] = x[:n]
         self._lkind[:n] = kind[:n]
         self._ln, self._lno = n, n_owned
-        self._walls = True
 
     def holds(self, x, kind, n: int, n_owned: int, skin: float) -> int:
         """The rows [0, k) whose lists hold every pair within 2h among them at x (the class
@@ -394,9 +394,7 @@ class NeighbourList:
         listed, and either the same n and n_owned or rows only appended after them (no
         ghosts before or now; the pairs with the appended rows are the reader's to search)."""
         ln = self._ln
-        same = n == ln and n_owned == self._lno
-        appended = n > ln and n_owned == n and self._lno == ln
-        if ln <= 0 or not (same or appended):
+        if not (self._rows_follow(n, n_owned) and (n == ln or n_owned == n)):
             return 0
         if not moved_within(x, self._lx, kind, self._lkind, ln, x.shape[1], 0.5 * skin):
             return 0
@@ -411,17 +409,21 @@ class NeighbourList:
         owned rows must be those it summed for: the same n_owned, or rows appended where
         there were and are no ghosts (a ghost wall that became an owned one has no sum)."""
         ln = self._ln
-        same = n_owned == self._lno
-        appended = n_owned == n and self._lno == ln
-        if not self._walls or n < ln or ln <= 0 or not (same or appended):
+        if not self._rows_follow(n, n_owned):
             return 0
         return ln if walls_unchanged(x, self._lx, kind, self._lkind, ln, x.shape[1]) else 0
+
+    def _rows_follow(self, n: int, n_owned: int) -> bool:
+        """Whether n rows, n_owned of them owned, can still start with the rows remembered:
+        something remembered, rows only appended after them, and the rows owned then owned now
+        (the same n_owned, or no ghosts then and now)."""
+        ln = self._ln
+        return ln > 0 and n >= ln and (n_owned == self._lno or (n_owned == n and self._lno == ln))
 
     def forget(self) -> None:
         """No later pass may read the list (a checkpoint was taken: a run resumed from it has
         none, and must step as this one does)."""
         self._ln = self._lno = -1
-        self._walls = False
 
     def nbytes(self) -> int:
         return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes \

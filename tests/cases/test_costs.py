@@ -124,9 +124,6 @@ def test_nearshore_memory_per_particle_covers_what_the_solver_holds(name):
     sc, P, s = _built(name)
     s.prm.start_pressure = "given"       # one cheap step is enough to size every array
     s.step()
-    work = s.xs.nbytes + s.us.nbytes + s.p_old.nbytes + s.free.nbytes + s.cmat.nbytes \
-        + s.nut.nbytes + s.rho_w.nbytes
-    per = (sum(getattr(P, f).nbytes for f in P.FIELDS) + work) / P.capacity \
-        + (s.cells.nbytes() + s.grid.nbytes() + s.others.nbytes() + s.nlist.nbytes()) / P.n
+    per = s.bytes_per_particle()
     assert 0.6 * costs.NEARSHORE_BYTES_PER_PARTICLE <= per <= costs.NEARSHORE_BYTES_PER_PARTICLE, per
     assert np.isfinite(per)

@@ -50,13 +50,10 @@ def test_cell_reorder_permutes_only_the_owned_particles():
     assert sorted(P.id[:P.n_owned].tolist()) == sorted(set(range(P.n)) - set(ghost_ids.tolist()))
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_neighbour_list_with_and_without_gives_the_same_steps(dim):
-    """The density pass's list (with its overflow refills and a cell reorder on the way)
-    holds the same neighbours as the search, and the next step's predictor reads it where it
-    still holds.  Not bit for bit: with the list the grid's cells reach the skin too and the
-    predictor sums in the order of the last step's search, so the sums differ in order only
-    (round-off, 1e-13 of the values here; a missing neighbour moves them by ~1e-3)."""
+def _column_with_and_without_the_list(dim, steps, reorder_every, between):
+    """A column collapsing in a tank, stepped with the neighbour list on and off;
+    ``between(k, P, s)`` runs before step k.  Returns per run the state ordered by id
+    (positions, velocities, pressures, densities) and the list's counters (refilled, reused)."""
     from nearshore.eisph import EISPH, EISPHParams
     from nearshore.setup import build_particles
     dx = 0.02 if dim == 2 else 0.04
@@ -66,19 +63,42 @@ def test_neighbour_list_with_and_without_gives_the_same_steps(dim):
     for use in (True, False):
         P = build_particles(dim, dx, [0] * dim, hi, fluid=[{"min": [0] * dim, "max": fl}],
                             hydrostatic=False)
-        s = EISPH(P, EISPHParams(dim, dx, neighbour_list=use, reorder_every=7))
-        for k in range(25):             # the column collapses: neighbourhoods change
-            if use and k in (10, 17):
-                s.nlist.count[:9] = 0   # rooms too small for a few: the refill path
+        s = EISPH(P, EISPHParams(dim, dx, neighbour_list=use, reorder_every=reorder_every))
+        for k in range(steps):
+            between(k, P, s)
             s.step()
         o = np.argsort(P.id[: P.n])
-        runs.append((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
-                     P.density[: P.n][o], s.nlist.refilled, s.nlist.reused))
-    for a, b in zip(runs[0][:4], runs[1][:4]):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
-    assert runs[0][4] > 0               # the refill path was taken
-    assert runs[0][5] >= 15             # the predictor read the list (not after a reorder)
-    assert runs[1][5] == 0
+        runs.append(((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
+                      P.density[: P.n][o]), (s.nlist.refilled, s.nlist.reused)))
+    return runs
+
+
+def _agree_to_round_off(runs):
+    # the sums run in another order with the list (measured: at most 7.4e-16 of the largest
+    # value after 24-25 steps).  That the list holds every pair is the brute-force tests' to
+    # show: a pair that enters the support between r* and r^{n+1} does so at q ~ 2, where the
+    # kernel is ~0, so these runs do not see a list without its skin
+    for a, b in zip(runs[0][0], runs[1][0]):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_neighbour_list_with_and_without_gives_the_same_steps(dim):
+    """The density pass's list (with its overflow refills and a cell reorder on the way)
+    holds the same neighbours as the search, and the next step's predictor reads it where it
+    still holds.  Not bit for bit: with the list the grid's cells reach the skin too and the
+    predictor sums in the order of the last step's search, so the sums differ in order only
+    (round-off: at most 6e-16 of the largest value here)."""
+    def shrink_rooms(k, P, s):
+        if s.prm.use_neighbour_list and k in (10, 17):
+            s.nlist.count[:9] = 0       # rooms too small for a few: the refill path
+
+    runs = _column_with_and_without_the_list(dim, 25, 7, shrink_rooms)   # neighbourhoods change
+    _agree_to_round_off(runs)
+    (refilled, reused), (_, reused_off) = runs[0][1], runs[1][1]
+    assert refilled > 0                 # the refill path was taken
+    assert reused >= 15                 # the predictor read the list (not after a reorder)
+    assert reused_off == 0
 
 
 def test_density_pass_writes_the_brute_force_neighbour_sets():
@@ -224,34 +244,28 @@ def test_rows_appended_between_steps_leave_the_kept_list_and_walls_right(dim):
     walls do): the predictor reads the list for the rows before them and searches the appended
     ones, the walls' sums take the new walls in (walls_extend), and the run agrees with the
     list off to round-off."""
-    from nearshore.eisph import EISPH, EISPHParams
     from nearshore.particles import FLUID, WALL
-    from nearshore.setup import build_particles
     dx = 0.02 if dim == 2 else 0.04
-    hi = [0.6, 0.4] if dim == 2 else [0.6, 0.24, 0.4]
-    fl = [0.2, 0.3] if dim == 2 else [0.2, 0.24, 0.3]
-    runs = []
-    for use in (True, False):
-        P = build_particles(dim, dx, [0] * dim, hi, fluid=[{"min": [0] * dim, "max": fl}],
-                            hydrostatic=False)
-        s = EISPH(P, EISPHParams(dim, dx, neighbour_list=use, reorder_every=0))
+
+    built = {}
+
+    def drop_in(k, P, s):
+        if k == 0:                  # the walls as built, before any is added
+            built["walls"] = P.position[: P.n][P.kind[: P.n] == WALL].copy()
+        if k % 3 != 1:
+            return
         m = float(P.mass[0])
-        floor = P.position[: P.n][(P.kind[: P.n] == WALL)]
-        for k in range(24):
-            if k % 3 == 1:
-                top = np.full(dim, 0.1)
-                top[-1] = 0.3 + dx
-                top[0] = 0.05 + 0.3 * dx * k
-                P.add(top, kind=FLUID, mass=m)
-                # a wall row under the floor's lowest layer, among the walls
-                w = floor[np.argmin(floor[:, -1])].copy()
-                w[0] = 0.3 + 0.5 * dx * k
-                w[-1] -= dx
-                P.add(w, kind=WALL, mass=m)
-            s.step()
-        o = np.argsort(P.id[: P.n])
-        runs.append((P.position[: P.n][o], P.velocity[: P.n][o], P.pressure[: P.n][o],
-                     P.density[: P.n][o], s.nlist.reused))
-    for a, b in zip(runs[0][:4], runs[1][:4]):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
-    assert runs[0][4] >= 20         # the list read on the steps after an addition too
+        top = np.full(dim, 0.1)
+        top[-1] = 0.3 + dx
+        top[0] = 0.05 + 0.3 * dx * k
+        P.add(top, kind=FLUID, mass=m)
+        # a wall row under the floor's lowest layer, among the walls
+        floor = built["walls"]
+        w = floor[np.argmin(floor[:, -1])].copy()
+        w[0] = 0.3 + 0.5 * dx * k
+        w[-1] -= dx
+        P.add(w, kind=WALL, mass=m)
+
+    runs = _column_with_and_without_the_list(dim, 24, 0, drop_in)
+    _agree_to_round_off(runs)
+    assert runs[0][1][1] >= 20      # the list read on the steps after an addition too
