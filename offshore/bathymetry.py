@@ -188,8 +188,8 @@ def make_grid(extent, dx: float, bathymetry: Mapping, base_dir: str = ".") -> Ra
         )
     if not isinstance(bathymetry, Mapping):
         raise ValueError(f"bathymetry = {bathymetry!r}: expected a table")
-    from landlab import RasterModelGrid
-    grid = RasterModelGrid((ny, nx), xy_spacing=float(dx), xy_of_lower_left=(xmin, ymin))
+    from .raster import raster_grid
+    grid = raster_grid((ny, nx), dx, (xmin, ymin))
     x, y = grid.x_of_node, grid.y_of_node
     if "profile" in bathymetry:
         name, params = _profile_params(bathymetry)

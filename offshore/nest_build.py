@@ -13,6 +13,7 @@ from landlab import RasterModelGrid
 from . import fv
 from .nest_layout import LevelGeometry
 from .nesting import SCHEMES, NestedShallowWater, NestLevel
+from .raster import raster_grid
 from .shallow_water import ShallowWater
 
 __all__ = ["level_grid", "ghost_centres", "average_beds", "prolong_surface", "bilinear",
@@ -75,8 +76,7 @@ def level_beds(levels: Sequence[LevelGeometry], base_bathymetry, nest_bathymetry
 
 def level_grid(geom: LevelGeometry, z: np.ndarray) -> RasterModelGrid:
     """The level's RasterModelGrid (nodes at its cell centres) with ``topographic__elevation``."""
-    grid = RasterModelGrid((geom.ny, geom.nx), xy_spacing=geom.dx,
-                           xy_of_lower_left=(geom.x0, geom.y0))
+    grid = raster_grid((geom.ny, geom.nx), geom.dx, (geom.x0, geom.y0))
     grid.add_field("topographic__elevation",
                    np.ascontiguousarray(np.asarray(z, float).reshape(-1)), at="node", units="m",
                    clobber=True)

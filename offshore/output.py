@@ -173,6 +173,12 @@ def write_gauges(path, names, times, eta, u, v, attrs=None, xs=None, ys=None):
     return _write(ds, path)
 
 
+def _uniform(v: np.ndarray) -> bool:
+    """Whether coordinates v (at least 2, increasing) are equally spaced."""
+    d = np.diff(v)
+    return v.size >= 2 and bool(np.all(d > 0)) and bool(np.ptp(d) <= 1e-9 * abs(d[0]))
+
+
 def plot_eta_max(path_png, x, y, eta_max, z, extra_lines=()):
     """PNG map of eta_max with the coastline (z = 0 contour), written atomically.
 
@@ -193,8 +199,15 @@ def plot_eta_max(path_png, x, y, eta_max, z, extra_lines=()):
     fig, ax = plt.subplots(figsize=(8.0, 1.2 + 6.0 * aspect), dpi=110)
     try:
         vmax = float(np.nanmax(np.abs(em))) if em.count() else 1.0
-        pm = ax.pcolormesh(x, y, em, shading="nearest", cmap="RdBu_r",
-                           vmin=-vmax or -1.0, vmax=vmax or 1.0)
+        colours = dict(cmap="RdBu_r", vmin=-vmax or -1.0, vmax=vmax or 1.0)
+        if _uniform(x) and _uniform(y):
+            # a raster image: Agg draws pcolormesh's 10^6 quads one by one (0.55-0.7 s of a
+            # 1000 x 1000 map against 0.22 s)
+            hx, hy = (x[-1] - x[0]) / (2 * (x.size - 1)), (y[-1] - y[0]) / (2 * (y.size - 1))
+            pm = ax.imshow(em, origin="lower", interpolation="nearest", aspect="auto",
+                           extent=(x[0] - hx, x[-1] + hx, y[0] - hy, y[-1] + hy), **colours)
+        else:
+            pm = ax.pcolormesh(x, y, em, shading="nearest", **colours)
         fig.colorbar(pm, ax=ax, label="eta_max (m)")
         if z.min() < 0 < z.max():
             ax.contour(x, y, z, levels=[0.0], colors="k", linewidths=1.0)

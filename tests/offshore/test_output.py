@@ -93,6 +93,22 @@ def test_eta_max_map_is_a_png(tmp_path):
     assert not (tmp_path / "eta_max.png.part").exists()
 
 
+def test_eta_max_map_draws_a_uniform_grid_as_its_quads_do(tmp_path):
+    """The raster image drawn for an equally spaced grid puts every cell where the quads drawn
+    for an unequal one do: a field high only in one corner, drawn both ways."""
+    import matplotlib.image as mpimg
+    x, y = np.linspace(0.0, 300.0, 61), np.linspace(0.0, 200.0, 41)
+    emax = np.where((x[None, :] > 200.0) & (y[:, None] < 60.0), 1.0, -0.2)
+    z = np.full(emax.shape, -5.0)
+    image = mpimg.imread(plot_eta_max(tmp_path / "image.png", x, y, emax, z))
+    x_quads = x.copy()
+    x_quads[1:-1] += 1e-6 * np.sin(np.arange(1, x.size - 1))       # not equally spaced
+    quads = mpimg.imread(plot_eta_max(tmp_path / "quads.png", x_quads, y, emax, z))
+    assert image.shape == quads.shape
+    differs = np.abs(image - quads).max(axis=2) > 0.1
+    assert differs.mean() < 0.002          # a cell edge's pixels at most
+
+
 def test_written_folder_passes_the_contract_checker(tmp_path):
     x, y, times, eta, emax, arr, z = _fields()
     write_offshore(tmp_path / "offshore.nc", x, y, times, eta, emax, arr, z)
