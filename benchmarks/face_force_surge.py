@@ -7,6 +7,7 @@ pair force against the wall particles' own p_w.
     python benchmarks/face_force_surge.py --building-width 0.5  # water flows around it
     python benchmarks/face_force_surge.py --door                # a door in the west face
     python benchmarks/face_force_surge.py --wall-layers 1.5     # a wall 1.5 spacings thick
+    python benchmarks/face_force_surge.py --building-width 0.5 --pressure-cfl 0.05  # dt / 2
 
 Tank 1.0 x W x 0.6 m (W = 0.2, or 0.4 with --building-width < 1), a column 0.2 m long and
 0.4 m high at x = 0, a building 0.2 m high from x = 0.5 to 0.7, run 1 s, converged start.
@@ -35,6 +36,8 @@ def main(argv=None):
     ap.add_argument("--door", action="store_true")
     ap.add_argument("--wall-layers", type=float, default=3.0)
     ap.add_argument("--t-end", type=float, default=1.0)
+    ap.add_argument("--pressure-cfl", type=float, default=None,
+                    help="C_p of dt = C_p h / sqrt(g H) (EISPHParams.pressure_cfl; default 0.1)")
     a = ap.parse_args(argv)
     dx = a.dx
     W = 0.2 if a.building_width >= 1 else 0.4
@@ -47,7 +50,8 @@ def main(argv=None):
     P = build_particles(3, dx, [0, 0, 0], [1.0, W, 0.6],
                         fluid=[{"min": [0, 0, 0], "max": [0.2, W, 0.4]}], buildings=[b],
                         hydrostatic=False)
-    s = EISPH(P, EISPHParams(3, dx, start_pressure="converged"))
+    extra = {} if a.pressure_cfl is None else {"pressure_cfl": a.pressure_cfl}
+    s = EISPH(P, EISPHParams(3, dx, start_pressure="converged", **extra))
     pr = Probes([{"name": "w", "kind": "force", "building": "B1", "face": "west"}], P, dx, s.h)
     b1 = [i for i, f in enumerate(P.faces) if f["name"].startswith("B1.")]
     pw = 0.0
@@ -63,7 +67,7 @@ def main(argv=None):
     c = pr.count
     dt = np.diff(pr.time[:c], prepend=0.0)
     iw, i_f = np.sum(pr.force[:c, 0] * dt), np.sum(pr.force_fluid[:c, 0] * dt)
-    print(f"dx {dx}, building {a.building_width:g} of the channel, door {a.door}, wall "
+    print(f"C_p {s.prm.pressure_cfl:g}, {pr.count} steps, dx {dx}, building {a.building_width:g} of the channel, door {a.door}, wall "
           f"{a.wall_layers:g} dx, {a.t_end} s: west face impulse: load pressure {iw:.2f} N s, "
           f"fluid's pair forces {i_f:.2f} N s (ratio {iw / i_f:.3f}), wall particles' own p_w "
           f"{pw:.2f} N s; peak {pr.force[:c, 0].max():.1f} / {pr.force_fluid[:c, 0].max():.1f} N")
