@@ -11,9 +11,12 @@ import pytest
 from scipy.spatial import cKDTree
 
 from nearshore.eisph import EISPH, EISPHParams
+from nearshore.forms import FREE_SURFACE_FORMS, GRADIENT_FORMS
 from nearshore.kernels import dw_k
+from nearshore.neighbours import CellList
 from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
+from nearshore.wallforce import face_fluid_forces, free_flags
 
 DX = 0.02
 RHO0, G = 1000.0, 9.81
@@ -137,3 +140,57 @@ def test_face_force_of_water_flowing_around_a_building_is_the_momentum_it_loses(
     wall, fluid = np.sum(probes.force[:c, 0] * dt), np.sum(probes.force_fluid[:c, 0] * dt)
     assert fluid > 10.0                     # the surge did load the face
     assert wall == pytest.approx(fluid, rel=0.05)
+
+
+def _layer_on_a_floor(layers):
+    """A 2D layer at rest, ``layers`` spacings deep on a 0.4 m floor (dx = 0.01), over
+    0.2-0.4 s: (sum of the walls' pair forces on the fluid, up; the floor's load pressure
+    sum p_load dx), each over the layer's weight M g."""
+    dx, length = 0.01, 0.4
+    depth = layers * dx
+    P = build_particles(2, dx, [0, 0], [length, depth + 0.1],
+                        fluid=[{"min": [0, 0], "max": [length, depth]}])
+    s = EISPH(P, EISPHParams(2, dx))
+    rows = []
+    while s.time < 0.4:
+        s.step()
+        if s.time < 0.2:
+            continue
+        n = P.n
+        x, kind = P.position[:n], P.kind[:n]
+        free = np.zeros(n, np.int8)
+        free_flags(P.kind, P.density, n, 0.95 * RHO0, 1, free)
+        cl = CellList(2, s.h)
+        cl.build(P.position, n)
+        out = np.zeros((1, 2))                       # one target of no normal: every wall
+        face_fluid_forces(P.position, P.pressure, P.mass, P.density, P.kind, free, n, 2, cl.lo,
+                          cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx, s.h, s.kid, RHO0,
+                          1.0 / s.lattice_m, GRADIENT_FORMS[s.prm.pressure_gradient],
+                          FREE_SURFACE_FORMS[s.prm.free_surface][2], np.zeros(n, np.int64),
+                          np.zeros(1, np.int64), np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)),
+                          np.zeros((1, 2)), 0.5 * dx, dx, out)
+        weight = P.mass[:n][kind == FLUID].sum() * G
+        floor = (kind == WALL) & (np.abs(x[:, 1] + 0.5 * dx) < 1e-9) & (x[:, 0] > 0) & \
+                (x[:, 0] < length)
+        rows.append((-out[0, 1] / weight, P.load_pressure[:n][floor].sum() * dx / weight))
+    return np.mean(rows, axis=0)
+
+
+@pytest.mark.parametrize("layers", [3, 10])
+def test_a_layer_at_rest_weighs_on_its_floor_by_the_load_pressure(layers):
+    """The floor's load pressure carries the layer's weight M g: measured 1.017 (3 spacings
+    deep), 1.005 (10); the pair forces carry it once the layer is deeper than the surface
+    band (10 spacings: 1.003); the band's shortfall is the xfail below."""
+    pair, load = _layer_on_a_floor(layers)
+    assert load == pytest.approx(1.0, abs=0.025)
+    if layers >= 5:
+        assert pair == pytest.approx(1.0, abs=0.01)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 15, a finding: in a layer no deeper than the surface "
+                   "band (2h = 2.8 dx) the band's ghost terms (c_ij = p_j + p_s,i, not equal and "
+                   "opposite) carry part of its weight, which then loads no wall: the walls' pair "
+                   "forces give 0.80 / 0.70 / 0.98 M g at 2 / 3 / 4 spacings, 1.00 from 5 on")
+def test_the_pair_forces_carry_a_thin_layers_weight():
+    pair, _ = _layer_on_a_floor(3)
+    assert pair == pytest.approx(1.0, abs=0.05)
