@@ -242,7 +242,9 @@ class Lattice:
 
     def normals(self):
         """Unit normals into the water at every lattice point: -grad of the signed distance
-        phi = d(to water) inside solids - d(to solid) outside, smoothed over one point."""
+        phi = d(to water) inside solids - d(to solid) outside, smoothed over one point;
+        terrain walls that follow the DEM take its normal, and a building wall one point
+        thick across its face takes the face's (``_one_point_thick``)."""
         solid = self.solid.reshape(self.shape)
         phi = ndimage.distance_transform_edt(solid) - ndimage.distance_transform_edt(~solid)
         phi = box3(phi.astype(float))
@@ -253,7 +255,39 @@ class Lattice:
         own = getattr(self, "_dem_own", None)
         if own is not None:
             nrm[own] = self._dem_normal[own]
+        thin, face_normal = self._one_point_thick()
+        nrm[thin] = face_normal
         return nrm
+
+    def _one_point_thick(self):
+        """The building wall points with no solid point on either side across their face
+        (the face normal's axis), and their faces' normals. A wall one lattice point thick
+        has the same signed distance on both sides, so its gradient runs along the wall: the
+        plant's 1.5 m walls at 1.5 m spacing got normals up the wall (0.03, 0.13, 0.99) and
+        along it (0.45, 0.89, 0) on the east face, and their load pressure, carried half a
+        spacing along such a normal, lost a hydrostatic layer and read 0 with water 1.5 m
+        deep against the face. Across such a wall the face's own normal is the only one."""
+        solid = self.solid.reshape(self.shape)
+        pts, normals = [], []
+        for f, face in enumerate(self.faces):
+            nv = np.asarray(face["normal"], dtype=float)
+            if not nv.any():                   # inner walls: no face normal to give
+                continue
+            at = np.flatnonzero(self.face == f)
+            if at.size == 0:
+                continue
+            d = int(np.argmax(np.abs(nv)))
+            idx = np.unravel_index(at, self.shape)
+            thin = np.ones(at.size, dtype=bool)
+            for step in (-1, 1):
+                j = list(idx)
+                j[d] = np.clip(idx[d] + step, 0, self.shape[d] - 1)
+                thin &= ~solid[tuple(j)]
+            pts.append(at[thin])
+            normals.append(np.broadcast_to(nv, (int(thin.sum()), self.dim)))
+        if not pts:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, self.dim))
+        return np.concatenate(pts), np.concatenate(normals)
 
 
 def box3(a):

@@ -9,6 +9,8 @@ from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
 from nearshore.walls import Lattice, site_lattice, terrain_height
 
+RHO0, G = 1000.0, 9.81
+
 
 def test_domain_walls_have_three_layers_and_top_is_open():
     dx = 0.1
@@ -54,6 +56,62 @@ def test_a_wall_one_layer_thick_is_tagged_on_its_outer_face():
     east = lat.solid & (p[:, 0] > -17.5) & (p[:, 0] < -16.0) & (np.abs(p[:, 1]) < 10) & (p[:, 2] < 13)
     assert np.unique(np.round(p[east, 0], 6)).size == 1          # one layer across
     assert {lat.faces[i]["name"] for i in lat.face[east]} == {"main.east.outer"}
+
+
+def test_a_wall_one_layer_thick_has_its_faces_normal():
+    """The plant's main building at 1.5 m spacing: its 1.5 m walls are one lattice layer
+    across, where the signed distance is the same on both sides and its gradient runs along
+    the wall (the east face read (0.03, 0.13, 0.99) and (0.45, 0.89, 0)). Away from the
+    edges every face point carries its face's normal; the edges keep the diagonal one."""
+    dx = 1.5
+    b = {"name": "main", "min": [-40.0, -12.0, 2.0], "max": [-16.0, 12.0, 14.0], "wall": 1.5}
+    lat = Lattice(3, dx, [-60.0, -25.0, -5.0], [90.0, 25.0, 12.0])
+    lat.add_building(b)
+    nrm, p = lat.normals(), lat.points
+    names = [f["name"] for f in lat.faces]
+    mid = lat.solid & (np.abs(p[:, 1]) < 10.0) & (p[:, 2] > 3.0) & (p[:, 2] < 12.0)
+    for side, axis, sign in (("east", 0, 1.0), ("west", 0, -1.0)):
+        on = mid & (lat.face == names.index(f"main.{side}.outer"))
+        assert on.sum() >= 40
+        want = np.zeros(3)
+        want[axis] = sign
+        np.testing.assert_allclose(nrm[on], np.broadcast_to(want, (int(on.sum()), 3)), atol=1e-12)
+    roof = lat.solid & (lat.face == names.index("main.roof.outer")) & (np.abs(p[:, 1]) < 10.0) \
+        & (p[:, 0] > -38.0) & (p[:, 0] < -18.0)
+    np.testing.assert_allclose(nrm[roof], np.broadcast_to([0.0, 0.0, 1.0], (int(roof.sum()), 3)),
+                               atol=1e-12)
+    edge = lat.solid & (lat.face >= 0) & (np.abs(p[:, 0] + 17.25) < 1e-9) & (p[:, 2] > 13.0) \
+        & (np.abs(p[:, 1]) < 10.0)
+    assert edge.any() and np.all(np.abs(nrm[edge, 0]) > 0.5) and np.all(nrm[edge, 2] > 0.5)
+
+
+def test_water_against_a_wall_one_layer_thick_loads_it_and_stays_out():
+    """2D: still water 0.2 m deep (10 layers) against a building whose wall is one spacing
+    thick, the room dry, 0.15-0.3 s: the outer face's load, sum p_load dx over its wet
+    layer, against 1/2 rho0 g H^2, and the water that got past the face. Measured: 0.794
+    and 5 particles (a wall 1.5 or 3 spacings thick: 0.998 / 1.003 and none); with the
+    normals along the wall it was 0.218 and 34. What one layer still misses is the thin
+    wall's known limit: the support reaches through it into the dry room."""
+    dx, depth = 0.02, 0.2
+    P = build_particles(2, dx, [0, 0], [1.0, 0.4], fluid=[{"min": [0, 0], "max": [0.4, depth]}],
+                        buildings=[{"name": "B1", "min": [0.4, 0.0], "max": [0.8, 0.3],
+                                    "wall": dx}])
+    s = EISPH(P, EISPHParams(2, dx))
+    face_id = [f["name"] for f in P.faces].index("B1.west.outer")
+    loads = []
+    while s.time < 0.3:
+        s.step()
+        if s.time < 0.15:
+            continue
+        n = P.n
+        face = (P.kind[:n] == WALL) & (P.face[:n] == face_id)
+        xf = P.position[:n][face]
+        wet = xf[:, 0] < xf[:, 0].min() + 0.5 * dx
+        loads.append(P.load_pressure[:n][face][wet].sum() * dx)
+    n = P.n
+    past = (P.kind[:n] == FLUID) & (P.position[:n, 0] > 0.4)
+    assert np.mean(loads) > 0.75 * 0.5 * RHO0 * G * depth ** 2
+    assert past.sum() <= 10
 
 
 def test_terrain_slope_and_dem_give_the_same_walls():
