@@ -10,6 +10,7 @@ import pathlib
 import numpy as np
 
 from .scene import Scene
+from .site import site_bed
 
 
 class WallPressureRecorder:
@@ -262,7 +263,10 @@ class FrontFlowMonitor:
     def __init__(self, scene: Scene, buildings: list[str]):
         near = scene.nearshore
         self.dp = near.spacing
-        self.terrain = near.terrain
+        # the bed under each band, z_t(x, y) of the site's terrain (slope or DEM; None: a flat
+        # floor at 0): read off a DEM too, where it was taken as 0 -- the plant's 2 m platform
+        # then stood in the flow depth, h_max 4.94 m for ~2.9 m of water
+        self.bed = site_bed(near)
         self.boxes = {}
         for b in near.buildings:
             if b.name in buildings:
@@ -285,10 +289,11 @@ class FrontFlowMonitor:
         self.h_max = {k: float(v) for k, v in zip(names, np.asarray(d["h_max"], float))}
         self.hu2_max = {k: float(v) for k, v in zip(names, np.asarray(d["hu2_max"], float))}
 
-    def ground(self, x):
-        if self.terrain and "slope" in self.terrain:
-            return self.terrain["slope"] * (self.terrain.get("shore_x", 0.0) - x)
-        return 0.0
+    def ground(self, x, y):
+        """The bed z_t at plan point (x, y) (3D; in 2D y is not read)."""
+        if self.bed is None:
+            return 0.0
+        return float(np.asarray(self.bed(np.array([[x, y]])), dtype=float).reshape(-1)[0])
 
     def __call__(self, t, particles, solver):
         halo = getattr(solver, "halo", None)
@@ -318,8 +323,8 @@ class FrontFlowMonitor:
             top, u, k = part[b]
             if k == 0:
                 continue
-            x0, x1 = self.boxes[name][:2]
-            zb = self.ground(0.5 * (x0 + x1))
+            x0, x1, y0, y1 = self.boxes[name]
+            zb = self.ground(0.5 * (x0 + x1), 0.5 * (y0 + y1))
             h = float(top + 0.5 * self.dp - zb)
             u = float(u)
             self.h_max[name] = max(self.h_max[name], h)

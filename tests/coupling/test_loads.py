@@ -236,3 +236,30 @@ def test_loads_from_the_fluid_side_force_when_the_scene_asks_for_it(tmp_path):
     with xr.open_dataset(tmp_path / "loads.nc") as ds:
         assert ds.attrs["face_force"] == "force_fluid"
         assert np.array_equal(ds["force"].values, ds["force_fluid"].values)
+
+
+def test_front_flow_depth_is_read_over_the_sites_dem():
+    """The plant's terrain is a DEM: the flow depth in front of the main building is the
+    water's top + dp/2 less the DEM's platform (+2 m) under it, not less 0 (which read 4.94 m
+    for ~2.9 m of water in the default run's FEMA P-646 estimates)."""
+    from types import SimpleNamespace
+
+    from cases.bundled import bundled_scenes
+    from cases.load_recorders import FrontFlowMonitor
+    from cases.scene import load_scene
+    from cases.site import site_bed
+    scene = load_scene(bundled_scenes()["plant"])
+    dp = scene.nearshore.spacing
+    mon = FrontFlowMonitor(scene, ["main"])
+    x0, x1, y0, y1 = mon.boxes["main"]
+    xs, ys = np.meshgrid(np.linspace(x0, x1, 3), np.linspace(y0, y1, 9))
+    pos = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 3.25)])
+    vel = np.zeros_like(pos)
+    vel[:, 0] = -2.0
+    parts = SimpleNamespace(n_owned=pos.shape[0], position=pos, velocity=vel,
+                            kind=np.zeros(pos.shape[0], np.int8))
+    mon(0.0, parts, SimpleNamespace())
+    z_b = float(site_bed(scene.nearshore)(np.array([[0.5 * (x0 + x1), 0.5 * (y0 + y1)]]))[0])
+    assert z_b == pytest.approx(2.0, abs=0.3)              # the platform
+    assert mon.h_max["main"] == pytest.approx(3.25 + 0.5 * dp - z_b, rel=1e-12)
+    assert mon.hu2_max["main"] == pytest.approx(mon.h_max["main"] * 4.0, rel=1e-12)
