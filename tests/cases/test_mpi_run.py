@@ -252,16 +252,26 @@ def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
         # than 1/2 rho g h^2 w = 20 N of still water 0.1 m deep on its 0.4 m)
         assert f1.shape == f2.shape and np.abs(f1).max() > 20.0
         # the converged start (flood_building's column) is the same linear solve on both
-        # (nearshore.ppe: rank 0 solves the gathered system), to GMRES's 1e-9; the flow
-        # amplifies that to 1.5e-7 of the peak force by 1.2 s (measured). When two ranks
-        # swept to START_TOL = 1e-5 rho0 g dx instead, the histories were 25 % apart by then
-        # and the applied x-load 114 N against 124 N
-        tol = 1e-6
-        assert np.max(np.abs(f1 - f2)) <= tol * np.abs(f1).max()
+        # (nearshore.ppe: rank 0 solves the gathered system), to GMRES's 1e-9, and the runs
+        # differ at round-off (1e-13 of the peak force at 0.25 s); the flow amplifies that,
+        # e-folding in ~0.04 s once the bore wraps the building: 2e-8 at 0.6 s, 1.4e-7 at
+        # 0.8 s, 3.5e-5 at 1.0 s, 2.2e-3 at 1.2 s (measured since the one-point walls got
+        # their faces' normals; 1.5e-7 at 1.2 s before, when water leaked through them).
+        # When two ranks swept to START_TOL = 1e-5 rho0 g dx instead, the histories were
+        # 25 % apart and the applied x-load 114 N against 124 N: a difference from the start
+        # shows before 0.8 s, and in the loads
+        t = np.asarray(a["time"].values)
+        if np.issubdtype(t.dtype, np.datetime64):
+            t = (t - t[0]) / np.timedelta64(1, "s")
+        early = t <= 0.8
+        peak = np.abs(f1).max()
+        assert np.max(np.abs(f1[early] - f2[early])) <= 1e-6 * peak
+        assert np.max(np.abs(f1 - f2)) <= 1e-2 * peak
+        tol = 5e-3                    # the loads: measured 9e-5 (quasi-static) to 5.6e-4 (raw peak)
         for v in ("quasi_static", "raw_peak"):
-            assert np.allclose(a[v].values, b[v].values, rtol=tol, atol=tol * np.abs(f1).max()), v
+            assert np.allclose(a[v].values, b[v].values, rtol=tol, atol=tol * peak), v
         # the FEM saw the same pressures: the gathered per-particle table is the serial one
-        for v in ("displacement_max", "von_mises_max", "reaction"):
+        for v in ("displacement_max", "von_mises_max", "reaction"):     # measured <= 1.5e-4
             assert np.allclose(a[v].values, b[v].values, rtol=tol,
                                atol=tol * np.abs(a[v].values).max()), v
     b1, b2 = s1["stages"]["loads"]["buildings"]["B1"], s2["stages"]["loads"]["buildings"]["B1"]
