@@ -17,20 +17,21 @@ import time
 
 import numba
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:0] = [os.path.join(HERE, os.pardir), HERE]
 
+from bench_nearshore import CASES  # noqa: E402  (the same 2D column and 3D dam break)
 from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
 from nearshore.setup import build_particles  # noqa: E402
 
 case = sys.argv[1] if len(sys.argv) > 1 else "2d"
 busy = "--quiet" not in sys.argv
-if case == "2d":
-    P = build_particles(2, 0.02, [0, 0], [4.0, 2.5], fluid=[{"min": [0, 0], "max": [1.0, 2.0]}], hydrostatic=False)
-    s = EISPH(P, EISPHParams(2, 0.02))
-else:
-    P = build_particles(3, 0.04, [0, 0, 0], [3.22, 1.0, 1.0], fluid=[{"min": [1.992, 0, 0], "max": [3.22, 1.0, 0.55]}], hydrostatic=False)
-    s = EISPH(P, EISPHParams(3, 0.04))
-s.step(); s.step()
+c = CASES["3d+list" if case == "3d" else case]
+P = build_particles(c["dim"], c["spacing"], *c["domain"],
+                    fluid=[{"min": c["fluid"][0], "max": c["fluid"][1]}], hydrostatic=False)
+s = EISPH(P, EISPHParams(c["dim"], c["spacing"], **c.get("params", {})))
+s.step()
+s.step()
 spin = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
 settings = [(1, 0), (2, 0), (2, 256), (2, 64), (2, 1024)]
 res = {k: [] for k in settings}
@@ -45,8 +46,10 @@ try:
                 s.step()
             res[(th, ch)].append((time.perf_counter() - t) / 8)
 finally:
-    if spin: spin.kill()
+    if spin:
+        spin.kill()
 base = statistics.median(res[(1, 0)])
 for k, v in res.items():
     m = statistics.median(v)
-    print(f"{case} busy={busy} threads {k[0]} chunk {k[1]:5d}: {m*1e3:7.2f} ms/step  1-thread/this {base/m:5.2f}  spread {min(v)*1e3:.2f}-{max(v)*1e3:.2f}")
+    print(f"{case} busy={busy} threads {k[0]} chunk {k[1]:5d}: {m * 1e3:7.2f} ms/step  "
+          f"1-thread/this {base / m:5.2f}  spread {min(v) * 1e3:.2f}-{max(v) * 1e3:.2f}")

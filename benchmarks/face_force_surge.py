@@ -67,8 +67,9 @@ def main(argv=None):
     c = pr.count
     dt = np.diff(pr.time[:c], prepend=0.0)
     iw, i_f = np.sum(pr.force[:c, 0] * dt), np.sum(pr.force_fluid[:c, 0] * dt)
-    print(f"C_p {s.prm.pressure_cfl:g}, {pr.count} steps, dx {dx}, building {a.building_width:g} of the channel, door {a.door}, wall "
-          f"{a.wall_layers:g} dx, {a.t_end} s: west face impulse: load pressure {iw:.2f} N s, "
+    print(f"C_p {s.prm.pressure_cfl:g}, {pr.count} steps, dx {dx}, building "
+          f"{a.building_width:g} of the channel, door {a.door}, wall {a.wall_layers:g} dx, "
+          f"{a.t_end} s: west face impulse: load pressure {iw:.2f} N s, "
           f"fluid's pair forces {i_f:.2f} N s (ratio {iw / i_f:.3f}), wall particles' own p_w "
           f"{pw:.2f} N s; peak {pr.force[:c, 0].max():.1f} / {pr.force_fluid[:c, 0].max():.1f} N")
 

@@ -263,15 +263,18 @@ class FrontFlowMonitor:
     def __init__(self, scene: Scene, buildings: list[str]):
         near = scene.nearshore
         self.dp = near.spacing
-        # the bed under each band, z_t(x, y) of the site's terrain (slope or DEM; None: a flat
-        # floor at 0): read off a DEM too, where it was taken as 0 -- the plant's 2 m platform
-        # then stood in the flow depth, h_max 4.94 m for ~2.9 m of water
-        self.bed = site_bed(near)
         self.boxes = {}
         for b in near.buildings:
             if b.name in buildings:
                 lo, hi = np.array(b.min), np.array(b.max)
                 self.boxes[b.name] = (hi[0], hi[0] + 3 * near.spacing, lo[1], hi[1])
+        # the bed z_t at each band's centre, from the site's terrain (slope or DEM; none: a flat
+        # floor at 0). A DEM was once read as 0: the plant's 2 m platform then stood in the
+        # flow depth, h_max 4.94 m for ~2.9 m of water
+        bed = site_bed(near)
+        self.ground = {name: 0.0 if bed is None else
+                       float(np.ravel(bed(np.array([[0.5 * (x0 + x1), 0.5 * (y0 + y1)]])))[0])
+                       for name, (x0, x1, y0, y1) in self.boxes.items()}
         self.h_max = {k: 0.0 for k in self.boxes}
         self.hu2_max = {k: 0.0 for k in self.boxes}
 
@@ -288,12 +291,6 @@ class FrontFlowMonitor:
                              f"{list(self.boxes)}")
         self.h_max = {k: float(v) for k, v in zip(names, np.asarray(d["h_max"], float))}
         self.hu2_max = {k: float(v) for k, v in zip(names, np.asarray(d["hu2_max"], float))}
-
-    def ground(self, x, y):
-        """The bed z_t at plan point (x, y) (3D; in 2D y is not read)."""
-        if self.bed is None:
-            return 0.0
-        return float(np.asarray(self.bed(np.array([[x, y]])), dtype=float).reshape(-1)[0])
 
     def __call__(self, t, particles, solver):
         halo = getattr(solver, "halo", None)
@@ -323,9 +320,7 @@ class FrontFlowMonitor:
             top, u, k = part[b]
             if k == 0:
                 continue
-            x0, x1, y0, y1 = self.boxes[name]
-            zb = self.ground(0.5 * (x0 + x1), 0.5 * (y0 + y1))
-            h = float(top + 0.5 * self.dp - zb)
+            h = float(top + 0.5 * self.dp - self.ground[name])
             u = float(u)
             self.h_max[name] = max(self.h_max[name], h)
             self.hu2_max[name] = max(self.hu2_max[name], h * u * u)

@@ -253,19 +253,21 @@ def test_flood_building_loads_on_two_ranks_are_the_serial_loads(loads_runs):
         assert f1.shape == f2.shape and np.abs(f1).max() > 20.0
         # the converged start (flood_building's column) is the same linear solve on both
         # (nearshore.ppe: rank 0 solves the gathered system), to GMRES's 1e-9, and the runs
-        # differ at round-off (1e-13 of the peak force at 0.25 s); the flow amplifies that,
-        # e-folding in ~0.04 s once the bore wraps the building: 2e-8 at 0.6 s, 1.4e-7 at
-        # 0.8 s, 3.5e-5 at 1.0 s, 2.2e-3 at 1.2 s (measured since the one-point walls got
-        # their faces' normals; 1.5e-7 at 1.2 s before, when water leaked through them).
-        # When two ranks swept to START_TOL = 1e-5 rho0 g dx instead, the histories were
-        # 25 % apart and the applied x-load 114 N against 124 N: a difference from the start
-        # shows before 0.8 s, and in the loads
+        # differ at round-off: 1.7e-12 of the peak force by 0.3 s, as before the one-point
+        # walls got their faces' normals (1.2e-12 on 5da3d50). The flow then amplifies it
+        # faster than it did: water first reaching the room's north inner face (0.36 s)
+        # takes it to 2e-8 by 0.4 s, then 1.4e-7 at 0.8 s, 3.5e-5 at 1.0 s, 2.2e-3 at 1.2 s
+        # (5da3d50, when water leaked through those walls: 1.5e-9, 2.8e-8, 2.5e-7). When two
+        # ranks swept to START_TOL = 1e-5 rho0 g dx instead, the histories were 25 % apart
+        # and the applied x-load 114 N against 124 N: a difference in the MPI path shows
+        # before the flow amplifies anything, and in the loads
         t = np.asarray(a["time"].values)
         if np.issubdtype(t.dtype, np.datetime64):
             t = (t - t[0]) / np.timedelta64(1, "s")
-        early = t <= 0.8
         peak = np.abs(f1).max()
-        assert np.max(np.abs(f1[early] - f2[early])) <= 1e-6 * peak
+        for t_end, tol_t in ((0.3, 1e-10), (0.8, 1e-6)):
+            w = t <= t_end
+            assert np.max(np.abs(f1[w] - f2[w])) <= tol_t * peak, t_end
         assert np.max(np.abs(f1 - f2)) <= 1e-2 * peak
         tol = 5e-3                    # the loads: measured 9e-5 (quasi-static) to 5.6e-4 (raw peak)
         for v in ("quasi_static", "raw_peak"):

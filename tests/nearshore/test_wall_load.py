@@ -11,12 +11,12 @@ import pytest
 from scipy.spatial import cKDTree
 
 from nearshore.eisph import EISPH, EISPHParams
-from nearshore.forms import FREE_SURFACE_FORMS, GRADIENT_FORMS
 from nearshore.kernels import dw_k
-from nearshore.neighbours import CellList
 from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
-from nearshore.wallforce import face_fluid_forces, free_flags
+from nearshore.wallforce import free_flags
+
+from .wall_tools import sample_between, wall_forces
 
 DX = 0.02
 RHO0, G = 1000.0, 9.81
@@ -151,28 +151,19 @@ def _layer_on_a_floor(layers):
     P = build_particles(2, dx, [0, 0], [length, depth + 0.1],
                         fluid=[{"min": [0, 0], "max": [length, depth]}])
     s = EISPH(P, EISPHParams(2, dx))
-    rows = []
-    while s.time < 0.4:
-        s.step()
-        if s.time < 0.2:
-            continue
+
+    def read():
         n = P.n
         x, kind = P.position[:n], P.kind[:n]
         free = np.zeros(n, np.int8)
         free_flags(P.kind, P.density, n, 0.95 * RHO0, 1, free)
-        cl = CellList(2, s.h)
-        cl.build(P.position, n)
-        out = np.zeros((1, 2))                       # one target of no normal: every wall
-        face_fluid_forces(P.position, P.pressure, P.mass, P.density, P.kind, free, n, 2, cl.lo,
-                          cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx, s.h, s.kid, RHO0,
-                          1.0 / s.lattice_m, GRADIENT_FORMS[s.prm.pressure_gradient],
-                          FREE_SURFACE_FORMS[s.prm.free_surface][2], np.zeros(n, np.int64),
-                          np.zeros(1, np.int64), np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)),
-                          np.zeros((1, 2)), 0.5 * dx, dx, out)
+        up = -wall_forces(s, P.position, free, [(None, 0, 0, 0)])[0, 1]     # every wall
         weight = P.mass[:n][kind == FLUID].sum() * G
         floor = (kind == WALL) & (np.abs(x[:, 1] + 0.5 * dx) < 1e-9) & (x[:, 0] > 0) & \
                 (x[:, 0] < length)
-        rows.append((-out[0, 1] / weight, P.load_pressure[:n][floor].sum() * dx / weight))
+        return up / weight, P.load_pressure[:n][floor].sum() * dx / weight
+
+    rows = sample_between(s, 0.2, 0.4, read)
     return np.mean(rows, axis=0)
 
 

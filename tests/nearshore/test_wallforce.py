@@ -8,34 +8,13 @@ from nearshore.eisph import EISPH, EISPHParams
 from nearshore.forms import FREE_SURFACE_FORMS as _FREE
 from nearshore.forms import GRADIENT_FORMS as _GRAD_FORMS
 from nearshore.momentum import correct
-from nearshore.neighbours import CellList
 from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
-from nearshore.wallforce import face_fluid_forces, free_flags
+from nearshore.wallforce import free_flags
+
+from .wall_tools import sample_between, wall_forces
 
 RHO, G = 1000.0, 9.81
-
-
-def _wall_forces(s, x, free, targets):
-    """face_fluid_forces over the solver's particles at positions x; targets = list of
-    (normal, top, lo, hi) (normal None: every wall particle, all the fluid)."""
-    P, dim = s.p, s.prm.dim
-    n = P.n
-    cl = CellList(dim, s.h)
-    cl.build(x, n)
-    nt = len(targets)
-    nrm, top = np.zeros((nt, dim)), np.zeros(nt)
-    lo, hi = np.zeros((nt, dim)), np.zeros((nt, dim))
-    for t, (nv, tp, l, h) in enumerate(targets):
-        if nv is not None:
-            nrm[t], top[t], lo[t], hi[t] = nv, tp, l, h
-    out = np.zeros((nt, dim))
-    face_fluid_forces(x, P.pressure, P.mass, P.density, P.kind, free, n, dim, cl.lo, cl.inv_cs,
-                      cl.nc, 2, cl.cell_start, cl.sorted_idx, s.h, s.kid, RHO, 1.0 / s.lattice_m,
-                      _GRAD_FORMS[s.prm.pressure_gradient], _FREE[s.prm.free_surface][2],
-                      np.zeros(n, np.int64), np.zeros(nt, np.int64), nrm, top, lo, hi,
-                      0.5 * s.prm.spacing, s.prm.spacing, out)
-    return out
 
 
 def _pressure_accelerations(s, mass):
@@ -75,7 +54,7 @@ def test_fluid_pressure_force_is_minus_the_force_on_the_walls_in_a_full_closed_b
     s = _lattice_after_steps(dim, closed=True)
     assert not np.any(s.free[: s.p.n] == 1)           # no surface band: pure pair forces
     total = _pressure_accelerations(s, s.p.mass)
-    walls = _wall_forces(s, s.xs, s.free, [(None, 0, 0, 0)])[0]
+    walls = wall_forces(s, s.xs, s.free, [(None, 0, 0, 0)])[0]
     assert np.abs(total).max() > 10.0                 # a real force, not 0 = 0
     assert walls == pytest.approx(-total, rel=1e-9, abs=1e-9 * np.abs(total).max())
 
@@ -92,7 +71,7 @@ def test_force_on_the_walls_is_the_momentum_the_fluid_loses_to_them_with_a_free_
     no_walls = s.p.mass.copy()
     no_walls[:n][s.p.kind[:n] == WALL] = 0.0
     lost = _pressure_accelerations(s, s.p.mass) - _pressure_accelerations(s, no_walls)
-    walls = _wall_forces(s, s.xs, s.free, [(None, 0, 0, 0)])[0]
+    walls = wall_forces(s, s.xs, s.free, [(None, 0, 0, 0)])[0]
     assert np.abs(lost).max() > 10.0
     assert walls == pytest.approx(-lost, rel=1e-9, abs=1e-9 * np.abs(lost).max())
 
@@ -108,19 +87,18 @@ def test_side_wall_of_a_tank_at_rest_carries_half_rho_g_b_h2_from_the_fluid_side
     P = build_particles(2, dx, [0.0, 0.0], [width, 0.3], fluid=[{"min": [0.0, 0.0], "max": [width, depth]}])
     s = EISPH(P, EISPHParams(2, dx))
     east = (-1.0, 0.0), -(width + 0.5 * dx), (0.0, 0.5 * dx), (0.0, 0.3 - 0.5 * dx)
-    fluid_side, wall_side = [], []
-    while s.time < 0.3:
-        s.step()
-        if s.time < 0.15:
-            continue
+
+    def read():
         n = P.n
         free = np.zeros(n, np.int8)
         free_flags(P.kind, P.density, n, 0.95 * RHO, 1, free)
-        out = _wall_forces(s, P.position, free, [east])[0]
-        fluid_side.append(-out[0] * -1.0)             # - F . n, n = -x
+        out = wall_forces(s, P.position, free, [east])[0]
         pos, kind = P.position[:n], P.kind[:n]
         wet = (kind == WALL) & (np.abs(pos[:, 0] - (width + 0.5 * dx)) < 1e-9) & (pos[:, 1] > 0)
-        wall_side.append(np.maximum(P.pressure[:n][wet], 0.0).sum() * dx)
+        # - F . n with n = -x; the wall particles' sum p+ dx over the wet layer
+        return -out[0] * -1.0, np.maximum(P.pressure[:n][wet], 0.0).sum() * dx
+
+    fluid_side, wall_side = zip(*sample_between(s, 0.15, 0.3, read))
     exact = 0.5 * RHO * G * depth ** 2
     ff, fw = np.mean(fluid_side), np.mean(wall_side)
     assert abs(ff / exact - 1.0) < 0.01, (ff, exact)

@@ -9,6 +9,8 @@ from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
 from nearshore.walls import Lattice, site_lattice, terrain_height
 
+from .wall_tools import sample_between
+
 RHO0, G = 1000.0, 9.81
 
 
@@ -98,16 +100,15 @@ def test_water_against_a_wall_one_layer_thick_loads_it_and_stays_out():
                                     "wall": dx}])
     s = EISPH(P, EISPHParams(2, dx))
     face_id = [f["name"] for f in P.faces].index("B1.west.outer")
-    loads = []
-    while s.time < 0.3:
-        s.step()
-        if s.time < 0.15:
-            continue
+
+    def load():
         n = P.n
         face = (P.kind[:n] == WALL) & (P.face[:n] == face_id)
         xf = P.position[:n][face]
         wet = xf[:, 0] < xf[:, 0].min() + 0.5 * dx
-        loads.append(P.load_pressure[:n][face][wet].sum() * dx)
+        return P.load_pressure[:n][face][wet].sum() * dx
+
+    loads = sample_between(s, 0.15, 0.3, load)
     n = P.n
     past = (P.kind[:n] == FLUID) & (P.position[:n, 0] > 0.4)
     assert np.mean(loads) > 0.75 * 0.5 * RHO0 * G * depth ** 2
