@@ -47,7 +47,11 @@ def watch_cell(eta_max, arrival, max_speed2, par, k, hh, e, uu, vv, acc, ru):
         arrival[k] = par[0]
     ru = max(ru, e if hh > par[3] else -np.inf)
     if max_speed2.size > 0:
-        max_speed2[k] = max(max_speed2[k], uu * uu + vv * vv)
+        # compared in float32: against a float64 value (numba's mixed-type max) the
+        # linear hump's watched step took 1.31-1.36x its bare step, now 1.28-1.30x
+        # (benchmarks/watch_cost.py); rounding is monotone, so the float32 max of the
+        # rounded speeds is the rounded max: the same values
+        max_speed2[k] = max(max_speed2[k], np.float32(uu * uu + vv * vv))
     return acc + (hh + uu + vv + e), ru
 
 
