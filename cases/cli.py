@@ -131,7 +131,10 @@ def _number(text: str):
 
 
 def cmd_validate(args) -> int:
-    from .validate import run_validate
+    from .validate import list_checks, run_validate
+    if args.list:
+        print(list_checks())
+        return 0
     ok = run_validate(args.names)
     return 0 if ok else 1
 
@@ -184,12 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a scene key in every run of the study")
     st.set_defaults(func=cmd_study)
     v = sub.add_parser("validate", help="the bundled analytic and experimental checks")
-    v.add_argument("names", nargs="*")
+    v.add_argument("names", nargs="*", help="the checks to run (default: all of them, which "
+                   "takes a while); `sojo validate --list` names them")
+    v.add_argument("--list", action="store_true",
+                   help="name every check and what its error is measured against; run none")
     v.set_defaults(func=cmd_validate)
     c = sub.add_parser("cases", help="list bundled scenes")
     c.set_defaults(func=cmd_cases)
     b = sub.add_parser("bench", help="throughput benchmarks")
-    b.add_argument("which", nargs="*", default=["offshore", "nearshore"])
+    b.add_argument("which", nargs="*", default=["offshore", "nearshore"],
+                   help="benchmarks/bench_WHICH.py to run (default: offshore nearshore)")
     b.set_defaults(func=cmd_bench)
     return p
 

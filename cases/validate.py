@@ -115,6 +115,11 @@ def format_row(name: str, row: CheckResult, reference: str = "") -> str:
             f"{reference}" + (f"  [{row.note}]" if row.note else ""))
 
 
+def list_checks() -> str:
+    """Each check's name and reference, one a line (``sojo validate --list``)."""
+    return "\n".join(f"{name:24s} {c.reference}" for name, c in CHECKS.items())
+
+
 def run_validate(names=()) -> bool:
     """Every named check (all by default) runs and prints its row, whatever the others do."""
     from .validation import SceneError, suggest

@@ -71,6 +71,15 @@ def test_validate_prints_a_table_with_measured_errors():
     assert "okada" in proc.stdout and "PASS" in proc.stdout and "all checks passed" in proc.stdout
 
 
+def test_validate_list_names_every_check_with_its_reference_and_runs_none():
+    from cases.validate import CHECKS
+    proc = sojo("validate", "--list", timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert [ln.split()[0] for ln in lines] == list(CHECKS)
+    assert "Okada (1985) Table 2" in lines[0] and "PASS" not in proc.stdout
+
+
 def test_unknown_scene_name_is_refused_with_suggestion():
     proc = sojo("plan", "okada_cost")
     assert proc.returncode == 2 and "did you mean 'okada_coast'" in proc.stderr
