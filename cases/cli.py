@@ -217,7 +217,9 @@ def _rank() -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        rc = args.func(args)
+        sys.stdout.flush()          # a closed pipe raises here, inside the handlers below
+        return rc
     except (SceneError, FileExistsError) as err:
         if _rank() == 0:        # under mpiexec every rank refuses alike: say it once
             print(f"sojo: error: {err}", file=sys.stderr)
@@ -225,6 +227,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("sojo: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader left (`sojo cases | head`): as a shell tool does, stop quietly; stdout
+        # goes to devnull so that the interpreter's own flush at exit does not raise again
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as err:
         # the solvers' and the hand-over's own errors, known by name: importing their modules
         # here would load every solver to run one command

@@ -80,6 +80,13 @@ def test_validate_list_names_every_check_with_its_reference_and_runs_none():
     assert "Okada (1985) Table 2" in lines[0] and "PASS" not in proc.stdout
 
 
+def test_a_reader_that_leaves_early_ends_the_listing_quietly():
+    # `sojo cases | head -1`: the pipe closes after one line
+    proc = subprocess.run(f"{sys.executable} -m cases.cli cases | head -1", shell=True,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.stdout.startswith("name") and proc.stderr == "", proc.stderr
+
+
 def test_unknown_scene_name_is_refused_with_suggestion():
     proc = sojo("plan", "okada_cost")
     assert proc.returncode == 2 and "did you mean 'okada_coast'" in proc.stderr
