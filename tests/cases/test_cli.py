@@ -4,7 +4,6 @@ import math
 import subprocess
 import sys
 
-import pytest
 
 from cases.bundled import bundled_scenes
 from cases.planner import make_plan
