@@ -241,11 +241,12 @@ class EISPHParams:
     are in docs/eisph_findings.md); free_surface "surface_mirror".
     sps: the Smagorinsky SPS eddy viscosity in the predictor, C_s = sps_cs in (0, 0.5]
     (module docstring).  neighbour_list: the density pass stores each particle's
-    neighbours within 2h + LIST_SKIN dx for the wall, sweep and corrector passes and for
-    the next step's predictor, where the list still holds there (NeighbourList.holds), and
+    neighbours within 2h + LIST_SKIN dx, those within 2h first: the wall, sweep and
+    corrector passes read that first part (no distance test), the next step's predictor the
+    whole list where it still holds there (NeighbourList.holds), and
     the walls' sums over walls while the walls stay the same (density); False: every pass
     searches the cells (the same numbers to round-off: the sums run in another order).  It
-    costs ~1.1 x 4 bytes a listed neighbour plus ~40 bytes a particle (where the list was
+    costs ~1.1 x 4 bytes a listed neighbour plus ~44 bytes a particle (where the list was
     written, the walls' sums, the grid of the particles that are not walls): ~130 bytes in
     2D, ~200 in 3D, and the step is faster than searching again in both, so None (default)
     means on in 2D and 3D (the timings: docs/eisph_findings.md).  False trades that speed
@@ -658,17 +659,18 @@ class EISPH:
             density(self.xs, P.kind, P.mass, no, dim, *ca, h, kid, rho0,
                     prm.free_surface_threshold, 1.0 / self.lattice_sum, self.lattice_m,
                     FREE_SURFACE_FORMS[prm.free_surface][0], P.density, self.free, self.cmat, want_c,
-                    nl.start, nl.count, nl.index, ul, self.r_list,
+                    nl.start, nl.count, nl.near, nl.index, ul, self.r_list,
                     o.lo, o.inv_cs, o.nc, o.cell_start, o.sorted_idx, self.rho_w, walls_known)
             over = nl.overflowed(no) if ul else nl.index[:0]
             if over is not None:
                 break           # else many outgrew their rooms: plan from the true counts
         if over.size:           # a few particles with more neighbours than planned
-            list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.index,
-                        self.r_list)
+            list_refill(self.xs, P.kind, over, over.size, dim, *ca, h, nl.start, nl.count,
+                        nl.near, nl.index, self.r_list)
         if ul:
             nl.remember(self.xs, P.kind, n, no)
-        la = ca + (nl.start, nl.count, nl.index, ul)
+        # the passes at r*, where the list was written, read its part within 2h
+        la = ca + (nl.start, nl.near, nl.index, ul)
         self._sync(("rho", "free"))
         self._buffer_pressure(n)
         wall_extrapolate(self.xs, self.us, P.pressure, P.kind, no, dim, *la, h, kid, rho0, dt,

@@ -302,7 +302,9 @@ def correct(xs, us, p, kind, mass, rho, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     e1 = xi1 - xs[j, 1]
                     e2 = xi2 - xs[j, 2] if dim == 3 else 0.0
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
-                    if r2 >= r2max:
+                    # the list's part these passes read holds only j within 2h (one at 2h
+                    # to round-off has W = (dW/dr)/r = 0: w_q, f_q), so no test there
+                    if r2 >= r2max and not use_list:
                         continue
                     q = math.sqrt(r2) * ih
                     fg = mass[j] * irho0 * f_q(q, kid, sf)     # V_j (dW/dr)/r

@@ -124,6 +124,49 @@ def row_span(i, rz, ry, rows, use_list, nst, ncnt, cs, nc):
     return cell_row(rz, ry, rows, cs, nc)
 
 
+# The density pass's list keeps each room in two parts: the j within 2h first, then the j
+# of the skin (2h <= r < r_list), each in search order. The passes at the positions the list
+# was written at (wall extrapolation, sweep, corrector) read the first part only
+# (NeighbourList.near) and see the same pairs in the same order as a search would; the next
+# step's predictor reads both. While a room is written the skin's j fill it from its end.
+
+@njit(cache=True, inline="always")
+def list_put(nidx, k0, room, m_near, m_skin, j, near):
+    """Write j into room [k0, k0 + room) of nidx: after the m_near j within 2h if ``near``,
+    else before the m_skin j of the skin at the room's end; nothing once the room is full
+    (the caller counts on and refills the room: NeighbourList.overflowed). Returns the new
+    (m_near, m_skin)."""
+    if m_near + m_skin < room:
+        if near:
+            nidx[k0 + m_near] = j
+        else:
+            nidx[k0 + room - 1 - m_skin] = j
+    if near:
+        return m_near + 1, m_skin
+    return m_near, m_skin + 1
+
+
+@njit(cache=True, inline="always")
+def list_close(nidx, k0, room, m_near, m_skin):
+    """Move the skin's j (written backwards from the room's end) to follow the j within 2h,
+    in search order; a room that overflowed is left to the refill."""
+    if m_near + m_skin > room or m_skin == 0:
+        return
+    a = k0 + room - m_skin
+    b = k0 + room - 1
+    while a < b:
+        t = nidx[a]
+        nidx[a] = nidx[b]
+        nidx[b] = t
+        a += 1
+        b -= 1
+    src = k0 + room - m_skin
+    dst = k0 + m_near
+    if dst < src:
+        for t in range(m_skin):
+            nidx[dst + t] = nidx[src + t]
+
+
 @njit(cache=True)
 def build_cells(pos, first, n, dim, lo, inv_cs, nc, cell_of, cell_start, sorted_idx, kind, skip):
     """Counting sort of particles first..n-1 (those of kind skip left out, skip >= 0, and
@@ -303,7 +346,8 @@ def walls_unchanged(x, lx, kind, lkind, ln, dim):
 
 class NeighbourList:
     """Per-particle neighbour lists in one flat int32 array (CSR with headroom): the
-    neighbours of particle i are ``index[start[i] : start[i] + count[i]]``.  The pass that
+    neighbours of particle i are ``index[start[i] : start[i] + count[i]]``, the first
+    ``near[i]`` of them those within 2h where the list was written (``list_put``).  The pass that
     searches the cells (EISPH's density) writes it; later passes over the same positions read
     it instead of searching 3^dim (or (2 reach + 1)^dim) cells again.
 
@@ -312,7 +356,8 @@ class NeighbourList:
     moved by more than skin/2 from x_l: |x_i - x_j| < 2h gives |x_l,i - x_l,j| < 2h + skin.
     ``holds`` tests that (the rows, the moves, and that no row listed as a wall -- whose list
     holds only the non-wall j -- is now fluid), so a pass at the next step's
-    positions may read the list instead of searching; the readers skip the j beyond 2h.
+    positions may read the list instead of searching; the readers skip the j beyond 2h
+    (the passes at the list's own positions read only its part within 2h, ``near``).
     The test is on rows, not on particles: a reorder, an exchange, a row removed or one
     inserted fails it (a moved or different row), and ``forget`` drops the list outright.
     Rows appended since (inflow, walls made as the water comes) leave the lists of the rows
@@ -331,6 +376,7 @@ class NeighbourList:
     def __init__(self):
         self.start = np.zeros(1, dtype=np.int64)
         self.count = np.zeros(0, dtype=np.int32)
+        self.near = np.zeros(0, dtype=np.int32)     # of count[i], the j within 2h (first)
         self.index = np.zeros(0, dtype=np.int32)
         self._over = np.zeros(0, dtype=np.int32)
         self.refilled = 0
@@ -347,6 +393,7 @@ class NeighbourList:
             count = np.zeros(cap - 1, dtype=np.int32)
             count[: self.count.size] = self.count
             self.start, self.count = start, count
+            self.near = np.zeros(cap - 1, dtype=np.int32)
         total = _plan(self.count, n, self.start)
         if total > self.index.size or total < 0.6 * self.index.size:
             # grown (x1.1 headroom), or shrunk after the first step's overestimate
@@ -426,5 +473,6 @@ class NeighbourList:
         self._ln = self._lno = -1
 
     def nbytes(self) -> int:
-        return self.start.nbytes + self.count.nbytes + self.index.nbytes + self._over.nbytes \
+        return self.start.nbytes + self.count.nbytes + self.near.nbytes + self.index.nbytes \
+            + self._over.nbytes \
             + self._lx.nbytes + self._lkind.nbytes

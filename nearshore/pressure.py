@@ -14,13 +14,14 @@ from numba import njit, prange
 
 from .kernels import f_q, kernel_norm, w_q
 from .momentum import FM_CONTRACT as _FM
-from .neighbours import beyond, cell_row, cell_rows, neighbour_rows, row_span
+from .neighbours import (beyond, cell_row, cell_rows, list_close, list_put, neighbour_rows,
+                         row_span)
 from .particles import FLUID, INFLOW, WALL
 
 
 @njit(cache=True, parallel=True, fastmath=_FM)
 def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, thr, inv_lat,
-            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nidx, use_list, r_list,
+            m_lat, free_code, rho, free, cmat, want_c, nst, ncnt, nnear, nidx, use_list, r_list,
             lo_f, inv_cs_f, nc_f, cs_f, srt_f, rho_w, walls_known):
     """<rho_i> = sum_j m_j W_ij / S (walls included), S = dx^dim sum_lattice W the kernel sum
     of a full lattice (1.0105 for Wendland C2, h = 1.3 dx, 2D), so that water at rest on the
@@ -34,9 +35,12 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
     the same r*, and by the next step's predictor while no row has moved by more than
     (r_list - 2h)/2: NeighbourList.holds): the j != i within r_list >= 2h (the grid's cells
     must reach it) in search order -- for a wall i only the non-wall j -- at
-    nidx[nst[i] : nst[i] + ncnt[i]]; ncnt[i] counts all of them, also beyond the room
-    nst[i+1] - nst[i] planned for i (the caller then moves i to a larger room and refills
-    its list: list_refill).  The readers skip the j beyond 2h.
+    nidx[nst[i] : nst[i] + ncnt[i]], the nnear[i] within 2h first, then the skin's
+    (``neighbours.list_put``: each part in search order, so that the passes at these
+    positions read nidx[nst[i] : nst[i] + nnear[i]] and sum the pairs a search would, in its
+    order); ncnt[i] counts all of them, also beyond the room nst[i+1] - nst[i] planned for i
+    (the caller then moves i to a larger room and refills its list: list_refill).  The next
+    step's predictor reads all ncnt[i] and skips the j beyond 2h.
     A wall's sum splits in rho_w,i = sum_{j wall} m_j W_ij (kept in rho_w) and the rest; the
     walls do not move, so for the walls i < walls_known (NeighbourList.walls_kept: the same
     wall rows, each where it was; the walls appended since added by walls_extend) rho_w,i is
@@ -64,7 +68,8 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
         wc = want_c and not wall_i
         k0 = nst[i] if use_list else 0
         room = nst[i + 1] - k0 if use_list else 0
-        m = 0
+        m = 0           # the listed j within 2h, and (ms) those of the skin
+        ms = 0
         sw = 0.0
         known = wall_i and i < walls_known
         if known:
@@ -89,9 +94,7 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                     if r2 >= r2list:
                         continue
                     if use_list and j != i and not (wall_i and kind[j] == WALL):
-                        if m < room:
-                            nidx[k0 + m] = j
-                        m += 1
+                        m, ms = list_put(nidx, k0, room, m, ms, j, r2 < r2max)
                     if r2 < r2max:
                         q = math.sqrt(r2) * ih
                         if wall_i and kind[j] == WALL:
@@ -108,7 +111,9 @@ def density(x, kind, mass, n, dim, lo, inv_cs, nc, nr, cs, srt, h, kid, rho0, th
                                 c12 += f * a1 * a2
                                 c22 += f * a2 * a2
         if use_list:
-            ncnt[i] = m
+            list_close(nidx, k0, room, m, ms)
+            ncnt[i] = m + ms
+            nnear[i] = m
         if wall_i:
             if known:
                 sw = rho_w[i]
@@ -182,16 +187,22 @@ def walls_extend(x, kind, mass, first, n, dim, lo, inv_cs, nc, nr, cs, srt, h, k
 
 
 @njit(cache=True, parallel=True)
-def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx, r_list):
+def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, ncnt, nnear, nidx,
+                r_list):
     """The neighbour lists of the particles over[:k] (moved to new rooms by
     NeighbourList.overflowed), written as the density pass writes them: same search order,
-    same rule (j != i within r_list >= 2h; a wall keeps only non-wall j)."""
-    r2max = max(r_list * r_list, 4.0 * h * h)
+    same rule (j != i within r_list >= 2h; a wall keeps only non-wall j), the j within 2h
+    first (nnear[i] of them).  Each room is ncnt[i] long, the count the density pass found
+    (NeighbourList._relocate)."""
+    r2list = max(r_list * r_list, 4.0 * h * h)
+    r2max = 4.0 * h * h
     for m in prange(k):
         i = over[m]
         wall_i = kind[i] == WALL
         k0 = nst[i]
+        room = ncnt[i]
         c_ = 0
+        cs_ = 0
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         xi2 = x[i, 2] if dim == 3 else 0.0
@@ -205,9 +216,10 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, nidx
                     a1 = xi1 - x[j, 1]
                     a2 = xi2 - x[j, 2] if dim == 3 else 0.0
                     r2 = a0 * a0 + a1 * a1 + a2 * a2
-                    if r2 < r2max and j != i and not (wall_i and kind[j] == WALL):
-                        nidx[k0 + c_] = j
-                        c_ += 1
+                    if r2 < r2list and j != i and not (wall_i and kind[j] == WALL):
+                        c_, cs_ = list_put(nidx, k0, room, c_, cs_, j, r2 < r2max)
+        list_close(nidx, k0, room, c_, cs_)
+        nnear[i] = c_
 
 
 
@@ -277,7 +289,9 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     e1 = xi1 - x[j, 1]
                     e2 = xi2 - x[j, 2] if dim == 3 else 0.0
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
-                    if r2 >= r2max:
+                    # the list's part these passes read holds only j within 2h (one at 2h
+                    # to round-off has W = (dW/dr)/r = 0: w_q, f_q), so no test there
+                    if r2 >= r2max and not use_list:
                         continue
                     uj0 = us[j, 0]
                     uj1 = us[j, 1]
@@ -472,7 +486,9 @@ def pressure_sweep(x, us, p_old, kind, mass, rho, free, n, dim, lo, inv_cs, nc, 
                     e1 = xi1 - x[j, 1]
                     e2 = xi2 - x[j, 2] if dim == 3 else 0.0
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
-                    if r2 >= r2max:
+                    # the list's part these passes read holds only j within 2h (one at 2h
+                    # to round-off has W = (dW/dr)/r = 0: w_q, f_q), so no test there
+                    if r2 >= r2max and not use_list:
                         continue
                     q = math.sqrt(r2) * ih
                     f = mass[j] * irho0 * f_q(q, kid, sf)      # V_j (dW/dr)/r

@@ -52,5 +52,12 @@ class Lattice:
         return g.lo, g.inv_cs, g.nc, g.cell_start, g.sorted_idx, 0
 
     def list_args(self, use_list=0):
+        """A reader's list arguments: the whole list (written here with r_list = 2h, so all
+        of it lies within 2h: its ``near`` part)."""
         nl = self.nlist
         return nl.start, nl.count, nl.index, use_list
+
+    def writer_args(self, use_list=0):
+        """density's list arguments: the counts, the counts within 2h, the list."""
+        nl = self.nlist
+        return nl.start, nl.count, nl.near, nl.index, use_list

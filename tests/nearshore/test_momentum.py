@@ -37,7 +37,7 @@ def _corrected_cmat(L):
     cmat = np.zeros((L.n, L.dim * L.dim))
     rho, free = np.zeros(L.n), np.zeros(L.n, dtype=np.int8)
     density(L.x, L.kind, L.mass, L.n, L.dim, *L.cell_args(), L.h, L.kid, RHO0, 0.95, 1.0 / L.S,
-            L.M, 1, rho, free, cmat, 1, *L.list_args(), 2.0 * L.h,
+            L.M, 1, rho, free, cmat, 1, *L.writer_args(), 2.0 * L.h,
             *L.walls_args())
     return cmat, rho
 

@@ -125,6 +125,45 @@ def test_density_pass_writes_the_brute_force_neighbour_sets():
         assert sorted(got.tolist()) == np.flatnonzero(near[i]).tolist()
 
 
+def test_the_list_holds_the_pairs_within_2h_first_each_part_in_search_order():
+    """The passes at r* read only a room's first part, NeighbourList.near (no distance test
+    there): it must be exactly the j within 2h, in the order a search visits them (the sums
+    keep their order); the skin's j follow, in that order too. A search visits the cells in
+    increasing index, so its order is that of the grid's sorted ids. Rooms made too small
+    for some (the refill path) are checked as well."""
+    from nearshore.eisph import EISPH, EISPHParams
+    from nearshore.particles import WALL
+    from nearshore.setup import build_particles
+    dx = 0.02
+    P = build_particles(3, dx, [0, 0, 0], [0.2, 0.14, 0.2],
+                        fluid=[{"min": [0, 0, 0], "max": [0.2, 0.14, 0.1]}], hydrostatic=False)
+    rng = np.random.default_rng(7)
+    f = P.kind[: P.n] != WALL
+    P.position[: P.n][f] += rng.uniform(-0.2, 0.2, (f.sum(), 3)) * dx
+    s = EISPH(P, EISPHParams(3, dx, g=0.0, nu=0.0, alpha=0.0, neighbour_list=True))
+    s.step(1e-3)                        # at rest, p = 0: r* = r
+    some = np.flatnonzero(P.kind[: P.n] != WALL)[:40]
+    s.nlist.count[some] = 3             # too small rooms for 40: refilled in the next step
+    s.step(1e-3)
+    assert s.nlist.refilled >= 40
+    n, x, kind, nl = P.n, s.xs[: P.n], P.kind[: P.n], s.nlist
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+    listed = (d2 < (2 * s.h + s.skin) ** 2) & ~np.eye(n, dtype=bool)
+    listed[kind == WALL] &= (kind != WALL)[None, :]
+    within = listed & (d2 < 4 * s.h * s.h)
+    rank = np.empty(n, dtype=np.int64)
+    walls_known = s.nlist.walls_kept(s.xs, P.kind, n, P.n_owned) > 0
+    for i in range(n):
+        grid = s.others if (walls_known and kind[i] == WALL) else s.grid
+        ids = grid.sorted_idx[: grid.n]
+        rank[ids] = np.arange(ids.size)
+        k0, m, c = nl.start[i], nl.near[i], nl.count[i]
+        first, skin = nl.index[k0: k0 + m], nl.index[k0 + m: k0 + c]
+        assert sorted(first.tolist()) == np.flatnonzero(within[i]).tolist(), i
+        assert sorted(skin.tolist()) == np.flatnonzero(listed[i] & ~within[i]).tolist(), i
+        assert np.all(np.diff(rank[first]) > 0) and np.all(np.diff(rank[skin]) > 0), i
+
+
 def test_a_list_that_holds_has_every_pair_within_2h_at_the_new_positions():
     """NeighbourList.holds: after a step of a collapsing column, the list written at r* holds
     (every row moved less than skin/2) and contains every j within 2h of each non-wall i at
@@ -212,7 +251,7 @@ def test_a_walls_sums_over_walls_are_kept_while_the_walls_stay():
         density(s.xs, P.kind, P.mass, no, 3, *s._cell_args(), s.h, s.kid, prm.rho0,
                 prm.free_surface_threshold, 1.0 / s.lattice_sum, s.lattice_m,
                 FREE_SURFACE_FORMS[prm.free_surface][0], rho, free, s.cmat, 0,
-                nl.start, nl.count, nl.index, 1, SUPPORT * s.h + s.skin,
+                nl.start, nl.count, nl.near, nl.index, 1, SUPPORT * s.h + s.skin,
                 o.lo, o.inv_cs, o.nc, o.cell_start, o.sorted_idx, s.rho_w, known)
         assert nl.overflowed(no).size == 0
         got.append((rho, [sorted(nl.index[nl.start[i]: nl.start[i] + nl.count[i]].tolist())

@@ -34,13 +34,13 @@ def _density(L, use_list=0):
         for _ in range(2):                 # as EISPH.step: plan, fill, re-plan from the counts
             L.nlist.plan(L.n)
             density(L.x, L.kind, L.mass, L.n, L.dim, *L.cell_args(), L.h, L.kid, RHO0, 0.95,
-                    1.0 / L.S, L.M, 1, rho, free, cmat, 0, *L.list_args(1), 2.0 * L.h,
+                    1.0 / L.S, L.M, 1, rho, free, cmat, 0, *L.writer_args(1), 2.0 * L.h,
                     *L.walls_args())
             if L.nlist.overflowed(L.n) is not None:
                 break
     else:
         density(L.x, L.kind, L.mass, L.n, L.dim, *L.cell_args(), L.h, L.kid, RHO0, 0.95,
-                1.0 / L.S, L.M, 1, rho, free, cmat, 0, *L.list_args(0), 2.0 * L.h,
+                1.0 / L.S, L.M, 1, rho, free, cmat, 0, *L.writer_args(0), 2.0 * L.h,
                 *L.walls_args())
     return rho, free
 
