@@ -34,14 +34,19 @@ CASES = {
 CASES["3d+list"] = dict(CASES["3d"], params={})
 
 
-def run_case(name, steps):
+def make_solver(name):
+    """(particles, EISPH solver) of case ``name`` at t = 0 (the benchmarks' one set-up)."""
     from nearshore.eisph import EISPH, EISPHParams
-    from nearshore.particles import FLUID
     from nearshore.setup import build_particles
     c = CASES[name]
     P = build_particles(c["dim"], c["spacing"], *c["domain"],
                         fluid=[{"min": c["fluid"][0], "max": c["fluid"][1]}], hydrostatic=False)
-    s = EISPH(P, EISPHParams(c["dim"], c["spacing"], **c.get("params", {})))
+    return P, EISPH(P, EISPHParams(c["dim"], c["spacing"], **c.get("params", {})))
+
+
+def run_case(name, steps):
+    from nearshore.particles import FLUID
+    P, s = make_solver(name)
     s.step()                       # compile (cached) and warm
     t_sim0 = s.time
     t0 = time.perf_counter()

@@ -20,16 +20,11 @@ import numba
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(HERE, os.pardir), HERE]
 
-from bench_nearshore import CASES  # noqa: E402  (the same 2D column and 3D dam break)
-from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
-from nearshore.setup import build_particles  # noqa: E402
+from bench_nearshore import make_solver  # noqa: E402  (the same 2D column and 3D dam break)
 
 case = sys.argv[1] if len(sys.argv) > 1 else "2d"
 busy = "--quiet" not in sys.argv
-c = CASES["3d+list" if case == "3d" else case]
-P = build_particles(c["dim"], c["spacing"], *c["domain"],
-                    fluid=[{"min": c["fluid"][0], "max": c["fluid"][1]}], hydrostatic=False)
-s = EISPH(P, EISPHParams(c["dim"], c["spacing"], **c.get("params", {})))
+P, s = make_solver("3d+list" if case == "3d" else case)
 s.step()
 s.step()
 spin = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None

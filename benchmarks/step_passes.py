@@ -21,11 +21,9 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.join(HERE, os.pardir), HERE]
 
-from bench_nearshore import CASES  # noqa: E402
+from bench_nearshore import make_solver  # noqa: E402
 from nearshore import eisph  # noqa: E402
-from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
 from nearshore.neighbours import CellList  # noqa: E402
-from nearshore.setup import build_particles  # noqa: E402
 
 #: the kernels EISPH.step calls through nearshore.eisph's namespace
 PASSES = ("predict", "density", "wall_extrapolate", "pressure_sweep", "correct",
@@ -42,10 +40,7 @@ def timed(name, f, spent):
 
 
 def measure(case, steps):
-    c = CASES["3d+list" if case == "3d" else case]
-    P = build_particles(c["dim"], c["spacing"], *c["domain"],
-                        fluid=[{"min": c["fluid"][0], "max": c["fluid"][1]}], hydrostatic=False)
-    s = EISPH(P, EISPHParams(c["dim"], c["spacing"], **c.get("params", {})))
+    P, s = make_solver("3d+list" if case == "3d" else case)
     spent = collections.defaultdict(float)
     saved = {name: getattr(eisph, name) for name in PASSES if hasattr(eisph, name)}
     build = CellList.build
