@@ -39,6 +39,7 @@ from numba import njit, prange
 from .kernels import f_q, kernel_norm, w_q
 from .neighbours import cell_row, cell_rows
 from .particles import FLUID, WALL
+from .pressure import floor_wall
 
 #: at or below this many unknowns (by dimension) the system is factorised directly
 #: (SuperLU); above, GMRES + AMG. 3D fill-in grows fast: a 3D tank of 13.6 k unknowns took
@@ -133,6 +134,9 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
         kflag = 0.0      # sum W_ij p_j of the flagged known j (ghost and suction terms)
         if fluid_row and free[i] == 1:
             sws = w0
+        ng = n0 * g[0] + n1 * g[1] + n2 * g2
+        gg = g[0] * g[0] + g[1] * g[1] + g2 * g2
+        floor = floor_wall(ng, gg, n0 * n0 + n1 * n1 + n2 * n2 == 0.0)
         if wall_row:
             sws = 0.0
         rows = cell_rows(x, i, dim, lo, inv_cs, nc, nr)
@@ -181,10 +185,11 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                         uj0 = us[j, 0]
                         uj1 = us[j, 1]
                         uj2 = us[j, 2] if dim == 3 else 0.0
-                        ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
+                        en = n0 * e0 + n1 * e1 + n2 * e2
+                        ud = (ng * en if floor else g[0] * e0 + g[1] * e1 + g2 * e2) * dt
                         un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
                               + (uj2 - g2 * dt) * n2)
-                        ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                        ud += un * en
                         aii += wv
                         val[m] = -wv
                         known += wv * rdt * ud
@@ -209,10 +214,10 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                         if r2 >= r2max:
                             continue
                         wv = w_q(math.sqrt(r2) * ih, kid, sg)
-                        ud = (g[0] * e0 + g[1] * e1 + g2 * e2) * dt
+                        en = n0 * e0 + n1 * e1 + n2 * e2
+                        ud = (ng * en if floor else g[0] * e0 + g[1] * e1 + g2 * e2) * dt
                         ud += (us[j, 0] * n0 + us[j, 1] * n1
-                               + (us[j, 2] * n2 if dim == 3 else 0.0)) * (
-                                   n0 * e0 + n1 * e1 + n2 * e2)
+                               + (us[j, 2] * n2 if dim == 3 else 0.0)) * en
                         aii += wv
                         known += wv * (p[j] + rdt * ud)
                         if free[j] == 1:
@@ -229,8 +234,6 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                 rhs[i] = 0.0
             # the clip max(f_w, .): a side wall (|n.g| < |g|/2) with flagged fluid around
             # it holds -p_s,w, i.e. p_w + sum_flagged W p_f / sum_flagged W = 0
-            ng = n0 * g[0] + n1 * g[1] + n2 * g2
-            gg = g[0] * g[0] + g[1] * g[1] + g2 * g2
             if wall_suction and sws > 0.0 and ng * ng < 0.25 * gg:
                 for kk in range(k0 + 1, m):
                     val_c[kk] = aux[kk] / sws

@@ -223,6 +223,23 @@ def list_refill(x, kind, over, k, dim, lo, inv_cs, nc, nr, cs, srt, h, nst, ncnt
 
 
 
+@njit(cache=True, inline="always")
+def floor_wall(ng, gg, no_normal):
+    """A floor: a wall whose normal n (into the water) lies within 30 deg of -g, i.e.
+    n.g <= -cos(30 deg) |g|: a bed water can run along. Its extrapolation takes the
+    hydrostatic increment along n only, rho0 (g.n)(n.(r_w - r_f)): along a bed the pressure
+    follows the water's depth, not g, and a film parallel to a sloping bed has none along it.
+    The increment along the bed, rho0 g.t (t.(r_w - r_f)), gave the walls downslope of a
+    particle more pressure than those upslope: a lone particle launched up coupled_beach's
+    1:19.85 bed slowed at 0.66 (dx = 0.01 m) and 0.72 (0.005 m) of g sin b cos b, 1.02 and
+    1.07 without it (tests/nearshore/test_wall_slope.py). Still water hardly feels the
+    change: around a wall with water on both sides along the bed the increments cancel in
+    the W-weighted sum. Steeper walls keep the increment in every direction (Adami: a wall
+    above the water gets less pressure, not the pressure of the water beside it), and so do
+    the 45 deg normals at a floor's end or corner, where the water lies on one side."""
+    return (not no_normal) and ng < 0.0 and ng * ng > 0.75 * gg
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                      nst, ncnt, nidx, use_list, h, kid, rho0, dt,
@@ -236,8 +253,9 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
     velocity term is rho0/dt (u*_f.n_w)(n_w.(r_w - r_f)), so at rest the wall keeps the
     hydrostatic increment) with n_w the wall normal: the hydrostatic part in every
     direction (Adami: wall particles above the water get less pressure, not the pressure
-    of the water beside them), and the normal velocity the wall must remove in the normal
-    direction only (tangential flow along a wall must not raise its pressure)
+    of the water beside them) -- on a floor (``floor_wall``) along n_w only, g.(r_w - r_f)
+    -> (g.n_w)(n_w.(r_w - r_f)) -- and the normal velocity the wall must remove in the
+    normal direction only (tangential flow along a wall must not raise its pressure)
         u*_w = sum_f W_wf u*_f / sum_f W_wf   (so walls add no spurious div u*).
     p_w is the value across the wall that makes the fluid stop there within the step (a
     ghost value, an impulse ~ rho0 u_n d/dt at an impact), not what loads the wall: the load
@@ -274,6 +292,10 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
         n1 = nrm[i, 1]
         n2 = nrm[i, 2] if dim == 3 else 0.0
         no_normal = n0 * n0 + n1 * n1 + n2 * n2 == 0.0
+        ng = n0 * g[0] + n1 * g[1] + n2 * g2
+        gg = g[0] * g[0] + g[1] * g[1] + g2 * g2
+        side = ng * ng < 0.25 * gg
+        floor = floor_wall(ng, gg, no_normal)
         # neighbours: the density pass's list (one range of nidx), or the cell rows
         # around i (ranges of srt) when the list is off
         rows = neighbour_rows(x, i, dim, lo, inv_cs, nc, nr, use_list)
@@ -297,7 +319,8 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     uj1 = us[j, 1]
                     uj2 = us[j, 2] if dim == 3 else 0.0
                     gt = g[0] * e0 + g[1] * e1 + g2 * e2
-                    ud = gt * dt
+                    en = n0 * e0 + n1 * e1 + n2 * e2
+                    ud = (ng * en if floor else gt) * dt
                     if kind[j] == FLUID:
                         un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
                               + (uj2 - g2 * dt) * n2)
@@ -306,14 +329,14 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                         # in it, so nothing to take off (else the wall loses its
                         # hydrostatic increment g.(r_w - r_j) under the strip)
                         un = uj0 * n0 + uj1 * n1 + uj2 * n2
-                    ud += un * (n0 * e0 + n1 * e1 + n2 * e2)
+                    ud += un * en
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
                     # the surface point r_s = r_w + (dx/2) n: g.(r_s - r_j) = gt + g.n dx/2,
                     # from the water on the wall's own side (n.(r_j - r_w) >= 0): a wall
                     # thinner than the support 2h has the other side's water in reach
-                    if n0 * e0 + n1 * e1 + n2 * e2 <= 0.0 or no_normal:
+                    if en <= 0.0 or no_normal:
                         swl += wv
                         sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1
                                                                    + g2 * n2)))
@@ -327,12 +350,6 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
             # walls above the water hold the mirror value -p_s of the surface ghosts (a
             # wall next to the top layer must look like the ghosts beside it); elsewhere
             # no suction
-            ng = 0.0
-            gg = 0.0
-            for d in range(dim):
-                ng += nrm[i, d] * g[d]
-                gg += g[d] * g[d]
-            side = ng * ng < 0.25 * gg
             fl = -sps / sws if (sws > 0.0 and side and wall_suction) else 0.0
             p_out[i] = max(fl, sp / sw)
             p_load[i] = max(0.0, sl / swl) if swl > 0.0 else 0.0

@@ -103,9 +103,10 @@ def coupled_beach_check(scene=None, out=None, progress=False, reflection="charac
 
     SPH run-up ``runup_sph``: ``DepthTracker`` at depth dx (the bed elevation of the
     furthest 4-spacing bin whose water, volume / width, was ever one spacing deep); the
-    single tip particle (``RunupTracker``) is reported as ``runup_sph_tip``: it moves with
-    the solver's details (0.0553 m on the committed EISPH, 0.0641 m on a work-in-progress
-    one, same scene), where the binned depth read 0.0534 m on both.
+    single tip particle (``RunupTracker``) is reported as ``runup_sph_tip``: one particle's
+    reach moves with the solver's details more than the binned depth does (a lone particle
+    that the walls pushed up the slope read 0.151 m where the film behind it reached
+    0.096 m, ``nearshore.pressure.floor_wall``; the binned depth read 0.0811 and 0.0801 m).
     Run-up, three references:
       ``runup_offshore_like``  the offshore-only run-up counted where the water was deeper
                                than one particle spacing (like for like, see RunupTracker):
@@ -226,7 +227,11 @@ def validate_coupled_beach_runup(reflection="characteristic"):
 def validate_coupled_beach_runup_law(reflection="characteristic"):
     """SPH run-up within 10% of Synolakis' law, shoreline to shoreline: the law is the reach
     of the h -> 0 shoreline, the SPH's is its landward-most fluid particle on the bed
-    (``RunupTracker``). Measured on the bundled scene (dx = 0.005, terrain-following bed, no
-    bed stress): +5.0 %; the binned depth >= dx (-28 %) stops a particle-deep film short."""
+    (``RunupTracker``). Not met: measured on the bundled scene (dx = 0.005, terrain-following
+    bed, no bed stress) -16.6 % (0.0940 m against 0.1128 m); -19.1 % at dx = 0.01 m, -15.2 %
+    at 0.0025 m. The tip, a film one particle deep, lies between the offshore model's run-up
+    counted at one spacing deep (0.0756 m) and at 1 mm (0.0982 m); the law's last 13 % is
+    water thinner than 1 mm. The +5.0 % measured before 2026-12-24 came from a lone particle
+    the walls pushed up the slope (``nearshore.pressure.floor_wall``)."""
     r = _beach(reflection)
     return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)

@@ -1,0 +1,65 @@
+"""A sloping bed's wall pressure pushes water along the bed only as the water's depth does
+(pressure.wall_extrapolate, floor_wall).
+
+Adami's extrapolation adds the hydrostatic increment rho0 g.(r_w - r_f) in every direction.
+Along a bed that is right for still water, whose surface is level, and wrong for a film,
+whose surface follows the bed: on a slope the walls downslope of a film particle got
+rho0 g sin(b) s more pressure than those upslope, a push up the beach. A lone particle
+launched up the coupled_beach bed (1:19.85, terrain-following walls, no bed stress)
+decelerated at 0.66 g sin b cos b (dx = 0.01 m) and 0.72 (0.005 m), and coupled_beach's
+tip particle ran up 0.151 m, 34 % past Synolakis' law, alone, with no neighbour within
+4 dx for its last 3 s (benchmarks note, 2026-12-24). Floors now take the increment along
+their normal only.
+"""
+import math
+
+import numpy as np
+
+from nearshore.eisph import EISPH, EISPHParams
+from nearshore.particles import FLUID
+from nearshore.setup import build_particles
+
+SLOPE = 0.050378      # coupled_beach's 1:19.85
+
+
+def _lone_particle_on_the_beach(dx, u0):
+    terr = {"slope": SLOPE, "shore_x": 0.0}
+    P = build_particles(2, dx, [-1.2, -0.1], [0.3, 0.15], terrain=terr, open=("top", "east"),
+                        still_water_level=0.0, terrain_walls="following")
+    n = P.n
+    f = np.flatnonzero(P.kind[:n] == FLUID)
+    keep = f[np.argmin(P.position[f, 0])]        # the first layer's landward-most particle
+    drop = np.zeros(n, dtype=bool)
+    drop[f] = True
+    drop[keep] = False
+    P.remove(drop)
+    b = math.atan(SLOPE)
+    i = int(np.flatnonzero(P.kind[: P.n] == FLUID)[0])
+    P.velocity[i] = (-u0 * math.cos(b), u0 * math.sin(b))      # up the beach, along it
+    return P, EISPH(P, EISPHParams(2, dx, alpha=0.0002, wall_function=False))
+
+
+def test_a_lone_particle_slides_up_a_frictionless_beach_like_a_block_on_an_incline():
+    """u_x(t) of the particle, fitted after the first 0.1 s, against the frictionless
+    block's du/dt = g sin b cos b: measured 1.017 of it (0.663 before), dx = 0.01 m, u0 =
+    1 m/s. At 0.005 m it is 1.065 (0.5 m/s: 1.023), at 0.0025 m 1.24: a drag that grows
+    with u0 / dx, the rate at which the particle crosses the bed's wall columns."""
+    dx, u0 = 0.01, 1.0
+    P, s = _lone_particle_on_the_beach(dx, u0)
+    t, u, gap = [], [], []
+    while s.time < 1.5:
+        s.step()
+        i = int(np.flatnonzero(P.kind[: P.n] == FLUID)[0])
+        if P.velocity[i, 0] >= 0.0:                 # it has turned back
+            break
+        t.append(s.time)
+        u.append(P.velocity[i, 0])
+        gap.append(P.position[i, 1] - SLOPE * (0.0 - P.position[i, 0]))
+    t, u, gap = map(np.asarray, (t, u, gap))
+    assert t[-1] > 1.0                               # it slid for most of the 2 s it can
+    assert np.all((gap > 0.0) & (gap < dx))          # on the bed, neither in nor off it
+    b = math.atan(SLOPE)
+    block = 9.81 * math.sin(b) * math.cos(b)
+    late = t > 0.1
+    dudt = np.polyfit(t[late], u[late], 1)[0]
+    assert abs(dudt / block - 1.0) < 0.05, dudt / block
