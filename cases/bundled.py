@@ -13,14 +13,20 @@ def bundled_scenes() -> dict[str, pathlib.Path]:
 
 
 def resolve(arg: str) -> pathlib.Path:
-    """A path to a scene file, or the name of a bundled scene."""
+    """A path to a scene file, or the name of a bundled scene. A folder is never a scene:
+    `sojo run plant --out plant` leaves a folder `plant` beside the user, and the next
+    `sojo run plant` there means the bundled scene."""
     path = pathlib.Path(arg)
-    if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise SceneError(f"scene file {arg!r} does not exist")
+    if path.suffix == ".toml" or path.is_file():
+        if not path.is_file():
+            raise SceneError(f"scene file {arg!r} "
+                             + ("is a folder" if path.is_dir() else "does not exist"))
         return path
     scenes = bundled_scenes()
-    if arg not in scenes:
-        raise SceneError(f"{arg!r} is neither a scene file nor a bundled scene{suggest(arg, scenes)}; "
-                         "bundled: " + ", ".join(scenes))
-    return scenes[arg]
+    if arg in scenes:
+        return scenes[arg]
+    if path.is_dir():
+        raise SceneError(f"{arg!r} is a folder, not a scene file (a .toml) nor a bundled scene"
+                         f"{suggest(arg, scenes)}; bundled: " + ", ".join(scenes))
+    raise SceneError(f"{arg!r} is neither a scene file nor a bundled scene{suggest(arg, scenes)}; "
+                     "bundled: " + ", ".join(scenes))

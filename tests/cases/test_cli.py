@@ -91,6 +91,19 @@ def test_unknown_scene_name_is_refused_with_suggestion():
     assert proc.returncode == 2 and "did you mean 'okada_coast'" in proc.stderr
 
 
+def test_a_folder_named_like_a_bundled_scene_does_not_hide_the_scene(tmp_path):
+    # `sojo run plant --out plant`, then `sojo plan plant` in the same place: the folder of
+    # outputs is not a scene file (it raised IsADirectoryError from deep inside load_scene)
+    (tmp_path / "dam_break_1d").mkdir()
+    (tmp_path / "outputs").mkdir()
+    run = dict(capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "cases.cli", "plan", "dam_break_1d"], **run)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "cases.cli", "plan", "outputs"], **run)
+    assert proc.returncode == 2 and "'outputs' is a folder, not a scene file" in proc.stderr, \
+        proc.stderr
+
+
 def test_plan_with_ranks_predicts_the_balance_without_running():
     proc = sojo("plan", "dam_break_3d", "--ranks", "4", "--set", "nearshore.spacing=0.08")
     assert proc.returncode == 0, proc.stderr
