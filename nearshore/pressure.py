@@ -231,8 +231,8 @@ def floor_wall(ng, gg, no_normal):
     follows the water's depth, not g, and a film parallel to a sloping bed has none along it.
     The increment along the bed, rho0 g.t (t.(r_w - r_f)), gave the walls downslope of a
     particle more pressure than those upslope: a lone particle launched up coupled_beach's
-    1:19.85 bed slowed at 0.66 (dx = 0.01 m) and 0.72 (0.005 m) of g sin b cos b, 1.02 and
-    1.07 without it (tests/nearshore/test_wall_slope.py). Still water hardly feels the
+    1:19.85 bed, inviscid, slowed at 0.645 of g sin b cos b (dx = 0.01 m), 1.001 without it
+    (tests/nearshore/test_wall_slope.py). Still water hardly feels the
     change: around a wall with water on both sides along the bed the increments cancel in
     the W-weighted sum. Steeper walls keep the increment in every direction (Adami: a wall
     above the water gets less pressure, not the pressure of the water beside it), and so do

@@ -6,7 +6,8 @@ Along a bed that is right for still water, whose surface is level, and wrong for
 whose surface follows the bed: on a slope the walls downslope of a film particle got
 rho0 g sin(b) s more pressure than those upslope, a push up the beach. A lone particle
 launched up the coupled_beach bed (1:19.85, terrain-following walls, no bed stress)
-decelerated at 0.66 g sin b cos b (dx = 0.01 m) and 0.72 (0.005 m), and coupled_beach's
+decelerated at 0.645 g sin b cos b inviscid (dx = 0.01 m; 0.66 and, at 0.005 m, 0.72 with
+water's viscosity), and coupled_beach's
 tip particle ran up 0.151 m, 34 % past Synolakis' law, alone, with no neighbour within
 4 dx for its last 3 s (benchmarks note, 2026-12-24). Floors now take the increment along
 their normal only.
@@ -22,7 +23,7 @@ from nearshore.setup import build_particles
 SLOPE = 0.050378      # coupled_beach's 1:19.85
 
 
-def _lone_particle_on_the_beach(dx, u0):
+def _lone_particle_on_the_beach(dx, u0, nu=0.0):
     terr = {"slope": SLOPE, "shore_x": 0.0}
     P = build_particles(2, dx, [-1.2, -0.1], [0.3, 0.15], terrain=terr, open=("top", "east"),
                         still_water_level=0.0, terrain_walls="following")
@@ -36,14 +37,15 @@ def _lone_particle_on_the_beach(dx, u0):
     b = math.atan(SLOPE)
     i = int(np.flatnonzero(P.kind[: P.n] == FLUID)[0])
     P.velocity[i] = (-u0 * math.cos(b), u0 * math.sin(b))      # up the beach, along it
-    return P, EISPH(P, EISPHParams(2, dx, alpha=0.0002, wall_function=False))
+    return P, EISPH(P, EISPHParams(2, dx, alpha=0.0002, wall_function=False, nu=nu))
 
 
 def test_a_lone_particle_slides_up_a_frictionless_beach_like_a_block_on_an_incline():
     """u_x(t) of the particle, fitted after the first 0.1 s, against the frictionless
-    block's du/dt = g sin b cos b: measured 1.017 of it (0.663 before), dx = 0.01 m, u0 =
-    1 m/s. At 0.005 m it is 1.065 (0.5 m/s: 1.023), at 0.0025 m 1.24: a drag that grows
-    with u0 / dx, the rate at which the particle crosses the bed's wall columns."""
+    block's du/dt = g sin b cos b, inviscid (nu = 0): measured 1.001 of it at dx = 0.01 m,
+    u0 = 1 m/s (0.645 before), 1.000 at 0.005 and 0.0025 m. With water's nu = 1e-6 m^2/s
+    the no-slip walls' laminar shear adds ~nu u / dx^2 (1.017, 1.065, 1.24 of it at 0.01,
+    0.005, 0.0025 m; on a flat floor -0.011, -0.045, -0.17 m/s^2 at 1 m/s)."""
     dx, u0 = 0.01, 1.0
     P, s = _lone_particle_on_the_beach(dx, u0)
     t, u, gap = [], [], []
@@ -62,4 +64,4 @@ def test_a_lone_particle_slides_up_a_frictionless_beach_like_a_block_on_an_incli
     block = 9.81 * math.sin(b) * math.cos(b)
     late = t > 0.1
     dudt = np.polyfit(t[late], u[late], 1)[0]
-    assert abs(dudt / block - 1.0) < 0.05, dudt / block
+    assert abs(dudt / block - 1.0) < 0.01, dudt / block
