@@ -227,11 +227,11 @@ def validate_coupled_beach_runup(reflection="characteristic"):
 def validate_coupled_beach_runup_law(reflection="characteristic"):
     """SPH run-up within 10% of Synolakis' law, shoreline to shoreline: the law is the reach
     of the h -> 0 shoreline, the SPH's is its landward-most fluid particle on the bed
-    (``RunupTracker``). Not met: measured on the bundled scene (dx = 0.005, terrain-following
-    bed, no bed stress) -16.6 % (0.0940 m against 0.1128 m); -19.1 % at dx = 0.01 m, -15.2 %
-    at 0.0025 m. The tip, a film one particle deep, lies between the offshore model's run-up
-    counted at one spacing deep (0.0756 m) and at 1 mm (0.0982 m); the law's last 13 % is
-    water thinner than 1 mm. The +5.0 % measured before 2026-12-24 came from a lone particle
-    the walls pushed up the slope (``nearshore.pressure.floor_wall``)."""
+    (``RunupTracker``). Measured on the bundled scene (dx = 0.005, terrain-following bed, no
+    bed stress, inviscid like the law): -3.6 % (0.1088 m against 0.1128 m); -5.0 % at dx =
+    0.01 m. With water's nu = 1e-6 the no-slip bed's laminar shear on a film one particle
+    deep, ~nu u / dx^2, holds it back: -19.1 / -16.6 / -15.2 % at dx = 0.01 / 0.005 /
+    0.0025 m. The +5.0 % measured before 2026-12-24 came from a lone particle the walls
+    pushed up the slope (``nearshore.pressure.floor_wall``)."""
     r = _beach(reflection)
     return _row("coupled_beach_runup_law", r["runup_tip_error_vs_law"], 0.10, r["wall_s"], **r)

@@ -73,40 +73,30 @@ def beach():
 
 
 @pytest.mark.slow
-def test_coupled_beach_runs_up_to_the_offshore_run_up_and_its_shoreline_lies_below_the_law(beach):
-    """The bundled scene end to end (dx = 0.005 m; 1 CPU minute on two threads, 2026-12-24;
-    too long for CI: the unshifted CI check against an experiment is
-    tests/nearshore/test_dam_break.py's Martin & Moyce point): the SPH run-up within 10% of
-    the offshore-only run-up, both counted where the water (volume over width) was at least
-    one spacing deep (measured +6.0 %; +3.6 % at 0.01 m, +3.1 % at 0.0025 m). The SPH
-    shoreline (the landward-most particle on the bed), a film one particle deep, between the
-    two shorelines the data bracket it by: the offshore run-up at one spacing deep and
-    Synolakis' (1987) h -> 0 shoreline (measured 0.0940 m in [0.0756, 0.1128]; a lone particle
-    the walls pushed up the slope read 0.151 m, nearshore.pressure.floor_wall)."""
+def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach):
+    """The bundled scene end to end (dx = 0.005 m, inviscid like both references; 1-3 CPU
+    minutes on two threads, 2026-12-24; too long for CI: the unshifted CI check against an
+    experiment is tests/nearshore/test_dam_break.py's Martin & Moyce point): the SPH run-up
+    within 10% of the offshore-only run-up, both counted where the water (volume over width)
+    was at least one spacing deep (measured +8.7 %; +3.6 % at 0.01 m), and the SPH shoreline
+    (the landward-most particle on the bed) within 10% of Synolakis' (1987) law (measured
+    -3.6 %, 0.1088 m; -5.0 % at 0.01 m), no nearer the sea than the offshore run-up at one
+    spacing deep. With water's nu = 1e-6 the no-slip bed holds the film's front back: -16.6 %
+    (README). Before the floors' fix a lone particle the walls pushed up the slope read
+    0.151 m, +33.7 % (nearshore.pressure.floor_wall)."""
     r = beach
     assert r["runup_error_vs_offshore"] <= 0.10, r
-    assert r["runup_offshore_like"] <= r["runup_sph_tip"] <= r["runup_law"], r
+    assert r["runup_tip_error_vs_law"] <= 0.10, r
+    assert r["runup_sph_tip"] >= r["runup_offshore_like"], r
     assert r["runup_offshore_like"] < r["runup_offshore"] < 1.05 * r["runup_law"]
     assert r["particles_lost"] == 0
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the SPH shoreline stops 15-19 % short of the law at dx = "
-                   "0.01-0.0025 m (-16.6 % at the scene's 0.005 m): the law's last 13 % is a film "
-                   "thinner than 1 mm (README, Coupling)")
-def test_coupled_beach_shoreline_reaches_synolakis_law(beach):
-    """The SPH shoreline within 10% of Synolakis' (1987) law, what ``sojo validate
-    coupled_beach_runup_law`` asks. Not met: 0.0913 / 0.0940 / 0.0957 m at dx = 0.01 / 0.005
-    / 0.0025 m against 0.1128 m, converging (steps 0.0027, 0.0017 m) toward ~0.099 m, the
-    offshore model's run-up counted at 1 mm deep (0.0982 m)."""
-    assert beach["runup_tip_error_vs_law"] <= 0.10, beach
 
 
 @pytest.mark.slow
 def test_coupled_beach_volume_entered_matches_the_volume_through_the_line(beach):
     """End to end on the bundled scene (dx = 0.005 m): the volume that crossed the line
     shoreward in the offshore model = the volume the SPH model let in, within 2 % (measured
-    -0.37 %; +3.4 % before the strip's depth was carried to the face, coupling/inflow.py)."""
+    -0.33 % inviscid, -0.50 % with nu = 1e-6; +3.4 % before the strip's depth was carried to the face, coupling/inflow.py)."""
     assert abs(beach["entered_error"]) <= 0.02, beach
     assert beach["particles_lost"] == 0
 
