@@ -257,6 +257,13 @@ class Scene:
         """The same scene with some keys changed, e.g. ``{"offshore.grid.dx": 0.1}``; rechecked."""
         data = _thaw(self.raw)
         for key, value in dotted.items():
+            if "." not in key:
+                # `--set duration=600` names no section: say which one holds the key
+                owners = [f"{sec}.{key}" for sec, t in data.items()
+                          if isinstance(t, dict) and key in t]
+                hint = f"; did you mean {' or '.join(map(repr, owners))}?" if owners else ""
+                raise SceneError(f"{key!r}: a key is SECTION.KEY, e.g. scene.duration or "
+                                 f"nearshore.spacing (sections: {', '.join(SECTIONS)}){hint}")
             set_dotted(data, key, value)
         return parse_scene(data, self.path)
 

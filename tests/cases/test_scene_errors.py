@@ -288,3 +288,18 @@ def test_a_mesh_that_cannot_resolve_the_wall_is_refused_before_running():
         parse_scene(data)
     assert "[loads] building 'B1' cannot be meshed" in str(info.value)
     assert "wall" in str(info.value)
+
+
+def test_a_set_key_without_its_section_is_refused_naming_the_section_that_holds_it(tmp_path):
+    # `sojo run SCENE --set duration=600`: the key lives in [scene]; it read "unknown
+    # section [duration]"
+    path = tmp_path / "t.toml"
+    path.write_text('[scene]\nname = "t"\nduration = 10.0\n')
+    scene = load_scene(path)
+    with pytest.raises(SceneError, match=r"'duration': a key is SECTION.KEY.*did you mean "
+                                         r"'scene.duration'\?"):
+        scene.with_values(duration=600.0)
+    with pytest.raises(SceneError, match=r"'spacing': a key is SECTION.KEY") as err:
+        scene.with_values(spacing=0.1)
+    assert "did you mean" not in str(err.value)
+    assert scene.with_values(**{"scene.duration": 600.0}).duration == 600.0
