@@ -42,6 +42,10 @@ CHECKS = {
     "dam_break_3d": Check(kleefsman.validate, "Kleefsman et al. (2005): onset window, P1 peak "
                           "0.5-2.5 rho0 g H"),
     "energy_bounded": Check(nearshore.energy_bounded, "energy never above its start"),
+    "slope_block_2d": Check(nearshore.slope_block, "a frictionless block on the incline: "
+                            "du/dt = g sin b cos b, 1 %", {"dim": 2}),
+    "slope_block_3d": Check(nearshore.slope_block, "a frictionless block on the incline: "
+                            "du/dt = g sin b cos b, 1 %", {"dim": 3}),
     "cantilever": Check(fem.check_cantilever_uniform, "beam theory q L^4 / (8 E I)"),
     "cantilever_hydrostatic": Check(fem.check_cantilever_hydrostatic,
                                     "beam theory q0 L^4 / (30 E I)"),

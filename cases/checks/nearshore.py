@@ -101,6 +101,69 @@ def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=
             "steps": steps, "n": n, "wall_s": time.time() - t0}
 
 
+
+#: coupled_beach's 1:19.85 beach
+BEACH_SLOPE = 0.050378
+
+
+def lone_particle_on_a_beach(dim=2, spacing=0.01, u0=1.0, nu=0.0, duration=1.5):
+    """One fluid particle launched at u0 up a plane beach (coupled_beach's 1:19.85,
+    terrain-following walls, no bed stress), along the bed: on a frictionless plane it slows
+    like a block on an incline, du/dt = g sin b cos b in x. Returns that ratio
+    (``decel_ratio``, u_x(t) fitted after the first 0.1 s, until the particle turns back or
+    ``duration``), the time it slid (``t_end``) and its height over the bed (``gap_min``,
+    ``gap_max``: it must stay on it, 0 < gap < dx). ``nu`` > 0 adds the no-slip bed's laminar
+    shear, ~nu u / dx^2 (``nearshore.pressure.floor_wall``)."""
+    t0 = time.time()
+    dx = spacing
+    terr = {"slope": BEACH_SLOPE, "shore_x": 0.0}
+    lo, hi = ([-1.2, -0.1], [0.3, 0.15]) if dim == 2 else ([-1.2, 0.0, -0.1], [0.3, 0.06, 0.15])
+    P = build_particles(dim, dx, lo, hi, terrain=terr, open=("top", "east"),
+                        still_water_level=0.0, terrain_walls="following")
+    n = P.n
+    f = np.flatnonzero(P.kind[:n] == FLUID)
+    if dim == 3:        # the row nearest the channel's middle, away from its side walls
+        y = P.position[f, 1]
+        mid = y[np.argmin(np.abs(y - 0.5 * (lo[1] + hi[1])))]
+        f = f[np.abs(y - mid) < 0.3 * dx]
+    keep = f[np.argmin(P.position[f, 0])]        # the first layer's landward-most particle
+    drop = P.kind[:n] == FLUID
+    drop[keep] = False
+    P.remove(drop)
+    b = math.atan(BEACH_SLOPE)
+    i = int(np.flatnonzero(P.kind[: P.n] == FLUID)[0])
+    P.velocity[i] = 0.0
+    P.velocity[i, 0] = -u0 * math.cos(b)
+    P.velocity[i, -1] = u0 * math.sin(b)
+    prm = EISPHParams(dim, dx, alpha=0.0002, wall_function=False, nu=nu)
+    s = EISPH(P, prm)
+    t, u, gap = [], [], []
+    while s.time < duration:
+        s.step()
+        i = int(np.flatnonzero(P.kind[: P.n] == FLUID)[0])
+        if P.velocity[i, 0] >= 0.0:                 # it has turned back
+            break
+        t.append(s.time)
+        u.append(P.velocity[i, 0])
+        gap.append(P.position[i, -1] - BEACH_SLOPE * (0.0 - P.position[i, 0]))
+    t, u, gap = map(np.asarray, (t, u, gap))
+    late = t > 0.1
+    block = prm.g * math.sin(b) * math.cos(b)
+    dudt = float(np.polyfit(t[late], u[late], 1)[0])
+    return {"decel_ratio": dudt / block, "dudt": dudt, "block": block, "t_end": float(t[-1]),
+            "gap_min": float(gap.min()), "gap_max": float(gap.max()), "spacing": dx,
+            "steps": int(t.size), "wall_s": time.time() - t0}
+
+
+def slope_block(dim=2):
+    """A lone particle up a frictionless 1:19.85 beach slows like a block on the incline,
+    g sin b cos b, within 1 %, staying on the bed, inviscid (``lone_particle_on_a_beach``)."""
+    r = lone_particle_on_a_beach(dim)
+    err = abs(r["decel_ratio"] - 1.0)
+    on_bed = 0.0 < r["gap_min"] and r["gap_max"] < r["spacing"] and r["t_end"] > 1.0
+    return {"name": f"slope_block_{dim}d", "error": err, "tolerance": 0.01,
+            "passed": bool(err <= 0.01 and on_bed), **r}
+
 #: the a = 2.25 in series' points up to T = 3.345 (the issue's "up to T = 3.3")
 MARTIN_MOYCE_T_MAX = 3.35
 #: after T = 2 the front runs at a steady speed; the speed check spans the points from there
