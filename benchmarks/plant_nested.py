@@ -12,11 +12,14 @@ levels.
 
     python benchmarks/plant_nested.py [--out DIR] [--no-buildings] [--sph-box]
                                       [--offshore-only] [--set KEY=VALUE ...]
+                                      [--vary KEY=V1,V2,... ...]
 
 ``--sph-box`` also puts the SPH domain's closed faces (its west, south and north walls) into that
 DEM, so the offshore grid holds the box the SPH water is held in; ``--offshore-only`` runs the
 offshore stage alone (the levels, no SPH); ``--set`` passes
-overrides to ``sojo run`` (e.g. ``nearshore.spacing=1.25``).
+overrides to ``sojo run`` (e.g. ``nearshore.spacing=1.25``); ``--vary`` runs ``sojo study`` on
+the nested scene instead (``--vary offshore.grid.dx=100,75,50``: every level's cells scale with
+the base's, so the finest nest's cell is 3.70, 2.78, 1.85 m), into DIR/study.
 """
 from __future__ import annotations
 
@@ -112,6 +115,8 @@ def main(argv=None) -> None:
     ap.add_argument("--sph-box", action="store_true",
                     help="put the SPH domain's closed faces into the site DEM as walls")
     ap.add_argument("--set", action="append", default=[], help="KEY=VALUE for sojo run")
+    ap.add_argument("--vary", action="append", default=[],
+                    help="KEY=V1,V2,...: a sojo study of the nested scene instead of one run")
     a = ap.parse_args(argv)
     root = pathlib.Path(a.out or tempfile.mkdtemp(prefix="plant_nested_"))
     root.mkdir(parents=True, exist_ok=True)
@@ -119,6 +124,15 @@ def main(argv=None) -> None:
     scene_dir.mkdir(exist_ok=True)
     path = nested_scene(scene_dir, buildings=not a.no_buildings, offshore_only=a.offshore_only,
                         sph_box=a.sph_box)
+    if a.vary:
+        cmd = [sys.executable, "-m", "cases.cli", "study", str(path), "--out", str(root / "study"),
+               "--force"]
+        for kv in a.set:
+            cmd += ["--set", kv]
+        for kv in a.vary:
+            cmd += ["--vary", kv]
+        subprocess.run(cmd, check=True)
+        return
     out = root / "run"
     cmd = [sys.executable, "-m", "cases.cli", "run", str(path), "--out", str(out), "--force"]
     for kv in a.set:
