@@ -25,8 +25,7 @@ def resolve(arg: str) -> pathlib.Path:
     scenes = bundled_scenes()
     if arg in scenes:
         return scenes[arg]
-    if path.is_dir():
-        raise SceneError(f"{arg!r} is a folder, not a scene file (a .toml) nor a bundled scene"
-                         f"{suggest(arg, scenes)}; bundled: " + ", ".join(scenes))
-    raise SceneError(f"{arg!r} is neither a scene file nor a bundled scene{suggest(arg, scenes)}; "
-                     "bundled: " + ", ".join(scenes))
+    what = "is a folder, not a scene file (a .toml) nor" if path.is_dir() else \
+        "is neither a scene file nor"
+    raise SceneError(f"{arg!r} {what} a bundled scene{suggest(arg, scenes)}; bundled: "
+                     + ", ".join(scenes))

@@ -39,7 +39,7 @@ from numba import njit, prange
 from .kernels import f_q, kernel_norm, w_q
 from .neighbours import cell_row, cell_rows
 from .particles import FLUID, WALL
-from .pressure import floor_wall
+from .pressure import floor_wall, wall_ud
 
 #: at or below this many unknowns (by dimension) the system is factorised directly
 #: (SuperLU); above, GMRES + AMG. 3D fill-in grows fast: a 3D tank of 13.6 k unknowns took
@@ -182,14 +182,9 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                     else:
                         # wall_extrapolate's sum over fluid j: W (p_j + rho0/dt ud)
                         wv = w_q(q, kid, sg)
-                        uj0 = us[j, 0]
-                        uj1 = us[j, 1]
-                        uj2 = us[j, 2] if dim == 3 else 0.0
-                        en = n0 * e0 + n1 * e1 + n2 * e2
-                        ud = (ng * en if floor else g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                              + (uj2 - g2 * dt) * n2)
-                        ud += un * en
+                        ud, _ = wall_ud(e0, e1, e2, us[j, 0], us[j, 1],
+                                        us[j, 2] if dim == 3 else 0.0, False, g[0], g[1], g2,
+                                        n0, n1, n2, ng, floor, dt)
                         aii += wv
                         val[m] = -wv
                         known += wv * rdt * ud
@@ -214,10 +209,9 @@ def assemble(x, us, p, kind, mass, rho, free, nrm, n, dim, lo, inv_cs, nc, nr, c
                         if r2 >= r2max:
                             continue
                         wv = w_q(math.sqrt(r2) * ih, kid, sg)
-                        en = n0 * e0 + n1 * e1 + n2 * e2
-                        ud = (ng * en if floor else g[0] * e0 + g[1] * e1 + g2 * e2) * dt
-                        ud += (us[j, 0] * n0 + us[j, 1] * n1
-                               + (us[j, 2] * n2 if dim == 3 else 0.0)) * en
+                        ud, _ = wall_ud(e0, e1, e2, us[j, 0], us[j, 1],
+                                        us[j, 2] if dim == 3 else 0.0, True, g[0], g[1], g2,
+                                        n0, n1, n2, ng, floor, dt)
                         aii += wv
                         known += wv * (p[j] + rdt * ud)
                         if free[j] == 1:

@@ -240,6 +240,23 @@ def floor_wall(ng, gg, no_normal):
     return (not no_normal) and ng < 0.0 and ng * ng > 0.75 * gg
 
 
+@njit(cache=True, inline="always")
+def wall_ud(e0, e1, e2, u0, u1, u2, kinematic, g0, g1, g2, n0, n1, n2, ng, floor, dt):
+    """The velocity-like term ud_wf of a wall w's sum over its fluid f (rho0/dt ud_wf is what
+    p_w adds to p_f; wall_extrapolate, and the PPE's wall rows, nearshore.ppe), e = r_w - r_f:
+    the hydrostatic increment dt g.e -- on a floor (``floor_wall``) dt (g.n)(n.e) -- plus the
+    normal velocity the wall must remove, (u*_f - g dt).n (n.e); a kinematic f (kind 2, 3:
+    u*_f = u_f imposed) has no g dt in it, so at rest the wall keeps its increment under the
+    strip. Returns (ud, n.e)."""
+    en = n0 * e0 + n1 * e1 + n2 * e2
+    ud = (ng * en if floor else g0 * e0 + g1 * e1 + g2 * e2) * dt
+    if kinematic:
+        un = u0 * n0 + u1 * n1 + u2 * n2
+    else:
+        un = (u0 - g0 * dt) * n0 + (u1 - g1 * dt) * n1 + (u2 - g2 * dt) * n2
+    return ud + un * en, en
+
+
 @njit(cache=True, parallel=True, fastmath=_FM)
 def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                      nst, ncnt, nidx, use_list, h, kid, rho0, dt,
@@ -318,18 +335,8 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     uj0 = us[j, 0]
                     uj1 = us[j, 1]
                     uj2 = us[j, 2] if dim == 3 else 0.0
-                    gt = g[0] * e0 + g[1] * e1 + g2 * e2
-                    en = n0 * e0 + n1 * e1 + n2 * e2
-                    ud = (ng * en if floor else gt) * dt
-                    if kind[j] == FLUID:
-                        un = ((uj0 - g[0] * dt) * n0 + (uj1 - g[1] * dt) * n1
-                              + (uj2 - g2 * dt) * n2)
-                    else:
-                        # kinematic (buffer) j: u* is the imposed velocity, no g dt
-                        # in it, so nothing to take off (else the wall loses its
-                        # hydrostatic increment g.(r_w - r_j) under the strip)
-                        un = uj0 * n0 + uj1 * n1 + uj2 * n2
-                    ud += un * en
+                    ud, en = wall_ud(e0, e1, e2, uj0, uj1, uj2, kind[j] != FLUID, g[0], g[1],
+                                     g2, n0, n1, n2, ng, floor, dt)
                     wv = w_q(math.sqrt(r2) * ih, kid, sg)
                     sw += wv
                     sp += wv * (p[j] + rdt * ud)
@@ -338,8 +345,8 @@ def wall_extrapolate(x, us, p, kind, n, dim, lo, inv_cs, nc, nr, cs, srt,
                     # thinner than the support 2h has the other side's water in reach
                     if en <= 0.0 or no_normal:
                         swl += wv
-                        sl += wv * (p[j] + rho0 * (gt + half_dx * (g[0] * n0 + g[1] * n1
-                                                                   + g2 * n2)))
+                        gt = g[0] * e0 + g[1] * e1 + g2 * e2
+                        sl += wv * (p[j] + rho0 * (gt + half_dx * ng))
                     if free[j] == 1:
                         sws += wv
                         sps += wv * p[j]
