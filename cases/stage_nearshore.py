@@ -405,7 +405,8 @@ def nearshore_check(scene: Scene, front: FrontTracker, res, out: pathlib.Path,
                 "error_unshifted": m["error"],
                 "ahead_of_ritter_m": m["ahead_of_ritter_m"], "T": m["T"], "Z": m["Z_model"],
                 "Z_exp": m["Z_ref"], "lag_T": m["lag_T"], "shift_T": m["shift_T"],
-                "error_after_shift": m["error_after_shift"], "speed_error": m["speed_error"]}
+                "error_after_shift": m["error_after_shift"], "speed_error": m["speed_error"],
+                "speed_error_same_T": m["speed_error_same_T"]}
     return None
 
 

@@ -203,9 +203,15 @@ def front_against_martin_moyce(t, x_front, a: float, g: float = 9.81,
                  max_k |Z(T_k - dT) - Z_k| / Z_k
                  (error_after_shift): a constant lag is a difference in the time origin
                  (the experiment's release), not in how the surge runs;
-    speed        dZ/dT between the first point past T = 1.9 and the last, model and data
-                 (speed_error = speed_model / speed_exp - 1): the surge once released,
-                 independent of the time origin."""
+    speed        dZ/dT between the data's first point past T = 1.9 and its last, the model's
+                 read over the same stretch of the tank: (Z_last - Z_first) over the time its
+                 own front took from Z_first to Z_last (T(Z) on the running maximum), so
+                 speed_error = speed_model / speed_exp - 1 is the surge once released,
+                 independent of the time origin. The surge still accelerates there (the
+                 data's two intervals: 1.28, then 1.43), so dZ/dT taken at the data's times
+                 (speed_error_same_T, reported) mixes the time origin back in: a model
+                 front ahead by dT is read at a later, faster stage (a/20, a/40, a/80:
+                 +3.9, +5.9, +7.0 % that way; -0.5, +0.6, +2.0 % over the same stretch)."""
     T_all, Z_all = front_series(reference)
     sel = T_all <= t_max + 1e-9
     T_ref, Z_ref = T_all[sel], Z_all[sel]
@@ -221,13 +227,16 @@ def front_against_martin_moyce(t, x_front, a: float, g: float = 9.81,
     k = int(np.argmin(worst))
     i0 = int(np.argmax(T_ref > SPEED_FROM_T))
     speed_exp = (Z_ref[-1] - Z_ref[i0]) / (T_ref[-1] - T_ref[i0])
-    speed_model = (Z_model[-1] - Z_model[i0]) / (T_ref[-1] - T_ref[i0])
+    T_first, T_last = np.interp([Z_ref[i0], Z_ref[-1]], np.maximum.accumulate(Z), T)
+    speed_model = (Z_ref[-1] - Z_ref[i0]) / (T_last - T_first)
+    speed_same_T = (Z_model[-1] - Z_model[i0]) / (T_ref[-1] - T_ref[i0])
     return {"T": T_ref.tolist(), "Z_model": Z_model.tolist(), "Z_ref": Z_ref.tolist(),
             "rel_error": rel.tolist(), "error": float(np.max(np.abs(rel))),
             "lag_T": lag.tolist(), "shift_T": float(shifts[k]), "error_after_shift": worst[k],
             "speed_window_T": [float(T_ref[i0]), float(T_ref[-1])],
             "speed_model": float(speed_model), "speed_exp": float(speed_exp),
-            "speed_error": float(speed_model / speed_exp - 1)}
+            "speed_error": float(speed_model / speed_exp - 1),
+            "speed_error_same_T": float(speed_same_T / speed_exp - 1)}
 
 
 def _released_column(a: float, dx: float) -> EISPH:

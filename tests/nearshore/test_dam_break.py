@@ -1,7 +1,10 @@
 """2D dam break (Martin & Moyce 1952): surge front against the a = 2.25 in series."""
+import math
+
+import numpy as np
 import pytest
 
-from cases.checks.nearshore import dam_break_2d
+from cases.checks.nearshore import dam_break_2d, front_against_martin_moyce
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +28,8 @@ def test_dam_break_front_never_ahead_of_ritter_and_no_leak_and_where_the_experim
 
 def test_dam_break_front_matches_martin_moyce_up_to_one_time_shift(front_a20):
     """What the data can tell (Martin & Moyce 1952, a = 2.25 in): the surge's speed dZ/dT from
-    T = 2.0 to 3.345 within 5 % of theirs (1.366; measured +3.9 %), and one time shift of
+    T = 2.0 to 3.345 within 5 % of theirs (1.366; over the same stretch of the tank, measured
+    -0.5 %; read at the data's times +3.9 %), and one time shift of
     0 .. 0.3 in T -- the experiment's release, not the surge -- brings every point up to
     T = 3.35 within 3 % (measured dT = 0.22, 1.9 %).  Unshifted the front is ahead by up to
     16.5 % (T = 1.22), reported, not asserted: the gate's lifting is not in the model."""
@@ -77,3 +81,20 @@ def test_the_front_series_are_read_and_an_unknown_one_is_refused():
     assert T[0] > 0 and T.size == 8      # the start (0, 1) left out
     with pytest.raises(ValueError, match="reference='ritter'.*koshizuka_oka"):
         front_series("ritter")
+
+
+def test_the_surge_speed_does_not_depend_on_the_time_origin():
+    """The speed criterion is the surge once released: the same front started 0.2 in T
+    later or earlier reads the same speed (to the sampling's 1e-6). The data's surge
+    accelerates (dZ/dT 1.28, then 1.43 over its last two intervals), so dZ/dT read at the
+    data's times moves with the origin -- by several per cent for this front, which the
+    check had reported as the speed (speed_error_same_T)."""
+    a, g = 0.2, 9.81
+    scale = math.sqrt(2 * g / a)
+    T = np.linspace(0.0, 4.0, 4001)
+    Z = 1.0 + 0.08 * T + 0.27 * T ** 2           # accelerating, Martin & Moyce's Z at T ~ 2-3.3
+    base = front_against_martin_moyce(T / scale, a * Z, a)
+    for dT in (-0.2, 0.2):
+        moved = front_against_martin_moyce((T + dT) / scale, a * Z, a)
+        assert moved["speed_error"] == pytest.approx(base["speed_error"], abs=1e-6)
+        assert abs(moved["speed_error_same_T"] - base["speed_error_same_T"]) > 0.03
