@@ -371,7 +371,10 @@ def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, k
                   dmax, out):
     """Particle shifting (Lind et al. 2012): dr_i = -coef h^2 sum_j V_j grad_i W_ij for fluid
     particles away from the free surface (walls included, so they push), each component
-    capped at dmax.  out[i] holds dr_i (0 for others)."""
+    capped at dmax.  out[i] holds dr_i (0 for others).  "Away" is: neither flagged free
+    nor with a flagged neighbour in its support -- the layer under the surface band has
+    the missing particles above in reach, and its grad C pushed it up by the cap every
+    step (a tank at rest reached 0.17 sqrt(g H) in 1 s)."""
     ih = 1.0 / h
     sf = kernel_norm(h, kid, dim) * ih * ih
     irho0 = 1.0 / rho0
@@ -381,6 +384,7 @@ def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, k
             out[i, d] = 0.0
         if kind[i] != FLUID or free[i] != 0:
             continue
+        near_surface = False
         g0 = 0.0
         g1 = 0.0
         g2 = 0.0
@@ -401,10 +405,14 @@ def shift_compute(x, kind, mass, free, n, dim, lo, inv_cs, nc, nr, cs, srt, h, k
                     r2 = e0 * e0 + e1 * e1 + e2 * e2
                     if r2 >= r2max:
                         continue
+                    if kind[j] == FLUID and free[j] != 0:
+                        near_surface = True
                     f = mass[j] * irho0 * f_q(math.sqrt(r2) * ih, kid, sf)
                     g0 += f * e0
                     g1 += f * e1
                     g2 += f * e2
+        if near_surface:
+            continue
         c = -coef * h * h
         out[i, 0] = min(dmax, max(-dmax, c * g0))
         out[i, 1] = min(dmax, max(-dmax, c * g1))

@@ -62,7 +62,8 @@ def _inside_walls(P, lo, hi, tol=1e-9):
     return int(out.sum())
 
 
-def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=None):
+def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=None,
+                shifting=False):
     """Tank at rest: pressure within 2% of rho0 g (H - z) below the top two layers (error
     relative to rho0 g H), mean density drift < 0.1%, speeds < 1e-3 sqrt(g H), all measured
     at ``settle_time`` (the lattice start excites a small surface transient, ~1e-3 sqrt(g H),
@@ -77,7 +78,10 @@ def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=
     hi = [width, 1.5 * depth] if dim == 2 else [width, width, 1.5 * depth]
     fl_hi = [width, depth] if dim == 2 else [width, width, depth]
     P = build_particles(dim, dx, [0.0] * dim, hi, fluid=[{"min": [0.0] * dim, "max": fl_hi}])
-    prm = EISPHParams(dim, dx) if alpha is None else EISPHParams(dim, dx, alpha=alpha)
+    kw = {"shifting": True} if shifting else {}
+    if alpha is not None:
+        kw["alpha"] = alpha
+    prm = EISPHParams(dim, dx, **kw)
     s = EISPH(P, prm)
     s.step(dt)      # the density of the start is the kernel sum, known after one step
     rho_start = s.diagnostics()

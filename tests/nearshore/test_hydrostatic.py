@@ -27,6 +27,16 @@ def test_tank_at_rest_stays_at_rest_2d():
     assert r["density_drift"] < 1e-3
 
 
+def test_tank_at_rest_stays_at_rest_with_particle_shifting():
+    """nearshore.shifting = true (Lind et al. 2012) leaves water at rest at rest, as the
+    method does without it: the shift skips the particles with the surface band in their
+    support (measured after 0.4 s: 4e-4 sqrt(g H); 0.117 sqrt(g H) and 1.3 % density drift
+    when the layer under the band was shifted, pushed up by the cap every step)."""
+    r = hydrostatic(dim=2, spacing=0.01, depth=0.2, settle_time=0.4, shifting=True)
+    assert r["speed_over_sqrt_gH"] < 1e-3 and r["density_drift"] < 1e-3
+    assert r["error"] < 0.02
+
+
 def test_first_step_from_hydrostatic_start_balances_gravity_in_the_interior():
     """One step from p = rho0 g (H - z): below the top two layers the corrected velocity is
     < 1% of g dt (the lattice-normalised gradient balances gravity exactly on a lattice)."""
