@@ -33,7 +33,8 @@ from cases.checks.nearshore import KLEEFSMAN_BOX as BOX
 from cases.checks.nearshore import KLEEFSMAN_H as H
 from cases.checks.nearshore import KLEEFSMAN_TANK as TANK
 from cases.checks.nearshore import KLEEFSMAN_WATER as WATER
-from nearshore.eisph import EISPH, EISPHParams
+from cases.checks.sweep_acoustics import solver_class
+from nearshore.eisph import EISPHParams
 from nearshore.particles import WALL
 from nearshore.probes import Probes
 from nearshore.setup import build_particles
@@ -67,6 +68,27 @@ def _sensor_rows(P, spacing):
     return rows
 
 
+#: the residual above this frequency is the ring (the sweep's quarter-wave ring and the
+#: particles' noise sit at 15-35 Hz at spacings 0.055-0.015); below it, over a 0.3 s window,
+#: is the flow's own slow change that a cubic does not follow
+RING_CUT_HZ = 10.0
+
+
+def ring_above(t, p, cut_hz=RING_CUT_HZ, window=PLATEAU):
+    """sqrt(2) x RMS of p's residual about a cubic trend over window, its spectrum above
+    cut_hz only (uniform resampling, a sharp cut in the discrete Fourier transform)."""
+    t, p = np.asarray(t), np.asarray(p)
+    sel = (t >= window[0]) & (t <= window[1])
+    if sel.sum() < 16:
+        return math.nan
+    tt, pp = t[sel], p[sel]
+    res = pp - np.polyval(np.polyfit(tt, pp, 3), tt)
+    tu = np.linspace(tt[0], tt[-1], tt.size)
+    spec = np.fft.rfft(np.interp(tu, tt, res))
+    spec[np.fft.rfftfreq(tu.size, tu[1] - tu[0]) < cut_hz] = 0.0
+    return math.sqrt(2.0) * float(np.sqrt(np.mean(np.fft.irfft(spec, tu.size) ** 2)))
+
+
 def ringing(t, p, window=PLATEAU):
     """(amplitude, frequency, mean) of p's oscillation about a cubic trend over window."""
     t, p = np.asarray(t), np.asarray(p)
@@ -86,15 +108,19 @@ def ringing(t, p, window=PLATEAU):
     return amp, float(freq[k]), float(np.mean(pp))
 
 
-def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
-    """Run the case and return its series and metrics (module docstring)."""
+def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None, shifting=False,
+        pressure_solve="sweep") -> dict:
+    """Run the case and return its series and metrics (module docstring). ``shifting``:
+    particle shifting (EISPHParams.shifting, Lind et al. 2012); ``pressure_solve``: "sweep"
+    (the method) or "every_step" (sweep_acoustics.SolvedEveryStep, a diagnostic)."""
+    solver = solver_class(pressure_solve)
     t0 = time.time()
     P = build_particles(3, spacing, *TANK, fluid=[WATER], obstacles=[BOX], hydrostatic=False)
-    kw = {"start_pressure": "converged"}
+    kw = {"start_pressure": "converged", "shifting": bool(shifting)}
     if pressure_cfl is not None:
         kw["pressure_cfl"] = pressure_cfl
     prm = EISPHParams(3, spacing, **kw)
-    s = EISPH(P, prm)
+    s = solver(P, prm)
     specs = [{"name": k, "kind": "pressure", "at": [BOX["max"][0], SENSOR_Y, z]}
              for k, z in SENSORS.items()]
     specs += [{"name": k, "kind": "water_level", "at": [x, GAUGE_Y]} for k, x in GAUGES.items()]
@@ -124,7 +150,8 @@ def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
     onset_k = np.flatnonzero(p1 > 0.05 * prm.rho0 * g * H)
     t_on = float(t[onset_k[0]]) if onset_k.size else None
     out = {"name": "dam_break_3d_kleefsman", "spacing": spacing,
-           "pressure_cfl": prm.pressure_cfl, "n": P.n, "steps": s.step_count,
+           "pressure_cfl": prm.pressure_cfl, "shifting": bool(shifting),
+           "pressure_solve": pressure_solve, "n": P.n, "steps": s.step_count,
            "dt_mean": float(t[-1] / s.step_count), "t_fast_2sqrtgH": t_fast,
            "t_slow_sqrtgH": t_slow, "t_onset_P1": t_on,
            "t": t, "load": load, "fluid_side": fluid_side, "levels": levels,
@@ -141,6 +168,8 @@ def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None) -> dict:
         out["P1_ringing"] = amp
         out["P1_ringing_hz"] = freq
         out["P1_ringing_rel"] = amp / mean if mean and mean > 0 else math.nan
+        out["P1_ring_above_10hz_rel"] = (ring_above(t, p1) / mean if mean and mean > 0
+                                         else math.nan)
         out["P1_fluid_side_peak"] = float(np.nanmax(fluid_side[:, 0]))
         amp_f, freq_f, mean_f = ringing(t, fluid_side[:, 0])
         out["P1_fluid_side_plateau"] = mean_f
@@ -182,6 +211,7 @@ def validate(spacing=0.03, t_end=0.85, pressure_cfl=None) -> dict:
     rgh = 1000.0 * 9.81 * H
     peak = r.get("P1_peak", math.nan) / rgh
     keys = ("t_onset_P1", "P1_peak", "P1_impulse_50ms", "P1_plateau", "P1_ringing_rel",
+            "P1_ring_above_10hz_rel",
             "P1_ringing_hz", "P1_plateau_over_head", "H_2.638_start", "H_2.638_min")
     note = ", ".join(f"{k} {r[k]:.4g}" for k in keys if isinstance(r.get(k), float))
     row = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}

@@ -36,11 +36,33 @@ from nearshore.particles import FLUID, WALL
 from nearshore.setup import build_particles
 
 
-def _tank(dim, dx, depth, width, **prm):
+class SolvedEveryStep(EISPH):
+    """EISPH with the sweep's fixed point solved on every step (nearshore.ppe, then the
+    sweeps that settle its clips), as on a converged start: an incompressible projection
+    each step, so no pressure travels at the sweep's finite sound speed. A diagnostic for
+    what the sweep's acoustics add to a reading (16x a step's cost on the 2D water hammer,
+    20-60x in 3D on Kleefsman's box), not a mode of the method."""
+
+    def _converging(self) -> bool:
+        return True
+
+
+#: ``pressure_solve``'s choices: one sweep a step (the method), or the fixed point every step
+PRESSURE_SOLVES = {"sweep": EISPH, "every_step": SolvedEveryStep}
+
+
+def solver_class(pressure_solve: str):
+    if pressure_solve not in PRESSURE_SOLVES:
+        raise ValueError(f"pressure_solve={pressure_solve!r} is not allowed: one of "
+                         f"{sorted(PRESSURE_SOLVES)}")
+    return PRESSURE_SOLVES[pressure_solve]
+
+
+def _tank(dim, dx, depth, width, pressure_solve="sweep", **prm):
     hi = [width] * (dim - 1) + [1.4 * depth]
     fl = [width] * (dim - 1) + [depth]
     P = build_particles(dim, dx, [0.0] * dim, hi, fluid=[{"min": [0.0] * dim, "max": fl}])
-    return P, EISPH(P, EISPHParams(dim, dx, **prm))
+    return P, solver_class(pressure_solve)(P, EISPHParams(dim, dx, **prm))
 
 
 def period_from_crossings(t, r):
@@ -55,18 +77,20 @@ def period_from_crossings(t, r):
 
 
 def water_hammer(dim=2, dx=0.02, depth=0.5, width=0.5, speed=0.05, settle=0.3,
-                 t_end=1.0, pressure_cfl=None, omega=1.0) -> dict:
+                 t_end=1.0, pressure_cfl=None, omega=1.0, pressure_solve="sweep") -> dict:
     """Stop a column of ``depth`` moving down at ``speed`` on its floor (module docstring).
 
     Returns the floor's excess load pressure series (mean over the floor's first wall layer
     under the water, minus rho0 g depth), the quarter-wave sound speed c = 4 depth f from the
     measured period, Joukowsky's rho0 c U, the first peak of the excess, the mean excess over
     whole periods after the stop, the amplitude of the last period against the first (the
-    ringing's damping), and the step's c_e in units of h/dt."""
+    ringing's damping), and the step's c_e in units of h/dt. ``pressure_solve="every_step"``
+    (SolvedEveryStep): the incompressible answer instead, the impulse rho0 U H / dt over the
+    stop's one step and then rest (no period: nan)."""
     kw = {"omega": omega}
     if pressure_cfl is not None:
         kw["pressure_cfl"] = pressure_cfl
-    P, s = _tank(dim, dx, depth, width, **kw)
+    P, s = _tank(dim, dx, depth, width, pressure_solve, **kw)
     while s.time < settle:
         s.step()
     n = P.n
@@ -85,20 +109,21 @@ def water_hammer(dim=2, dx=0.02, depth=0.5, width=0.5, speed=0.05, settle=0.3,
         ex.append(float(P.load_pressure[:P.n][sel].mean()) - rho0 * g * depth)
     t, ex = np.array(ts), np.array(ex)
     period = period_from_crossings(t, ex - np.mean(ex))
+    out = {"dim": dim, "dx": dx, "depth": depth, "speed": speed, "dt": s.last_dt,
+           "pressure_cfl": s.prm.pressure_cfl, "omega": omega, "h": s.h,
+           "pressure_solve": pressure_solve, "t": t, "excess": ex,
+           "hydrostatic": rho0 * g * depth, "first_peak": float(ex.max())}
+    if not math.isfinite(period) or period > t_end:
+        return dict(out, period=math.nan)
     c = 4.0 * depth / period
     # whole periods after the first quarter (the jump), for the mean and the damping
     k_first = t <= period
     k_last = t >= t[-1] - period
     whole = (t >= 0.25 * period) & (t < 0.25 * period + period * math.floor((t_end - 0.25 * period) / period))
-    return {"dim": dim, "dx": dx, "depth": depth, "speed": speed, "dt": s.last_dt,
-            "pressure_cfl": s.prm.pressure_cfl, "omega": omega, "h": s.h,
-            "t": t, "excess": ex, "period": period, "c": c,
-            "c_over_h_per_dt": c * s.last_dt / s.h,
-            "c_over_sqrt_gH": c / math.sqrt(g * depth),
-            "joukowsky": rho0 * c * speed, "first_peak": float(ex[k_first].max()),
-            "mean_excess": float(ex[whole].mean()),
-            "hydrostatic": rho0 * g * depth,
-            "damping_per_run": float(np.ptp(ex[k_last]) / np.ptp(ex[k_first]))}
+    return dict(out, period=period, c=c, c_over_h_per_dt=c * s.last_dt / s.h,
+                c_over_sqrt_gH=c / math.sqrt(g * depth), joukowsky=rho0 * c * speed,
+                first_peak=float(ex[k_first].max()), mean_excess=float(ex[whole].mean()),
+                damping_per_run=float(np.ptp(ex[k_last]) / np.ptp(ex[k_first])))
 
 
 def checkerboard(dim=2, dx=0.02, depth=0.4, width=0.4, amplitude=100.0, settle=0.3, steps=12,

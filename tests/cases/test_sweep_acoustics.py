@@ -41,3 +41,23 @@ def test_checkerboard_pressure_dies_out_in_a_tank_at_rest(dim, dx, limit):
     # the symmetric gradient hardly feels it: a few percent of what a smooth pressure
     # difference of the same size would give
     assert r["max_speed"] - r["max_speed_without"] < 0.05 * r["smooth_kick"], r
+
+
+def test_a_pressure_solved_every_step_stops_the_column_at_once_and_leaves_no_ring():
+    """What the ring is: the sweep's finite sound speed. With the sweep's fixed point solved
+    on every step (SolvedEveryStep, an incompressible projection) the stop is the
+    incompressible one: the floor takes the whole pressure impulse rho0 U H (Cooker &
+    Peregrine 1995; a column stopped by its floor) within the step that stops it, p = rho0 U
+    H / dt (measured -1.2 %), and then holds rho0 g H (measured: spread 0.1 Pa about it where
+    the sweep rings +-500 Pa, 2D, dx = 0.02)."""
+    r = water_hammer(t_end=0.3, pressure_solve="every_step")
+    impulse = 1000.0 * r["speed"] * r["depth"]
+    assert r["first_peak"] * r["dt"] == pytest.approx(impulse, rel=0.05)
+    late = r["t"] > 0.1
+    assert float(r["excess"][late].std()) < 0.01 * r["hydrostatic"]
+    assert math.isnan(r["period"])
+
+
+def test_an_unknown_pressure_solve_is_refused_before_the_run():
+    with pytest.raises(ValueError, match="pressure_solve='implicit'.*every_step"):
+        water_hammer(pressure_solve="implicit")
