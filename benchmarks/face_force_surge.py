@@ -8,6 +8,13 @@ pair force against the wall particles' own p_w.
     python benchmarks/face_force_surge.py --door                # a door in the west face
     python benchmarks/face_force_surge.py --wall-layers 1.5     # a wall 1.5 spacings thick
     python benchmarks/face_force_surge.py --building-width 0.5 --pressure-cfl 0.05  # dt / 2
+    python benchmarks/face_force_surge.py --building-width 0.5 --strips   # across the face
+
+``--strips``: the west face cut into strips one spacing wide across the flow (y), each
+strip's load-pressure impulse (its wet layer, sum p_load dx^2 dt) beside its pair forces
+(nearshore.wallforce.face_fluid_forces with the strip as the target's extent), and the pair
+forces again with every wall particle holding its load pressure in place of p_w: how much
+of the pair forces is the walls' p_w above the fluid's own pressure.
 
 Tank 1.0 x W x 0.6 m (W = 0.2, or 0.4 with --building-width < 1), a column 0.2 m long and
 0.4 m high at x = 0, a building 0.2 m high from x = 0.5 to 0.7, run 1 s, converged start.
@@ -23,6 +30,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
 
 from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
+from nearshore.neighbours import CellList  # noqa: E402
+from nearshore.wallforce import GROUND, face_fluid_forces, free_flags, solver_forms  # noqa: E402
 from nearshore.particles import WALL  # noqa: E402
 from nearshore.probes import Probes  # noqa: E402
 from nearshore.setup import build_particles  # noqa: E402
@@ -36,6 +45,7 @@ def main(argv=None):
     ap.add_argument("--door", action="store_true")
     ap.add_argument("--wall-layers", type=float, default=3.0)
     ap.add_argument("--t-end", type=float, default=1.0)
+    ap.add_argument("--strips", action="store_true", help="the west face strip by strip in y")
     ap.add_argument("--pressure-cfl", type=float, default=None,
                     help="C_p of dt = C_p h / sqrt(g H) (EISPHParams.pressure_cfl; default 0.1)")
     a = ap.parse_args(argv)
@@ -55,6 +65,7 @@ def main(argv=None):
     pr = Probes([{"name": "w", "kind": "force", "building": "B1", "face": "west"}], P, dx, s.h)
     b1 = [i for i, f in enumerate(P.faces) if f["name"].startswith("B1.")]
     pw = 0.0
+    st = Strips(np.arange(y0, y1 + 1e-9, dx), s, pr) if a.strips else None
     while s.time < a.t_end:
         s.step()
         pr.sample(P, s.time, solver=s)
@@ -64,6 +75,8 @@ def main(argv=None):
               (np.abs(x[:, 0] - (0.5 + 0.5 * dx)) < 0.5 * dx) & \
               (x[:, 1] > y0 - dx) & (x[:, 1] < y1 + dx)
         pw += np.maximum(P.pressure[:n][wet], 0.0).sum() * dx * dx * s.last_dt
+        if st is not None:
+            st.add(P, s, wet, dx)
     c = pr.count
     dt = np.diff(pr.time[:c], prepend=0.0)
     iw, i_f = np.sum(pr.force[:c, 0] * dt), np.sum(pr.force_fluid[:c, 0] * dt)
@@ -72,6 +85,63 @@ def main(argv=None):
           f"{a.t_end} s: west face impulse: load pressure {iw:.2f} N s, "
           f"fluid's pair forces {i_f:.2f} N s (ratio {iw / i_f:.3f}), wall particles' own p_w "
           f"{pw:.2f} N s; peak {pr.force[:c, 0].max():.1f} / {pr.force_fluid[:c, 0].max():.1f} N")
+    if st is not None:
+        st.report()
+
+
+class Strips:
+    """The west face's two routes strip by strip across the flow (module docstring)."""
+
+    def __init__(self, edges, solver, probes):
+        self.edges, self.pr = edges, probes
+        k = len(edges) - 1
+        self.load, self.pair, self.pair_at_load = np.zeros(k), np.zeros(k), np.zeros(k)
+        self.cells = CellList(3, solver.h)
+        self.forms = solver_forms(solver)
+
+    def _targets(self):
+        pr, k = self.pr, len(self.edges) - 1
+        t0 = pr._targets[:1]
+        lo = np.repeat(pr._face_lo[:1], k, axis=0)
+        hi = np.repeat(pr._face_hi[:1], k, axis=0)
+        lo[:, 1], hi[:, 1] = self.edges[:-1] + 1e-9, self.edges[1:] - 1e-9
+        return (np.repeat(pr._building_of[t0], k), np.repeat(pr._normal[t0], k, axis=0),
+                np.repeat(pr._face_top[:1], k), lo, hi)
+
+    def add(self, P, s, wet, dx):
+        n = P.n
+        pos, kind, face = P.position[:n], P.kind[:n], P.face[:n]
+        form, free_form, code, thr = self.forms
+        free = np.zeros(n, dtype=np.int8)
+        free_flags(kind, P.density[:n], n, thr * s.prm.rho0, code, free)
+        cl = self.cells
+        cl.build(pos, n)
+        nf = self.pr._nfaces_all
+        group = np.where((face >= 0) & (face < nf),
+                         self.pr._building_of[np.clip(face, 0, max(nf - 1, 0))],
+                         GROUND).astype(np.int64)
+        targets = self._targets()
+        p_load = P.pressure[:n].copy()
+        p_load[kind == WALL] = P.load_pressure[:n][kind == WALL]
+        for p, acc in ((P.pressure[:n], self.pair), (p_load, self.pair_at_load)):
+            out = np.zeros((len(acc), 3))
+            face_fluid_forces(pos, p, P.mass[:n], P.density[:n], kind, free, n, 3, cl.lo,
+                              cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx, s.h, s.kid,
+                              s.prm.rho0, 1.0 / s.lattice_m, form, free_form, group, *targets,
+                              0.5 * dx, 0.0, out)
+            acc += out[:, 0] * s.last_dt
+        y = pos[:, 1]
+        for k in range(len(self.load)):
+            m = wet & (y > self.edges[k]) & (y < self.edges[k + 1])
+            self.load[k] += P.load_pressure[:n][m].sum() * dx * dx * s.last_dt
+
+    def report(self):
+        print(f"strips (sums: load {self.load.sum():.2f}, pair {self.pair.sum():.2f}, pair with "
+              f"the walls at their load pressure {self.pair_at_load.sum():.2f} N s):")
+        for k in range(len(self.load)):
+            print(f"  y {self.edges[k]:.3f}-{self.edges[k + 1]:.3f}: load {self.load[k]:.3f}  "
+                  f"pair {self.pair[k]:.3f}  ratio {self.load[k] / self.pair[k]:.3f}  "
+                  f"pair with walls at p_load {self.pair_at_load[k]:.3f}")
 
 
 if __name__ == "__main__":
