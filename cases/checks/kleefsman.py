@@ -17,8 +17,11 @@ model against itself and against bounds no one here chose:
   (nearshore.probes, the interpolated fluid pressure at the point) beside it;
 * P1's peak, its impulse over the first 50 ms after the onset, its plateau mean over
   0.5-0.8 s, and the ringing in that plateau: the residual after a cubic trend, its amplitude
-  (sqrt(2) x RMS) against the plateau mean and its dominant frequency -- the lagged sweep
-  carries pressure as a wave at c_e ~ 2h/dt, and a too long dt rings;
+  (sqrt(2) x RMS) against the plateau mean and its dominant frequency, and its part above
+  RING_CUT_HZ (``ring_above``). That ring is not the lagged sweep's sound speed: with the
+  pressure solved every step (``pressure_solve="every_step"``) it stays (26 against 24 % at
+  0.055 m), and particle shifting cuts it by a third -- the particles' disorder at the face
+  (README, "What rings at Kleefsman's P1");
 * the reservoir gauge (x = 2.638, y = 0.5) and gauges between the reservoir and the box:
   the highest fluid particle top within one h in plan (probes' water level).
 """
