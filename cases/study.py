@@ -44,8 +44,16 @@ def run_study(scene: Scene, varies: list[tuple[str, list]], out: pathlib.Path,
         steps = sum(s.get("steps", 0) for s in ran)
         work = sum(s.get("cells", 0) * s.get("steps", 0) + s.get("particle_steps", 0) for s in ran)
         head = ", ".join(f"{k} = {v}" for k, v in values.items())
+        checks = list(summary.get("checks", {}).values())
+        if by_reference and not checks and i == 0:
+            # a reference no run checks itself (kleefsman: the measured series are not
+            # shipped; `sojo validate dam_break_3d` holds its bounds): what an engineer reads
+            # off the run instead, as for a scene without a reference
+            print(f"sojo study: a run of {scene.name!r} makes no check against "
+                  f"reference = {scene.reference!r}; the study compares its probes instead",
+                  flush=True)
+            by_reference = False
         if by_reference:
-            checks = list(summary.get("checks", {}).values())
             if not checks:
                 raise SceneError(f"scene {scene.name!r}: the run produced no reference check "
                                  f"for reference = {scene.reference!r}")
