@@ -2,7 +2,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from cases.checks.nearshore import hydrostatic
 from nearshore.eisph import EISPH, EISPHParams
