@@ -30,8 +30,6 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
 
 from nearshore.eisph import EISPH, EISPHParams  # noqa: E402
-from nearshore.neighbours import CellList  # noqa: E402
-from nearshore.wallforce import GROUND, face_fluid_forces, free_flags, solver_forms  # noqa: E402
 from nearshore.particles import WALL  # noqa: E402
 from nearshore.probes import Probes  # noqa: E402
 from nearshore.setup import build_particles  # noqa: E402
@@ -65,7 +63,7 @@ def main(argv=None):
     pr = Probes([{"name": "w", "kind": "force", "building": "B1", "face": "west"}], P, dx, s.h)
     b1 = [i for i, f in enumerate(P.faces) if f["name"].startswith("B1.")]
     pw = 0.0
-    st = Strips(np.arange(y0, y1 + 1e-9, dx), s, pr) if a.strips else None
+    st = Strips(np.arange(y0, y1 + 1e-9, dx), pr) if a.strips else None
     while s.time < a.t_end:
         s.step()
         pr.sample(P, s.time, solver=s)
@@ -92,48 +90,29 @@ def main(argv=None):
 class Strips:
     """The west face's two routes strip by strip across the flow (module docstring)."""
 
-    def __init__(self, edges, solver, probes):
+    def __init__(self, edges, probes):
         self.edges, self.pr = edges, probes
         k = len(edges) - 1
         self.load, self.pair, self.pair_at_load = np.zeros(k), np.zeros(k), np.zeros(k)
-        self.cells = CellList(3, solver.h)
-        self.forms = solver_forms(solver)
 
-    def _targets(self):
-        pr, k = self.pr, len(self.edges) - 1
-        t0 = pr._targets[:1]
+    def add(self, P, s, wet, dx):
+        pr, n, k = self.pr, P.n, len(self.load)
+        # the probe's west face (its first target) cut into the strips, reach 0
         lo = np.repeat(pr._face_lo[:1], k, axis=0)
         hi = np.repeat(pr._face_hi[:1], k, axis=0)
         lo[:, 1], hi[:, 1] = self.edges[:-1] + 1e-9, self.edges[1:] - 1e-9
-        return (np.repeat(pr._building_of[t0], k), np.repeat(pr._normal[t0], k, axis=0),
-                np.repeat(pr._face_top[:1], k), lo, hi)
-
-    def add(self, P, s, wet, dx):
-        n = P.n
-        pos, kind, face = P.position[:n], P.kind[:n], P.face[:n]
-        form, free_form, code, thr = self.forms
-        free = np.zeros(n, dtype=np.int8)
-        free_flags(kind, P.density[:n], n, thr * s.prm.rho0, code, free)
-        cl = self.cells
-        cl.build(pos, n)
-        nf = self.pr._nfaces_all
-        group = np.where((face >= 0) & (face < nf),
-                         self.pr._building_of[np.clip(face, 0, max(nf - 1, 0))],
-                         GROUND).astype(np.int64)
-        targets = self._targets()
+        targets, top = np.repeat(pr._targets[:1], k), np.repeat(pr._face_top[:1], k)
+        wall = P.kind[:n] == WALL
         p_load = P.pressure[:n].copy()
-        p_load[kind == WALL] = P.load_pressure[:n][kind == WALL]
-        for p, acc in ((P.pressure[:n], self.pair), (p_load, self.pair_at_load)):
-            out = np.zeros((len(acc), 3))
-            face_fluid_forces(pos, p, P.mass[:n], P.density[:n], kind, free, n, 3, cl.lo,
-                              cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx, s.h, s.kid,
-                              s.prm.rho0, 1.0 / s.lattice_m, form, free_form, group, *targets,
-                              0.5 * dx, 0.0, out)
+        p_load[wall] = P.load_pressure[:n][wall]
+        for p, acc in ((None, self.pair), (p_load, self.pair_at_load)):
+            out = np.zeros((k, 3))
+            pr.fluid_forces_on(P, n, n, s, targets, top, lo, hi, out, pressure=p, reach=0.0)
             acc += out[:, 0] * s.last_dt
-        y = pos[:, 1]
-        for k in range(len(self.load)):
-            m = wet & (y > self.edges[k]) & (y < self.edges[k + 1])
-            self.load[k] += P.load_pressure[:n][m].sum() * dx * dx * s.last_dt
+        y = P.position[:n, 1]
+        for j in range(k):
+            m = wet & (y > self.edges[j]) & (y < self.edges[j + 1])
+            self.load[j] += P.load_pressure[:n][m].sum() * dx * dx * s.last_dt
 
     def report(self):
         print(f"strips (sums: load {self.load.sum():.2f}, pair {self.pair.sum():.2f}, pair with "

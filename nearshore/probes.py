@@ -323,6 +323,16 @@ class Probes:
     def _fluid_forces(self, particles, n_owned, rows, solver):
         """self._face_fluid[t] = this rank's share of the fluid's force on target t's walls
         (nearshore.wallforce) on the particles' state after the step."""
+        self.fluid_forces_on(particles, n_owned, rows, solver, self._targets, self._face_top,
+                             self._face_lo, self._face_hi, self._face_fluid)
+
+    def fluid_forces_on(self, particles, n_owned, rows, solver, targets, top, lo, hi, out,
+                        pressure=None, reach=None):
+        """out[k] = this rank's share of the fluid's force on the walls of face target k:
+        face ``targets[k]`` (an index into the particles' faces) cut to the plane ``top[k]``
+        and the extent [lo[k], hi[k]] (nearshore.wallforce.face_fluid_forces; ``reach``
+        beyond it, one spacing by default), with ``pressure`` in place of the particles'
+        (a diagnostic: benchmarks/face_force_surge.py --strips)."""
         from .kernels import kernel_id
         from .neighbours import CellList
         from .wallforce import (GROUND, face_fluid_forces, free_flags,
@@ -351,13 +361,12 @@ class Probes:
         group = np.where((face >= 0) & (face < nf),
                          self._building_of[np.clip(face, 0, max(nf - 1, 0))] if nf else -1,
                          GROUND).astype(np.int64)
-        tgroup = self._building_of[self._targets]
-        face_fluid_forces(pos, particles.pressure[:rows], particles.mass[:rows], dens, kind, free,
+        p = particles.pressure[:rows] if pressure is None else pressure[:rows]
+        face_fluid_forces(pos, p, particles.mass[:rows], dens, kind, free,
                           n_owned, dim, cl.lo, cl.inv_cs, cl.nc, 2, cl.cell_start, cl.sorted_idx,
-                          h, kid, rho0, inv_m, form, free_form, group, tgroup,
-                          np.ascontiguousarray(self._normal[self._targets]), self._face_top,
-                          self._face_lo, self._face_hi, 0.5 * self.spacing, self.spacing,
-                          self._face_fluid)
+                          h, kid, rho0, inv_m, form, free_form, group, self._building_of[targets],
+                          np.ascontiguousarray(self._normal[targets]), top, lo, hi,
+                          0.5 * self.spacing, self.spacing if reach is None else reach, out)
 
     def state(self):
         c = self.count

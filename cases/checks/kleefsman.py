@@ -77,38 +77,43 @@ def _sensor_rows(P, spacing):
 RING_CUT_HZ = 10.0
 
 
-def ring_above(t, p, cut_hz=RING_CUT_HZ, window=PLATEAU):
-    """sqrt(2) x RMS of p's residual about a cubic trend over window, its spectrum above
-    cut_hz only (uniform resampling, a sharp cut in the discrete Fourier transform)."""
+def _plateau_residual(t, p, window):
+    """p over window less its cubic trend: (residual, the same resampled on a uniform time
+    grid -- dt varies a little --, that grid's step, the mean of p), or None with fewer than
+    16 samples."""
     t, p = np.asarray(t), np.asarray(p)
     sel = (t >= window[0]) & (t <= window[1])
     if sel.sum() < 16:
-        return math.nan
+        return None
     tt, pp = t[sel], p[sel]
     res = pp - np.polyval(np.polyfit(tt, pp, 3), tt)
     tu = np.linspace(tt[0], tt[-1], tt.size)
-    spec = np.fft.rfft(np.interp(tu, tt, res))
-    spec[np.fft.rfftfreq(tu.size, tu[1] - tu[0]) < cut_hz] = 0.0
-    return math.sqrt(2.0) * float(np.sqrt(np.mean(np.fft.irfft(spec, tu.size) ** 2)))
+    return res, np.interp(tu, tt, res), tu[1] - tu[0], float(np.mean(pp))
+
+
+def ring_above(t, p, cut_hz=RING_CUT_HZ, window=PLATEAU):
+    """sqrt(2) x RMS of p's residual about a cubic trend over window, its spectrum above
+    cut_hz only (uniform resampling, a sharp cut in the discrete Fourier transform)."""
+    r = _plateau_residual(t, p, window)
+    if r is None:
+        return math.nan
+    _, ru, step, _ = r
+    spec = np.fft.rfft(ru)
+    spec[np.fft.rfftfreq(ru.size, step) < cut_hz] = 0.0
+    return math.sqrt(2.0) * float(np.sqrt(np.mean(np.fft.irfft(spec, ru.size) ** 2)))
 
 
 def ringing(t, p, window=PLATEAU):
     """(amplitude, frequency, mean) of p's oscillation about a cubic trend over window."""
-    t, p = np.asarray(t), np.asarray(p)
-    sel = (t >= window[0]) & (t <= window[1])
-    if sel.sum() < 16:
+    r = _plateau_residual(t, p, window)
+    if r is None:
         return math.nan, math.nan, math.nan
-    tt, pp = t[sel], p[sel]
-    trend = np.polyval(np.polyfit(tt, pp, 3), tt)
-    res = pp - trend
+    res, ru, step, mean = r
     amp = math.sqrt(2.0) * float(np.sqrt(np.mean(res ** 2)))
-    # dominant frequency of the residual (uniform resampling: dt varies a little)
-    tu = np.linspace(tt[0], tt[-1], tt.size)
-    ru = np.interp(tu, tt, res)
+    # dominant frequency of the residual
     spec = np.abs(np.fft.rfft(ru * np.hanning(ru.size)))
-    freq = np.fft.rfftfreq(ru.size, tu[1] - tu[0])
     k = int(np.argmax(spec[1:])) + 1
-    return amp, float(freq[k]), float(np.mean(pp))
+    return amp, float(np.fft.rfftfreq(ru.size, step)[k]), mean
 
 
 def run(spacing=0.055, t_end=0.85, pressure_cfl=None, progress=None, shifting=False,

@@ -105,7 +105,6 @@ def hydrostatic(dim=2, spacing=None, depth=0.2, settle_time=1.0, alpha=None, dt=
             "steps": steps, "n": n, "wall_s": time.time() - t0}
 
 
-
 #: coupled_beach's 1:19.85 beach
 BEACH_SLOPE = 0.050378
 
@@ -168,9 +167,11 @@ def slope_block(dim=2):
     return {"name": f"slope_block_{dim}d", "error": err, "tolerance": 0.01,
             "passed": bool(err <= 0.01 and on_bed), **r}
 
+
 #: the a = 2.25 in series' points up to T = 3.345 (the issue's "up to T = 3.3")
 MARTIN_MOYCE_T_MAX = 3.35
-#: after T = 2 the front runs at a steady speed; the speed check spans the points from there
+#: the speed check spans the data's points from here on, past the release; the surge still
+#: accelerates there, so it is timed over the same stretch of the tank (front_against_martin_moyce)
 SPEED_FROM_T = 1.9
 #: the time shifts front_against_martin_moyce tries: 0 .. 0.3 in T (15 ms at a = 2.25 in),
 #: a release no slower than a gate lifted in a few hundredths of a second
@@ -225,14 +226,14 @@ def front_against_martin_moyce(t, x_front, a: float, g: float = 9.81,
     rel = Z_model / Z_ref - 1
     # Z(T) is not monotone sample by sample (a front particle can step back): read T(Z) on
     # the running maximum
-    lag = T_ref - np.interp(Z_ref, np.maximum.accumulate(Z), T)
+    T_at_Z_ref = np.interp(Z_ref, np.maximum.accumulate(Z), T)
+    lag = T_ref - T_at_Z_ref
     shifts = np.arange(0.0, MAX_SHIFT_T + 1e-9, 0.001)
     worst = [float(np.max(np.abs(np.interp(T_ref - d, T, Z) / Z_ref - 1))) for d in shifts]
     k = int(np.argmin(worst))
     i0 = int(np.argmax(T_ref > SPEED_FROM_T))
     speed_exp = (Z_ref[-1] - Z_ref[i0]) / (T_ref[-1] - T_ref[i0])
-    T_first, T_last = np.interp([Z_ref[i0], Z_ref[-1]], np.maximum.accumulate(Z), T)
-    speed_model = (Z_ref[-1] - Z_ref[i0]) / (T_last - T_first)
+    speed_model = (Z_ref[-1] - Z_ref[i0]) / (T_at_Z_ref[-1] - T_at_Z_ref[i0])
     speed_same_T = (Z_model[-1] - Z_model[i0]) / (T_ref[-1] - T_ref[i0])
     return {"T": T_ref.tolist(), "Z_model": Z_model.tolist(), "Z_ref": Z_ref.tolist(),
             "rel_error": rel.tolist(), "error": float(np.max(np.abs(rel))),
