@@ -87,7 +87,10 @@ def test_coupled_beach_runs_up_to_the_offshore_run_up_and_to_synolakis_law(beach
     r = beach
     assert r["runup_error_vs_offshore"] <= 0.10, r
     assert r["runup_tip_error_vs_law"] <= 0.10, r
-    assert r["runup_sph_tip"] >= r["runup_offshore_like"], r
+    # the tip between the two shorelines the data bracket it by: the offshore run-up at one
+    # spacing deep and the law's h -> 0 shoreline (the lone particle pushed up the slope read
+    # 0.151 m, past the law)
+    assert r["runup_offshore_like"] <= r["runup_sph_tip"] <= r["runup_law"], r
     assert r["runup_offshore_like"] < r["runup_offshore"] < 1.05 * r["runup_law"]
     assert r["particles_lost"] == 0
 
